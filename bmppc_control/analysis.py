@@ -1,0 +1,334 @@
+"""Design checks and reports: conditions (c1), initial feasibility, Theorem 2, (PC)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from control import TimeResponseData
+
+from ._validation import finite_array, step_channel_array
+from .law import FunnelLaw, PPCLaw, ppc_signals
+from .mappings import Mapping, get_mapping
+from .modification import SigmaGenerator, input_norm, saturation_deficiency
+from .performance import steady_state_time
+
+
+def check_conditions(law: PPCLaw, sigma: SigmaGenerator, params: dict | None = None) -> None:
+    """Raise ValueError unless the law and generator satisfy Theorem 1's (c1).
+
+    Checks that both blocks use the same mu (eta = c/mu in (xi1jt) and
+    mu in (dsigma)) and that c_{i,j} gamma uhat < mu beta rho_{i,j,inf}
+    for every step i and channel j, eqs. (cij)/(c1). Condition (c2)
+    involves unknown constants and can only be checked by simulation.
+
+    Parameters
+    ----------
+    law : PPCLaw
+    sigma : SigmaGenerator
+    params : dict, optional
+        Parameter overrides (as passed to :func:`simulate`).
+    """
+    g = law.gains(params)
+    s = sigma.values(params)
+    if law.m != sigma.m:
+        raise ValueError(f"law has m={law.m} channels but the sigma generator has m={sigma.m}")
+    if not np.isclose(g["mu"], s["mu"], rtol=1e-12, atol=0):
+        raise ValueError(
+            f"law mu={g['mu']} differs from sigma generator mu={s['mu']}: both are the mu "
+            "of (dsigma) and eta = c/mu; build them with the same mu"
+        )
+    lhs = g["c"] * s["gamma"] * s["uhat"]
+    rhs = s["mu"] * s["beta"] * law.rho_inf()
+    bad = np.argwhere(lhs >= rhs)
+    if bad.size:
+        pairs = ", ".join(f"(i={i + 1}, j={j})" for i, j in bad)
+        limit = float(np.min(rhs / g["c"]))
+        raise ValueError(
+            "condition (c1) c_ij*gamma*uhat < mu*beta*rho_ij_inf fails at "
+            f"{pairs}: gamma*uhat = {s['gamma'] * s['uhat']:g} must be < {limit:g} "
+            "(lower gamma or uhat, or raise mu, beta or rho_inf)"
+        )
+
+
+def feasible_rho0(
+    X0, yd0, k, rho_inf, *, xi0: float = 0.5, mapping: str | Mapping = "log",
+) -> np.ndarray:
+    """Smallest initial funnel sizes rho_{i,j}(0) with |xi_{i,j}(0)| <= xi0.
+
+    Computes, step by step, d_{i,j} = x_{i,j}(0) - alpha_{i-1,j}(0) with
+    sigma(0) = 0 (the feasibility requirement after (xiijt)) and returns
+    rho_{i,j}(0) = max(|d_{i,j}| / xi0, 1.01 rho_{i,j,inf}).
+
+    Parameters
+    ----------
+    X0 : array_like, shape (n*m,)
+        Plant initial state ordered as tilde x_n.
+    yd0 : array_like, shape (m,)
+        y_d(0).
+    k : float or array_like, shape (n,)
+        Gains k_i of the law.
+    rho_inf : float or array_like, shape (n,) or (n, m)
+        Steady-state funnel sizes (the result exceeds them).
+    xi0 : float, optional
+        Largest initial |xi_{i,j}(0)|, in (0, 1); default 0.5.
+    mapping : {"log", "tan"} or Mapping, optional
+
+    Returns
+    -------
+    ndarray, shape (n, m)
+
+    Examples
+    --------
+    >>> from bmppc_control import feasible_rho0
+    >>> feasible_rho0([-1.0, 1.6, 0.0, 0.0], [0.0, 1.0], k=1.0, rho_inf=0.01).round(3)
+    array([[2.   , 1.2  ],
+           [2.184, 1.262]])
+    """
+    yd0 = finite_array(yd0, "yd0").reshape(-1)
+    m = yd0.shape[0]
+    X0 = finite_array(X0, "X0").reshape(-1)
+    if m == 0 or X0.size % m or X0.size == 0:
+        raise ValueError(f"X0 must hold n*m values with m = len(yd0) = {m}, got {X0.size}")
+    n = X0.size // m
+    if not 0 < xi0 < 1:
+        raise ValueError(f"xi0 must be in (0, 1), got {xi0}")
+    k_arr = np.broadcast_to(finite_array(k, "k"), (n,))
+    floor = 1.01 * step_channel_array(rho_inf, "rho_inf", n, m)
+    T = get_mapping(mapping)
+    rho0 = floor.copy()
+    x = X0.reshape(n, m)
+    eta = np.zeros((n, m))
+    for i in range(n):  # steps > i do not affect d_i, so fix the steps in order
+        rho = [lambda t, r=r: r for r in rho0]
+        sig = ppc_signals(0.0, x, yd0, 0.0, k_arr, eta, rho, T)
+        d = sig.xi[i] * sig.funnel[i]
+        rho0[i] = np.maximum(np.abs(d) / xi0, floor[i])
+    return rho0
+
+
+def initial_violations(law: FunnelLaw, t0: float, u_in: np.ndarray,
+                       params: dict | None = None) -> list[str]:
+    """Descriptions of every (i, j) with |xi_{i,j}(t0)| >= 1 or a non-positive funnel."""
+    sig = law.signals(t0, u_in, params)
+    out = []
+    for i, j in np.argwhere((np.abs(sig.xi) >= 1) | (sig.funnel <= 0)):
+        out.append(f"step i={i + 1}, channel j={j}: |x - alpha| = "
+                   f"{abs(sig.xi[i, j] * sig.funnel[i, j]):.6g} but the funnel is "
+                   f"{sig.funnel[i, j]:.6g}")
+    return out
+
+
+@dataclass
+class Theorem2Bounds:
+    """Theorem 2's bounds on eta_{1,j} sigma(t).
+
+    Attributes
+    ----------
+    lower : ndarray, shape (m,)
+        -c_{1,j} gamma uhat / (mu beta), exact and time-invariant.
+    upper : ndarray, shape (m, N) or None
+        (c_{1,j}/beta) sup_{tau<=t} ||Delta u(tau)||, along a response.
+    time : ndarray or None
+        Time points of `upper`.
+    """
+
+    lower: np.ndarray
+    upper: np.ndarray | None = None
+    time: np.ndarray | None = None
+
+
+def _signal(resp: TimeResponseData, name: str) -> np.ndarray:
+    labels = list(resp.output_labels)
+    if name not in labels:
+        raise ValueError(f"the response has no output {name!r}; outputs are {labels}")
+    return np.atleast_2d(resp.outputs)[labels.index(name)]
+
+
+def _vector_signal(resp, base: str, m: int) -> np.ndarray:
+    return np.array([_signal(resp, f"{base}[{j}]") for j in range(m)])
+
+
+def theorem2_bounds(law: PPCLaw, sigma: SigmaGenerator, resp: TimeResponseData | None = None,
+                    params: dict | None = None) -> Theorem2Bounds:
+    """Theorem 2: -c1 gamma uhat/(mu beta) <= eta_1 sigma <= (c1/beta) sup ||Delta u||.
+
+    Parameters
+    ----------
+    law : PPCLaw
+    sigma : SigmaGenerator
+    resp : TimeResponseData, optional
+        A closed-loop response with outputs ``u[j]`` and ``usat[j]``; gives
+        the trajectory-dependent upper bound.
+    params : dict, optional
+        Parameter overrides; defaults to ``resp.params`` when a response is given.
+
+    Returns
+    -------
+    Theorem2Bounds
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example, theorem2_bounds
+    >>> sc = paper_example()
+    >>> theorem2_bounds(sc.law, sc.sigma).lower.round(5)   # -0.8*0.02*20/(4.1*10)
+    array([-0.0078, -0.0078])
+    """
+    if params is None and resp is not None:
+        params = resp.params
+    g, s = law.gains(params), sigma.values(params)
+    c1 = g["c"][0]
+    lower = -c1 * s["gamma"] * s["uhat"] / (s["mu"] * s["beta"])
+    if resp is None:
+        return Theorem2Bounds(lower)
+    du = saturation_deficiency(_vector_signal(resp, "u", law.m),
+                               _vector_signal(resp, "usat", law.m))
+    norms = np.array([input_norm(du[:, k], sigma.norm) for k in range(du.shape[1])])
+    upper = np.outer(c1 / s["beta"], np.maximum.accumulate(norms))
+    return Theorem2Bounds(lower, upper, np.asarray(resp.time))
+
+
+@dataclass
+class ConstraintReport:
+    """What :func:`constraint_report` measured on a response.
+
+    Attributes
+    ----------
+    held : bool
+        All |xi_{i,j}| < 1 and all funnels positive on the response grid.
+    margin : ndarray, shape (m,)
+        min_t (rho_{1,j} + eta_{1,j} sigma - |e_j|), the margin of (PC).
+    max_abs_xi : ndarray, shape (n, m)
+        max_t |xi_{i,j}| per step and channel.
+    t_star : ndarray, shape (m,)
+        Start of the steady-state phase, rho_{1,j} <= 1.02 rho_{1,j,inf} (Remark 2).
+    steady_max_abs_e : ndarray, shape (m,)
+        max |e_j| on [t_star, end].
+    steady_eta_sigma : ndarray, shape (m, 2)
+        [min, max] of eta_{1,j} sigma on [t_star, end].
+    steady_bound : ndarray, shape (m,)
+        max of the modified bound rho_{1,j} + eta_{1,j} sigma on [t_star, end].
+    theorem2_held : bool or None
+        Whether Theorem 2's bounds held on the grid (None without a generator).
+    time, e, funnel : ndarray
+        The grid, e_j(t) (m, N) and rho_{1,j} + eta_{1,j} sigma (m, N).
+    xi : ndarray, shape (n, m, N)
+        Normalized errors along the grid.
+    """
+
+    held: bool
+    margin: np.ndarray
+    max_abs_xi: np.ndarray
+    t_star: np.ndarray
+    steady_max_abs_e: np.ndarray
+    steady_eta_sigma: np.ndarray
+    steady_bound: np.ndarray
+    theorem2_held: bool | None
+    time: np.ndarray = field(repr=False)
+    e: np.ndarray = field(repr=False)
+    funnel: np.ndarray = field(repr=False)
+    xi: np.ndarray = field(repr=False)
+
+    def __str__(self) -> str:
+        def fmt(a):
+            return "[" + ", ".join(f"{v:.4g}" for v in np.ravel(a)) + "]"
+
+        lines = [
+            f"modified constraints (PC) held: {self.held}",
+            f"  margin min_t(rho1 + eta1*sigma - |e|) per channel: {fmt(self.margin)}",
+        ]
+        for i, row in enumerate(self.max_abs_xi, start=1):
+            lines.append(f"  max |xi_{i},j| per channel: {fmt(row)}")
+        lines += [
+            f"steady state from t* = {fmt(self.t_star)} s:",
+            f"  max |e_j|: {fmt(self.steady_max_abs_e)}",
+            "  eta1*sigma range: " + ", ".join(fmt(r) for r in self.steady_eta_sigma),
+            f"  modified bound max(rho1 + eta1*sigma): {fmt(self.steady_bound)}",
+        ]
+        if self.theorem2_held is not None:
+            lines.append(f"Theorem 2 bounds held: {self.theorem2_held}")
+        return "\n".join(lines)
+
+
+def law_inputs(resp: TimeResponseData, law: FunnelLaw) -> np.ndarray:
+    """Rebuild the law's input vector at every response time point, shape (nin, N).
+
+    ``yd[j]`` is taken from the response if it is an output, else as x1[j] - e[j].
+    """
+    rows = []
+    for name in law.input_labels:
+        if name in resp.output_labels:
+            rows.append(_signal(resp, name))
+        elif name.startswith("yd["):
+            j = name[3:-1]
+            rows.append(_signal(resp, f"x1[{j}]") - _signal(resp, f"e[{j}]"))
+        else:
+            raise ValueError(f"the response lacks {name!r}, an input of the law {law.name!r}")
+    return np.array(rows)
+
+
+def constraint_report(resp: TimeResponseData, law: FunnelLaw,
+                      sigma: SigmaGenerator | None = None, band: float = 1.02) -> ConstraintReport:
+    """Margins of the modified constraints (PC) and the steady-state figures of a run.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A closed-loop response (e.g. from :func:`simulate`) with outputs
+        ``x{i}[j]``, ``e[j]`` and ``sigma``.
+    law : FunnelLaw
+        The law of that loop (gains are read from ``resp.params`` first).
+    sigma : SigmaGenerator, optional
+        Its sigma-generator; enables the Theorem 2 check.
+    band : float, optional
+        Steady-state band of Remark 2 (default 1.02).
+
+    Returns
+    -------
+    ConstraintReport
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example, simulate, constraint_report
+    >>> sc = paper_example()
+    >>> resp = simulate(sc.closed_loop, [0.0, 0.5, 1.0], sc.X0)
+    >>> constraint_report(resp, sc.law).held
+    True
+    """
+    t = np.asarray(resp.time, dtype=float)
+    params = resp.params
+    U = law_inputs(resp, law)
+    sig = [law.signals(t[kk], U[:, kk], params) for kk in range(t.size)]
+    xi = np.stack([s.xi for s in sig], axis=-1)          # (n, m, N)
+    funnel = np.stack([s.funnel for s in sig], axis=-1)  # (n, m, N)
+    e = _vector_signal(resp, "e", law.m)
+    held = bool(np.all(np.abs(xi) < 1) and np.all(funnel > 0))
+    margin = np.min(funnel[0] - np.abs(e), axis=1)
+    rho1 = law.rho[0]
+    t_star = np.broadcast_to(steady_state_time(rho1, t, band), (law.m,))
+    eta1_sigma = funnel[0] - np.array([np.broadcast_to(rho1(tk), (law.m,)) for tk in t]).T
+    ss_e, ss_es, ss_b = (np.full(law.m, np.nan), np.full((law.m, 2), np.nan),
+                         np.full(law.m, np.nan))
+    for j in range(law.m):
+        ss = t >= t_star[j]
+        if np.any(ss):
+            ss_e[j] = np.max(np.abs(e[j, ss]))
+            ss_es[j] = [np.min(eta1_sigma[j, ss]), np.max(eta1_sigma[j, ss])]
+            ss_b[j] = np.max(funnel[0, j, ss])
+    thm2 = None
+    if sigma is not None and isinstance(law, PPCLaw):
+        b = theorem2_bounds(law, sigma, resp)
+        tol = 1e-9
+        thm2 = bool(np.all(eta1_sigma >= b.lower[:, None] - tol)
+                    and np.all(eta1_sigma <= b.upper + tol))
+    return ConstraintReport(
+        held=held, margin=margin, max_abs_xi=np.max(np.abs(xi), axis=-1), t_star=t_star,
+        steady_max_abs_e=ss_e, steady_eta_sigma=ss_es, steady_bound=ss_b,
+        theorem2_held=thm2, time=t, e=e, funnel=funnel[0], xi=xi,
+    )
+
+
+__all__ = [
+    "ConstraintReport", "Theorem2Bounds", "check_conditions", "constraint_report",
+    "feasible_rho0", "initial_violations", "law_inputs", "theorem2_bounds",
+]

@@ -1,0 +1,156 @@
+"""Wiring the blocks with `control.interconnect` (signals matched by name)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import control as ct
+import numpy as np
+from control import InterconnectedSystem, NonlinearIOSystem
+
+from ._signals import vector
+from ._validation import check_int
+
+
+def reference_signal(yd: Callable[[float], np.ndarray], m: int,
+                     name: str = "reference") -> NonlinearIOSystem:
+    """Create a static block with no inputs and outputs ``yd[j] = yd(t)[j]``.
+
+    Parameters
+    ----------
+    yd : callable
+        ``yd(t) -> (m,)``: the desired trajectory (Assumption 3). Its
+        derivative is never used by the law.
+    m : int
+        Number of channels.
+    name : str, optional
+        Block name (default ``"reference"``).
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control import reference_signal
+    >>> ref = reference_signal(lambda t: np.array([np.sin(t), np.cos(t)]), 2)
+    >>> ref.output(0.0, [], []).tolist()
+    [0.0, 1.0]
+    """
+    m = check_int(m, "m")
+    if not callable(yd):
+        raise TypeError("reference must be a callable yd(t) -> array of shape (m,)")
+    val = np.asarray(yd(0.0), dtype=float)
+    if val.shape != (m,):
+        raise ValueError(f"reference yd(t) must return shape ({m},), got {val.shape} at t=0")
+    if not np.all(np.isfinite(val)):
+        raise ValueError(f"reference yd(0) is not finite: {val.tolist()}")
+
+    def outfcn(t, x, u, params):
+        return np.asarray(yd(t), dtype=float)
+
+    return NonlinearIOSystem(None, outfcn, inputs=0, outputs=vector("yd", m), name=name)
+
+
+def _require(sys, role: str, inputs=(), outputs=()) -> None:
+    if not isinstance(sys, NonlinearIOSystem):
+        raise TypeError(f"{role} must be a control.NonlinearIOSystem (or a python-control "
+                        f"LTI system), got {type(sys).__name__}")
+    for kind, want, have in (("inputs", inputs, sys.input_labels),
+                             ("outputs", outputs, sys.output_labels)):
+        missing = [s for s in want if s not in have]
+        if missing:
+            raise ValueError(
+                f"{role} {sys.name!r} lacks the {kind} {missing}; its {kind} are {have}. "
+                "Rename its signals (e.g. with sys.update_names) to match."
+            )
+
+
+def closed_loop(
+    plant: NonlinearIOSystem, law: NonlinearIOSystem, sat: NonlinearIOSystem,
+    sigma: NonlinearIOSystem | None, reference: Callable[[float], np.ndarray] | None = None,
+    *, name: str = "bmppc",
+) -> InterconnectedSystem:
+    """Interconnect plant, saturation, sigma-generator and law (Fig. of Section IV).
+
+    Parameters
+    ----------
+    plant : NonlinearIOSystem
+        Inputs ``usat[j]``, outputs ``x{i}[j]`` (e.g. :func:`strict_feedback_plant`).
+    law : NonlinearIOSystem
+        Inputs ``x{i}[j]``, ``yd[j]`` (and ``sigma``), outputs ``u[j]``
+        (e.g. :func:`ppc_law`, or any python-control controller with these names).
+    sat : NonlinearIOSystem
+        Inputs ``u[j]``, outputs ``usat[j]`` (e.g. :func:`saturation`).
+    sigma : NonlinearIOSystem or None
+        Inputs ``u[j]``, ``usat[j]``, output ``sigma`` (e.g. :func:`sigma_generator`);
+        None for a law without a ``sigma`` input.
+    reference : callable, optional
+        ``yd(t) -> (m,)``. If given, a :func:`reference_signal` block is added
+        and the loop has no inputs; otherwise ``yd[j]`` are the loop's inputs.
+    name : str, optional
+        Name of the interconnected system (default ``"bmppc"``).
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        Outputs ``x{i}[j]``, ``u[j]``, ``usat[j]``, ``sigma`` (if present) and
+        ``e[j] = x1[j] - yd[j]``; states are those of the blocks (plant first).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a missing or misnamed signal, a dimension mismatch between
+        blocks, a law and generator with different ``mu``, or a violation of
+        condition (c1).
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example
+    >>> sc = paper_example()
+    >>> sc.closed_loop.nstates, sc.closed_loop.ninputs
+    (5, 0)
+    """
+    from .analysis import check_conditions
+    from .law import PPCLaw
+    from .modification import SigmaGenerator
+
+    _require(plant, "plant")
+    m = plant.ninputs
+    usat, u, yd = vector("usat", m), vector("u", m), vector("yd", m)
+    _require(plant, "plant", inputs=usat, outputs=vector("x1", m))
+    _require(sat, "sat", inputs=u, outputs=usat)
+    if sat.ninputs != m:
+        raise ValueError(f"sat has {sat.ninputs} channels but the plant has {m}")
+    _require(law, "law", inputs=vector("x1", m) + yd, outputs=u)
+    if law.noutputs != m:
+        raise ValueError(f"law has {law.noutputs} outputs but the plant has {m} inputs")
+    xs = [s for s in law.input_labels if s not in yd and s != "sigma"]
+    missing = [s for s in xs if s not in plant.output_labels]
+    if missing:
+        raise ValueError(f"law reads {missing}, which plant {plant.name!r} does not output "
+                         f"(its outputs are {plant.output_labels})")
+    needs_sigma = "sigma" in law.input_labels
+    if needs_sigma and sigma is None:
+        raise ValueError("law has a 'sigma' input: pass a sigma generator (sigma_generator)")
+    syslist = [plant, sat]
+    if sigma is not None:
+        _require(sigma, "sigma", inputs=u + usat, outputs=["sigma"])
+        if sigma.ninputs != 2 * m:
+            raise ValueError(f"sigma generator has {sigma.ninputs // 2} channels, plant has {m}")
+        syslist.append(sigma)
+    syslist.append(law)
+    if isinstance(law, PPCLaw) and isinstance(sigma, SigmaGenerator):
+        check_conditions(law, sigma)
+    syslist.append(ct.summing_junction(inputs=["x1", "-yd"], output="e", dimension=m,
+                                       name="error"))
+    inplist = yd
+    if reference is not None:
+        syslist.append(reference_signal(reference, m))
+        inplist = []
+    outlist = list(plant.output_labels) + u + usat
+    outlist += ["sigma"] if sigma is not None else []
+    outlist += vector("e", m)
+    return ct.interconnect(syslist, inplist=inplist, outlist=outlist, inputs=inplist or None,
+                           outputs=outlist, name=name)

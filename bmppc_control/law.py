@@ -1,0 +1,262 @@
+"""The static low-complexity PPC law, eqs. (xi1jt)-(ai), as a python-control block.
+
+:func:`ppc_signals` is the single implementation of the recursion; the block
+output, the funnel-exit events of :mod:`bmppc_control.simulation` and the
+reports of :mod:`bmppc_control.analysis` all call it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import NamedTuple
+
+import numpy as np
+from control import NonlinearIOSystem
+
+from ._signals import param_key, state_names, vector
+from ._validation import check_int, finite_array, positive_scalar, step_channel_array
+from .mappings import Mapping, get_mapping
+from .performance import PerformanceFunction
+
+#: Floor on a modified funnel size; reached only by solver probes, since (c1)
+#: keeps rho + eta sigma >= rho_inf + eta sigma_lower > 0 on true solutions (rij).
+FUNNEL_FLOOR = 1e-12
+
+
+class PPCSignals(NamedTuple):
+    """Internal signals of the law at one instant, each of shape (n, m).
+
+    Attributes
+    ----------
+    xi : ndarray
+        Normalized errors xi_{i,j}, eqs. (xi1jt) and (xiijt).
+    alpha : ndarray
+        Virtual controls alpha_{i,j}, eqs. (a1) and (ai); ``alpha[-1]`` is u.
+    funnel : ndarray
+        Modified funnel sizes rho_{i,j}(t) + eta_{i,j} sigma(t).
+    """
+
+    xi: np.ndarray
+    alpha: np.ndarray
+    funnel: np.ndarray
+
+
+def ppc_signals(
+    t: float, x: np.ndarray, yd: np.ndarray, sigma: float, k: np.ndarray,
+    eta: np.ndarray, rho: Sequence[PerformanceFunction], mapping: Mapping,
+) -> PPCSignals:
+    """Evaluate the backstepping-like recursion (xi1jt)-(ai) at time t.
+
+    Parameters
+    ----------
+    t : float
+        Time.
+    x : ndarray, shape (n, m)
+        Plant states x_{i,j}.
+    yd : ndarray, shape (m,)
+        Reference y_d(t) = alpha_0(t).
+    sigma : float
+        Modification signal (0 gives the standard PPC law).
+    k : ndarray, shape (n,)
+        Gains k_i > 0.
+    eta : ndarray, shape (n, m)
+        Funnel weights eta_{i,j} = c_{i,j} / mu.
+    rho : sequence of n performance functions
+        rho_i(t), broadcastable to (m,).
+    mapping : Mapping
+        Guarded barrier mapping T.
+
+    Returns
+    -------
+    PPCSignals
+    """
+    n, m = x.shape
+    xi = np.empty((n, m))
+    alpha = np.empty((n, m))
+    funnel = np.empty((n, m))
+    prev = yd
+    for i in range(n):
+        funnel[i] = rho[i](t) + eta[i] * sigma                       # (PC), (rijt)
+        xi[i] = (x[i] - prev) / np.maximum(funnel[i], FUNNEL_FLOOR)   # (xi1jt), (xiijt)
+        alpha[i] = -k[i] * mapping(xi[i])                             # (ep1j)-(ai)
+        prev = alpha[i]
+    return PPCSignals(xi, alpha, funnel)
+
+
+class FunnelLaw(NonlinearIOSystem):
+    """Base of the blocks whose funnels :func:`~bmppc_control.simulate` watches.
+
+    Subclasses define :meth:`signals`; the simulation stops at the first
+    instant with |xi_{i,j}| = 1 or a non-positive funnel.
+    """
+
+    n: int
+    m: int
+
+    def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
+        """Internal signals from the block's input vector `u_in`."""
+        raise NotImplementedError
+
+
+class PPCLaw(FunnelLaw):
+    """The law u = alpha_n of Section IV-B; created by :func:`ppc_law`."""
+
+    rho: list
+    mapping: Mapping
+    keys: dict[str, str]
+
+    def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
+        """Checked gains ``k`` (n,), ``c`` (n, m), ``mu`` and ``eta`` (n, m)."""
+        p = self.params if params is None else {**self.params, **params}
+        k = _gain_k(p[self.keys["k"]], self.n)
+        c = step_channel_array(p[self.keys["c"]], "c", self.n, self.m)
+        mu = positive_scalar(p[self.keys["mu"]], "mu")
+        return {"k": k, "c": c, "mu": mu, "eta": c / mu}
+
+    def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """Split the input vector into x (n, m), yd (m,), sigma."""
+        nm = self.n * self.m
+        u_in = np.asarray(u_in, dtype=float)
+        return u_in[:nm].reshape(self.n, self.m), u_in[nm: nm + self.m], float(u_in[nm + self.m])
+
+    def signals(self, t, u_in, params=None):
+        g = self.gains(params)
+        x, yd, sigma = self.split(u_in)
+        return ppc_signals(t, x, yd, sigma, g["k"], g["eta"], self.rho, self.mapping)
+
+    def rho_inf(self) -> np.ndarray:
+        """rho_{i,j,inf} as an (n, m) array."""
+        return np.array([np.broadcast_to(r.rho_inf, (self.m,)) for r in self.rho], dtype=float)
+
+
+def _gain_k(k, n: int) -> np.ndarray:
+    arr = finite_array(k, "k")
+    if arr.ndim == 0:
+        arr = np.full(n, float(arr))
+    if arr.shape != (n,):
+        raise ValueError(f"k must be a scalar or shape ({n},) (one gain per step), got {arr.shape}")
+    if np.any(arr <= 0):
+        raise ValueError(f"k must be > 0, got {arr.tolist()}")
+    return arr
+
+
+def _infer_m(c, rho, m):
+    found = {}
+    c_arr = np.asarray(c, dtype=float) if not callable(c) else None
+    if c_arr is not None and c_arr.ndim == 2:
+        found["c"] = c_arr.shape[1]
+    for i, r in enumerate(rho):
+        for attr in ("rho_inf", "rho0"):
+            val = np.asarray(getattr(r, attr, 0.0))
+            if val.ndim == 1:
+                found[f"rho[{i}].{attr}"] = val.shape[0]
+    if m is not None:
+        found["m"] = check_int(m, "m")
+    sizes = set(found.values())
+    if len(sizes) > 1:
+        raise ValueError(f"inconsistent channel counts m: {found}; give all per-channel "
+                         "values with the same length")
+    if not sizes:
+        raise ValueError("cannot infer the number of channels from scalar c and rho; pass m=...")
+    return sizes.pop()
+
+
+def _check_rho(rho, m: int) -> list:
+    if isinstance(rho, (str, bytes)) or not isinstance(rho, Sequence) or len(rho) == 0:
+        raise TypeError("rho must be a list with one performance function per step "
+                        "(e.g. [ExponentialPerformance(2.01, 0.01, 1.0)] * n)")
+    out = list(rho)
+    for i, r in enumerate(out):
+        if not callable(r) or not hasattr(r, "rho_inf"):
+            raise TypeError(
+                f"rho[{i}] must be callable rho(t) with an attribute rho_inf, "
+                f"e.g. ExponentialPerformance; got {type(r).__name__}"
+            )
+        for what, val in (("rho(0)", r(0.0)), ("rho_inf", r.rho_inf)):
+            arr = finite_array(val, f"rho[{i}] {what}")
+            try:
+                arr = np.broadcast_to(arr, (m,))
+            except ValueError:
+                raise ValueError(f"rho[{i}] {what} must be a scalar or length {m}, "
+                                 f"got shape {arr.shape}") from None
+            if np.any(arr <= 0):
+                raise ValueError(f"rho[{i}] {what} must be > 0, got {arr.tolist()}")
+    return out
+
+
+def ppc_law(
+    k, c, mu: float, rho: Sequence[PerformanceFunction], mapping: str | Mapping = "log",
+    *, m: int | None = None, name: str = "ppc",
+) -> PPCLaw:
+    """Create the static BM-PPC law of eqs. (xi1jt)-(ai), u = alpha_n.
+
+    For i = 1..n and every channel j,
+    xi_{i,j} = (x_{i,j} - alpha_{i-1,j}) / (rho_{i,j}(t) + eta_{i,j} sigma),
+    alpha_{i,j} = -k_i T(xi_{i,j}), with alpha_{0} = y_d and eta_{i,j} = c_{i,j}/mu.
+    No model, approximator or derivative of y_d is used.
+
+    Parameters
+    ----------
+    k : float or array_like, shape (n,)
+        Gains k_i > 0 (a scalar applies to every step).
+    c : float or array_like, shape (n,) or (n, m)
+        Funnel weights c_{i,j} > 0 (eta_{i,j} = c_{i,j}/mu); subject to (c1), (c2).
+    mu : float
+        The sigma-generator's deficiency gain mu > 0 (must equal its ``mu``).
+    rho : sequence of n performance functions
+        rho_i(t) per step, e.g. :class:`~bmppc_control.ExponentialPerformance`;
+        scalars or length-m values. The number of steps n is ``len(rho)``.
+    mapping : {"log", "tan"} or Mapping, optional
+        Barrier mapping T: "log" is ln((1+s)/(1-s)) (the paper's), "tan" is
+        tan(pi s / 2).
+    m : int, optional
+        Number of channels; inferred from `c` or `rho` when they are arrays.
+    name : str, optional
+        Block name (default ``"ppc"``); gains are stored in ``params`` as
+        ``"<name>.k"``, ``"<name>.c"``, ``"<name>.mu"``.
+
+    Returns
+    -------
+    PPCLaw
+        A static `control.NonlinearIOSystem` with inputs ``x{i}[j]``,
+        ``yd[j]``, ``sigma`` and outputs ``u[j]``.
+
+    Examples
+    --------
+    >>> from bmppc_control import ExponentialPerformance, ppc_law
+    >>> rho = ExponentialPerformance(2.01, 0.01, 1.0)
+    >>> law = ppc_law(k=1.0, c=[0.8, 1.0], mu=4.1, rho=[rho, rho], m=2)
+    >>> law.input_labels
+    ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]', 'yd[0]', 'yd[1]', 'sigma']
+    >>> # Section V at t = 0: x1 = (-1, 1.6), x2 = 0, yd = (0, 1), sigma = 0
+    >>> u = law.output(0.0, [], [-1.0, 1.6, 0.0, 0.0, 0.0, 1.0, 0.0])
+    >>> [round(float(v), 4) for v in u]
+    [1.2176, -0.633]
+    """
+    if not isinstance(rho, Sequence) or isinstance(rho, (str, bytes)):
+        raise TypeError("rho must be a list with one performance function per step")
+    n = len(rho)
+    if n == 0:
+        raise ValueError("rho must hold at least one performance function (n >= 1)")
+    m = _infer_m(c, rho, m)
+    rho = _check_rho(rho, m)
+    mapping = get_mapping(mapping)
+    k = _gain_k(k, n)
+    c = step_channel_array(c, "c", n, m)
+    mu = positive_scalar(mu, "mu")
+    keys = {"k": param_key(name, "k"), "c": param_key(name, "c"), "mu": param_key(name, "mu")}
+    nm = n * m
+
+    def outfcn(t, x, u, params):
+        kk = np.broadcast_to(params[keys["k"]], (n,))
+        eta = np.broadcast_to(params[keys["c"]], (n, m)) / params[keys["mu"]]
+        xs = u[:nm].reshape(n, m)
+        return ppc_signals(t, xs, u[nm: nm + m], u[nm + m], kk, eta, rho, mapping).alpha[-1]
+
+    sys = PPCLaw(
+        None, outfcn, inputs=state_names(n, m) + vector("yd", m) + ["sigma"],
+        outputs=vector("u", m), params={keys["k"]: k, keys["c"]: c, keys["mu"]: mu},
+        name=name,
+    )
+    sys.n, sys.m, sys.rho, sys.mapping, sys.keys = n, m, rho, mapping, keys
+    return sys

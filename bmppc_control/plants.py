@@ -1,0 +1,109 @@
+"""Strict-feedback MIMO plants of eq. (sys) as python-control blocks."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+import numpy as np
+from control import NonlinearIOSystem
+
+from ._signals import state_names, vector
+from ._validation import check_int
+
+#: ``f_i(t, xbar) -> (m,)`` with ``xbar = tilde x_i`` of length m*i.
+DriftFunction = Callable[[float, np.ndarray], np.ndarray]
+#: ``g_i(t, xbar) -> (m, m)``.
+GainFunction = Callable[[float, np.ndarray], np.ndarray]
+
+
+class StrictFeedbackPlant(NonlinearIOSystem):
+    """Plant of eq. (sys); created by :func:`strict_feedback_plant`."""
+
+    n: int
+    m: int
+
+
+def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:
+    xbar = np.zeros(m * i)
+    try:
+        val = np.asarray(fun(0.0, xbar), dtype=float)
+    except Exception as exc:  # noqa: BLE001 - reported with the fix below
+        raise TypeError(
+            f"{kind}[{i - 1}](t, xbar) raised {type(exc).__name__}: {exc} when called as "
+            f"{kind}[{i - 1}](0.0, zeros({m * i})); it must accept (t, xbar) with "
+            f"xbar = [x_1; ...; x_{i}] of length m*{i}"
+        ) from exc
+    if val.shape != shape:
+        raise ValueError(
+            f"{kind}[{i - 1}](t, xbar) must return shape {shape} (the paper's {kind}_{i}), "
+            f"got {val.shape}"
+        )
+
+
+def strict_feedback_plant(
+    f: Sequence[DriftFunction], g: Sequence[GainFunction], m: int, name: str = "plant",
+) -> StrictFeedbackPlant:
+    """Create the high-order MIMO strict-feedback plant of eq. (sys).
+
+    x_i' = f_i(tilde x_i, t) + g_i(tilde x_i, t) x_{i+1} for i < n and
+    x_n' = f_n(tilde x_n, t) + g_n(tilde x_n, t) usat, with y = x_1.
+
+    Parameters
+    ----------
+    f : sequence of n callables
+        ``f[i-1](t, xbar)`` is the paper's f_i and returns shape (m,), where
+        ``xbar = [x_1; ...; x_i]`` has length m*i.
+    g : sequence of n callables
+        ``g[i-1](t, xbar)`` is g_i and returns shape (m, m). Full, coupled,
+        state- and time-dependent matrices are allowed.
+    m : int
+        Channels per step (inputs, outputs, and states per step).
+    name : str, optional
+        Block name (default ``"plant"``).
+
+    Returns
+    -------
+    StrictFeedbackPlant
+        A `control.NonlinearIOSystem` with inputs ``usat[j]`` and states and
+        outputs ``x{i}[j]`` (i = 1..n, j = 0..m-1), in the order of tilde x_n.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control import strict_feedback_plant
+    >>> plant = strict_feedback_plant(
+    ...     f=[lambda t, x: np.zeros(1), lambda t, x: -x[1:2]],
+    ...     g=[lambda t, x: np.eye(1), lambda t, x: np.eye(1)], m=1)
+    >>> plant.state_labels
+    ['x1[0]', 'x2[0]']
+    >>> plant.dynamics(0.0, [1.0, 2.0], [3.0]).tolist()   # [x2, -x2 + usat]
+    [2.0, 1.0]
+    """
+    m = check_int(m, "m")
+    f, g = list(f), list(g)
+    if len(f) == 0 or len(f) != len(g):
+        raise ValueError(
+            f"f and g must be lists of the same length n >= 1 (one per step), "
+            f"got len(f)={len(f)}, len(g)={len(g)}"
+        )
+    n = len(f)
+    for kind, funs in (("f", f), ("g", g)):
+        for i, fun in enumerate(funs, start=1):
+            if not callable(fun):
+                raise TypeError(f"{kind}[{i - 1}] must be a callable (t, xbar) -> array")
+            _probe(fun, i, kind, m, (m,) if kind == "f" else (m, m))
+
+    def updfcn(t, x, u, params):
+        dx = np.empty(n * m)
+        for i in range(n):  # eq. (sys), step i + 1
+            xbar = x[: m * (i + 1)]
+            drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u
+            dx[m * i: m * (i + 1)] = f[i](t, xbar) + g[i](t, xbar) @ drive
+        return dx
+
+    names = state_names(n, m)
+    sys = StrictFeedbackPlant(
+        updfcn, None, inputs=vector("usat", m), states=names, outputs=names, name=name,
+    )
+    sys.n, sys.m = n, m
+    return sys

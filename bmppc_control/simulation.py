@@ -1,0 +1,399 @@
+"""Simulation with funnel-exit detection, built on `control.input_output_response`.
+
+The PPC loop is stiff (gains ~ 1/rho_inf) and the mapping is undefined at
+|xi| >= 1. Blocks evaluate a guarded mapping, so solver probes stay finite;
+:func:`simulate` adds a terminal event on 1 - max |xi_{i,j}| so that a real
+exit stops the run at the exit instant and is reported, never hidden.
+"""
+
+from __future__ import annotations
+
+import time as _time
+import warnings
+from dataclasses import dataclass
+
+import control as ct
+import numpy as np
+from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
+
+from .analysis import check_conditions, initial_violations
+from .law import FunnelLaw, PPCLaw
+from .modification import SigmaGenerator
+from .plants import StrictFeedbackPlant
+
+_METHODS: dict[str, type[OdeSolver]] = {
+    "Radau": Radau, "BDF": BDF, "LSODA": LSODA, "RK45": RK45, "RK23": RK23, "DOP853": DOP853,
+}
+
+#: Default solver, chosen by measurement on the paper example (see docs/solvers.md).
+DEFAULT_METHOD = "Radau"
+DEFAULT_RTOL = 1e-6
+DEFAULT_ATOL = 1e-8
+
+
+class BMPPCWarning(UserWarning):
+    """Base class of the warnings of bmppc_control."""
+
+
+class FunnelExitWarning(BMPPCWarning):
+    """A trajectory reached |xi_{i,j}| = 1; the run stopped there."""
+
+
+class SolverWarning(BMPPCWarning):
+    """The ODE solver failed before the final time."""
+
+
+@dataclass(frozen=True)
+class FunnelExit:
+    """Where and when a trajectory left its funnel.
+
+    Attributes
+    ----------
+    time : float
+        Exit instant (s).
+    step : int
+        Step i (from 1, as in the paper).
+    channel : int
+        Channel j (from 0, as python-control's signal names).
+    xi : float
+        xi_{i,j} at the exit (+-1 up to the event tolerance).
+    law : str
+        Name of the law block whose funnel was left.
+    """
+
+    time: float
+    step: int
+    channel: int
+    xi: float
+    law: str
+
+    def __str__(self) -> str:
+        return (f"funnel exit of law {self.law!r} at t = {self.time:.6g} s: step i={self.step}, "
+                f"channel j={self.channel} reached |xi| = {abs(self.xi):.6g}")
+
+
+class FunnelExitError(RuntimeError):
+    """Raised by ``simulate(..., on_exit="raise")`` at a funnel exit.
+
+    Attributes
+    ----------
+    exit : FunnelExit
+    response : TimeResponseData
+        The response up to the exit.
+    """
+
+    def __init__(self, exit: FunnelExit, response: TimeResponseData) -> None:
+        super().__init__(str(exit))
+        self.exit, self.response = exit, response
+
+
+@dataclass
+class SolverStats:
+    """Work done by the ODE solver in one :func:`simulate` call."""
+
+    method: str
+    nfev: int
+    njev: int
+    nlu: int
+    nsteps: int
+    wall_time: float
+
+    def __str__(self) -> str:
+        return (f"{self.method}: {self.nsteps} steps, {self.nfev} rhs calls, "
+                f"{self.njev} Jacobians, {self.nlu} LU decompositions, {self.wall_time:.3f} s")
+
+
+@dataclass
+class _Block:
+    sys: NonlinearIOSystem
+    states: slice
+    inputs: slice
+
+
+def _blocks(sys: NonlinearIOSystem) -> list[_Block]:
+    if not isinstance(sys, InterconnectedSystem):
+        return [_Block(sys, slice(0, sys.nstates), slice(0, sys.ninputs))]
+    out, xi, ui = [], 0, 0
+    for sub in sys.syslist:
+        if isinstance(sub, InterconnectedSystem) and any(
+                isinstance(b.sys, FunnelLaw) for b in _blocks(sub)):
+            raise ValueError(
+                f"subsystem {sub.name!r} nests a funnel law inside another interconnect; "
+                "flatten it (pass its blocks to control.interconnect directly) so that "
+                "simulate can watch the funnels")
+        out.append(_Block(sub, slice(xi, xi + sub.nstates), slice(ui, ui + sub.ninputs)))
+        xi += sub.nstates
+        ui += sub.ninputs
+    return out
+
+
+def _time_grid(T) -> np.ndarray:
+    try:
+        t = np.asarray(T, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError("T must be an array of time points") from None
+    if t.ndim == 0:
+        if not np.isfinite(t) or t <= 0:
+            raise ValueError(f"a scalar T is the final time and must be finite and > 0, got {T}")
+        t = np.linspace(0.0, float(t), int(max(101, 100 * float(t) + 1)))
+    if t.ndim != 1 or t.size < 2:
+        raise ValueError("T must be a 1-D array of at least 2 time points (or a final time)")
+    if not np.all(np.isfinite(t)):
+        raise ValueError("T must be finite (no NaN or inf)")
+    if np.any(np.diff(t) <= 0):
+        raise ValueError("T must be strictly increasing")
+    return t
+
+
+def _initial_state(sys, blocks, X0) -> np.ndarray:
+    x0 = np.asarray(X0, dtype=float).reshape(-1)
+    if not np.all(np.isfinite(x0)):
+        raise ValueError(f"X0 must be finite (no NaN or inf), got {x0.tolist()}")
+    if x0.size == sys.nstates:
+        return x0.copy()
+    if x0.size == 1 and x0[0] == 0:
+        return np.zeros(sys.nstates)
+    plants = [b for b in blocks if isinstance(b.sys, StrictFeedbackPlant)]
+    if len(plants) == 1 and x0.size == plants[0].sys.nstates:
+        full = np.zeros(sys.nstates)  # sigma(0) = 0 (dsigma), other blocks at rest
+        full[plants[0].states] = x0
+        return full
+    sizes = f"{sys.nstates} (all states {sys.state_labels})"
+    if plants:
+        sizes += f" or {plants[0].sys.nstates} (the plant's states only)"
+    raise ValueError(f"X0 has {x0.size} values but the system needs {sizes}")
+
+
+def _input_array(sys, inputs, t: np.ndarray) -> np.ndarray:
+    if sys.ninputs == 0:
+        return np.zeros((0, t.size))
+    u = np.asarray(inputs, dtype=float)
+    if u.ndim == 0:
+        u = np.full((sys.ninputs, t.size), float(u))
+    elif u.shape == (sys.ninputs,):
+        u = np.repeat(u[:, None], t.size, axis=1)
+    elif u.shape == (t.size,) and sys.ninputs == 1:
+        u = u[None, :]
+    elif u.shape != (sys.ninputs, t.size):
+        raise ValueError(
+            f"inputs must be a scalar, shape ({sys.ninputs},) or ({sys.ninputs}, {t.size}) "
+            f"for inputs {sys.input_labels}; got {u.shape}. A closed loop built with "
+            "reference=... has no inputs")
+    if not np.all(np.isfinite(u)):
+        raise ValueError("inputs must be finite (no NaN or inf)")
+    return u
+
+
+def _solver_class(method) -> tuple[type[OdeSolver], str]:
+    if isinstance(method, str):
+        if method not in _METHODS:
+            raise ValueError(f"unknown method {method!r}; use one of {sorted(_METHODS)} "
+                             "or a scipy.integrate.OdeSolver subclass")
+        return _METHODS[method], method
+    if isinstance(method, type) and issubclass(method, OdeSolver):
+        return method, method.__name__
+    raise TypeError("method must be a solver name or a scipy.integrate.OdeSolver subclass")
+
+
+def _recording(cls: type[OdeSolver], record: list) -> type[OdeSolver]:
+    class Recorded(cls):  # keeps a handle on the solver instance for its counters
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.nsteps_accepted = 0
+            record.append(self)
+
+        def _step_impl(self):
+            out = super()._step_impl()
+            self.nsteps_accepted += int(out[0])
+            return out
+
+    Recorded.__name__ = cls.__name__
+    return Recorded
+
+
+def _worst(law_blocks, t, ulist, params):
+    """(value, law, signals) with value = min over laws of 1 - max|xi| (<= 0 at an exit)."""
+    worst = (np.inf, None, None)
+    for b in law_blocks:
+        sig = b.sys.signals(t, ulist[b.inputs], params)
+        val = 1.0 - float(np.max(np.abs(sig.xi)))
+        if np.any(sig.funnel <= 0):
+            val = min(val, -1.0)
+        if val < worst[0]:
+            worst = (val, b.sys, sig)
+    return worst
+
+
+def _exit_at(t, law, sig) -> FunnelExit:
+    bad = np.abs(sig.xi) + np.where(sig.funnel <= 0, np.inf, 0.0)
+    i, j = np.unravel_index(int(np.argmax(bad)), bad.shape)
+    return FunnelExit(float(t), int(i) + 1, int(j), float(sig.xi[i, j]), law.name)
+
+
+def simulate(
+    sys: NonlinearIOSystem, T, X0=0.0, *, inputs=0.0, params: dict | None = None,
+    on_exit: str = "warn", method=DEFAULT_METHOD, rtol: float = DEFAULT_RTOL,
+    atol: float = DEFAULT_ATOL, **solver_options,
+) -> TimeResponseData:
+    """Simulate a closed loop with `control.input_output_response`, watching every funnel.
+
+    Parameters
+    ----------
+    sys : NonlinearIOSystem
+        Usually from :func:`closed_loop`; any `control.interconnect` of
+        python-control systems works. Every :class:`~bmppc_control.law.FunnelLaw`
+        block in it is watched.
+    T : array_like or float
+        Time points of the response, or a final time (then a grid of 100
+        points per second is used).
+    X0 : array_like, optional
+        Initial state: all states of `sys`, or the plant's states only, in
+        which case sigma(0) = 0 and any other block starts at rest.
+    inputs : array_like, optional
+        Loop inputs (e.g. ``yd[j]`` when the loop has no reference block):
+        scalar, one value per input, or an (ninputs, len(T)) array.
+    params : dict, optional
+        Parameter overrides, keyed as the blocks' ``params`` (e.g.
+        ``{"sigma.gamma": 0.0}``); checked as at construction.
+    on_exit : {"warn", "raise"}, optional
+        At a funnel exit, return the response up to the exit with
+        ``success=False`` and warn with :class:`FunnelExitWarning` ("warn",
+        default) or raise :class:`FunnelExitError` ("raise").
+    method : str or scipy.integrate.OdeSolver subclass, optional
+        ODE method (default "Radau": about 10x fewer rhs calls than RK45 at
+        equal accuracy on the stiff paper example).
+    rtol, atol : float, optional
+        Solver tolerances (defaults 1e-6, 1e-8).
+    **solver_options
+        Further keywords of `scipy.integrate.solve_ivp` (e.g. ``max_step``).
+
+    Returns
+    -------
+    TimeResponseData
+        The python-control response, with two extra attributes:
+        ``funnel_exit`` (:class:`FunnelExit` or None) and ``solver_stats``
+        (:class:`SolverStats`). ``resp.params`` holds the effective parameters.
+
+    Raises
+    ------
+    ValueError, TypeError
+        For bad T, X0, inputs or parameters, a violated (c1), or an initial
+        state outside a funnel (|xi_{i,j}(0)| >= 1; see :func:`feasible_rho0`).
+    FunnelExitError
+        With ``on_exit="raise"``, at a funnel exit.
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example, simulate
+    >>> sc = paper_example()
+    >>> resp = simulate(sc.closed_loop, [0.0, 1.0, 2.0], sc.X0)
+    >>> resp.success, resp.funnel_exit is None
+    (True, True)
+    """
+    if not isinstance(sys, NonlinearIOSystem):
+        raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
+    if on_exit not in ("warn", "raise"):
+        raise ValueError(f"on_exit must be 'warn' or 'raise', got {on_exit!r}")
+    if params is not None and not isinstance(params, dict):
+        raise TypeError("params must be a dict of parameter overrides")
+    for tol, label in ((rtol, "rtol"), (atol, "atol")):
+        if not (np.isscalar(tol) and np.isfinite(tol) and tol > 0):
+            raise ValueError(f"{label} must be a finite number > 0, got {tol!r}")
+    t = _time_grid(T)
+    cls, method_name = _solver_class(method)
+    blocks = _blocks(sys)
+    eff = {**sys.params, **(params or {})}
+    laws = [b for b in blocks if isinstance(b.sys, FunnelLaw)]
+    gens = [b.sys for b in blocks if isinstance(b.sys, SigmaGenerator)]
+    for b in laws:
+        if isinstance(b.sys, PPCLaw):
+            b.sys.gains(eff)
+            if len(gens) == 1:
+                check_conditions(b.sys, gens[0], eff)
+    x0 = _initial_state(sys, blocks, X0)
+    U = _input_array(sys, inputs, t)
+
+    def ufun(tt):
+        if U.shape[0] == 0:
+            return U[:, 0]
+        return np.array([np.interp(tt, t, row) for row in U])
+
+    sys._update_params(eff)
+
+    def law_input_vector(tt, xx):
+        return sys._compute_static_io(tt, xx, ufun(tt))[0] if isinstance(
+            sys, InterconnectedSystem) else ufun(tt)
+
+    if laws:
+        ul0 = law_input_vector(t[0], x0)
+        problems = [f"{b.sys.name}: {p}" for b in laws
+                    for p in initial_violations(b.sys, t[0], ul0[b.inputs], eff)]
+        if problems:
+            raise ValueError(
+                "the initial state is outside the funnels (|xi(0)| >= 1) at "
+                + "; ".join(problems) + ". Increase rho_{i,j}(0) (see feasible_rho0) "
+                "or start closer to the reference")
+
+    last: dict = {}
+
+    def funnel_event(tt, xx):
+        val, law, sig = _worst(laws, tt, law_input_vector(tt, xx), eff)
+        last.update(t=tt, x=np.array(xx), law=law, sig=sig, val=val)
+        return val
+
+    funnel_event.terminal = True
+    funnel_event.direction = -1
+    options = dict(solver_options)
+    user_events = options.pop("events", None)
+    events = [funnel_event] if laws else []
+    if user_events is not None:
+        events += list(user_events) if isinstance(user_events, (list, tuple)) else [user_events]
+    record: list = []
+    options.update(method=_recording(cls, record), rtol=rtol, atol=atol)
+    if events:
+        options["events"] = events
+
+    start = _time.perf_counter()
+    resp = ct.input_output_response(sys, t, U, x0, params=eff, solve_ivp_kwargs=options,
+                                    ignore_errors=True)
+    wall = _time.perf_counter() - start
+    solver = record[-1]
+    stats = SolverStats(method_name, int(solver.nfev), int(getattr(solver, "njev", 0)),
+                        int(getattr(solver, "nlu", 0)), int(solver.nsteps_accepted), wall)
+
+    times, y, x, u = resp.t, resp.y, resp.x, resp.u
+    exit_ = None
+    if resp.success and laws and times[-1] < t[-1] and last and last["val"] <= 1e-6:
+        # a terminal funnel event: append the exit instant itself
+        exit_ = _exit_at(last["t"], last["law"], last["sig"])
+        te, xe = last["t"], last["x"]
+        if te > times[-1]:
+            times = np.append(times, te)
+            x = np.column_stack([x, xe])
+            u = np.column_stack([u, ufun(te)])
+            y = np.column_stack([y, sys.output(te, xe, ufun(te), params=eff)])
+    elif laws:
+        # an excursion within one solver step is caught on the output grid
+        for kk in range(times.size):
+            val, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]), eff)
+            if val <= 0:
+                exit_ = _exit_at(times[kk], law, sig)
+                times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
+                break
+    success, message = resp.success, resp.message
+    if exit_ is not None:
+        success, message = False, str(exit_)
+    out = TimeResponseData(
+        times, y, x, u, issiso=resp.issiso, output_labels=resp.output_labels,
+        state_labels=resp.state_labels, input_labels=resp.input_labels, title=resp.title,
+        sysname=resp.sysname, params=eff, success=success, message=message,
+    )
+    out.funnel_exit, out.solver_stats = exit_, stats
+    if exit_ is not None:
+        if on_exit == "raise":
+            raise FunnelExitError(exit_, out)
+        warnings.warn(message, FunnelExitWarning, stacklevel=2)
+    elif not resp.success:
+        warnings.warn(f"{resp.message} (at t = {times[-1]:.6g} s)", SolverWarning, stacklevel=2)
+    return out
