@@ -145,7 +145,7 @@ def _signal(resp: TimeResponseData, name: str) -> np.ndarray:
     return np.atleast_2d(resp.outputs)[labels.index(name)]
 
 
-def _vector_signal(resp, base: str, m: int) -> np.ndarray:
+def vector_signal(resp, base: str, m: int) -> np.ndarray:
     return np.array([_signal(resp, f"{base}[{j}]") for j in range(m)])
 
 
@@ -181,8 +181,8 @@ def theorem2_bounds(law: PPCLaw, sigma: SigmaGenerator, resp: TimeResponseData |
     lower = -c1 * s["gamma"] * s["uhat"] / (s["mu"] * s["beta"])
     if resp is None:
         return Theorem2Bounds(lower)
-    du = saturation_deficiency(_vector_signal(resp, "u", law.m),
-                               _vector_signal(resp, "usat", law.m))
+    du = saturation_deficiency(vector_signal(resp, "u", law.m),
+                               vector_signal(resp, "usat", law.m))
     norms = np.array([input_norm(du[:, k], sigma.norm) for k in range(du.shape[1])])
     upper = np.outer(c1 / s["beta"], np.maximum.accumulate(norms))
     return Theorem2Bounds(lower, upper, np.asarray(resp.time))
@@ -212,8 +212,10 @@ class ConstraintReport:
         Whether Theorem 2's bounds held on the grid (None without a generator).
     time, e, funnel : ndarray
         The grid, e_j(t) (m, N) and rho_{1,j} + eta_{1,j} sigma (m, N).
-    xi : ndarray, shape (n, m, N)
-        Normalized errors along the grid.
+    xi, funnels : ndarray, shape (n, m, N)
+        Normalized errors and modified funnel sizes of every step along the grid.
+    eta_sigma : ndarray, shape (m, N)
+        eta_{1,j} sigma(t).
     """
 
     held: bool
@@ -228,6 +230,8 @@ class ConstraintReport:
     e: np.ndarray = field(repr=False)
     funnel: np.ndarray = field(repr=False)
     xi: np.ndarray = field(repr=False)
+    funnels: np.ndarray = field(repr=False)
+    eta_sigma: np.ndarray = field(repr=False)
 
     def __str__(self) -> str:
         def fmt(a):
@@ -301,7 +305,7 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     sig = [law.signals(t[kk], U[:, kk], params) for kk in range(t.size)]
     xi = np.stack([s.xi for s in sig], axis=-1)          # (n, m, N)
     funnel = np.stack([s.funnel for s in sig], axis=-1)  # (n, m, N)
-    e = _vector_signal(resp, "e", law.m)
+    e = vector_signal(resp, "e", law.m)
     held = bool(np.all(np.abs(xi) < 1) and np.all(funnel > 0))
     margin = np.min(funnel[0] - np.abs(e), axis=1)
     rho1 = law.rho[0]
@@ -324,7 +328,8 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     return ConstraintReport(
         held=held, margin=margin, max_abs_xi=np.max(np.abs(xi), axis=-1), t_star=t_star,
         steady_max_abs_e=ss_e, steady_eta_sigma=ss_es, steady_bound=ss_b,
-        theorem2_held=thm2, time=t, e=e, funnel=funnel[0], xi=xi,
+        theorem2_held=thm2, time=t, e=e, funnel=funnel[0], xi=xi, funnels=funnel,
+        eta_sigma=eta1_sigma,
     )
 
 

@@ -1,0 +1,74 @@
+"""Command line: ``bmppc paper --out DIR`` (also ``python -m bmppc_control``)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _fmt(a) -> str:
+    return "[" + ", ".join(f"{v:.4g}" for v in np.ravel(a)) + "]"
+
+
+def run_paper(out: Path, final_time: float, points: int) -> int:
+    """Simulate Section V, print the report and write ``out/paper.png``."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import constraint_report, paper_example, simulate, theorem2_bounds
+    from .analysis import vector_signal
+    from .plotting import plot_response
+
+    sc = paper_example()
+    print("Section V example: n = 2, m = 2, ubar = 5, yd = [sin t, cos t], "
+          "rho_ij = 2 e^-t + 0.01")
+    print("  parameters:", {k: (v.tolist() if hasattr(v, "tolist") else v)
+                            for k, v in sc.closed_loop.params.items()})
+    t = np.linspace(0.0, final_time, points)
+    start = time.perf_counter()
+    resp = simulate(sc.closed_loop, t, sc.X0)
+    wall = time.perf_counter() - start
+    print(f"simulated 0..{final_time:g} s in {wall:.2f} s wall; {resp.solver_stats}")
+    print(f"success: {resp.success}" + (f" ({resp.message})" if resp.message else ""))
+    rep = constraint_report(resp, sc.law, sc.sigma)
+    print(rep)
+    low = theorem2_bounds(sc.law, sc.sigma).lower
+    print("paper's claims (Section V) vs this run:")
+    print("  eta1*sigma in steady state: paper about [-0.007, -0.005]; here "
+          + ", ".join(_fmt(r) for r in rep.steady_eta_sigma)
+          + f" (Theorem 2 lower bound {_fmt(low)})")
+    print(f"  modified steady-state bound rho1 + eta1*sigma: paper < 0.005; here max "
+          f"{_fmt(rep.steady_bound)}")
+    print(f"  steady-state |e_j|: paper < 0.005; here max {_fmt(rep.steady_max_abs_e)}")
+    print(f"  signals bounded: max |x| = {np.max(np.abs(resp.x)):.4g}, "
+          f"max |u| = {np.max(np.abs(vector_signal(resp, 'u', sc.law.m))):.4g}")
+    out.mkdir(parents=True, exist_ok=True)
+    fig = plot_response(resp, sc.law, sc.sigma,
+                        title="BM-PPC on the Section V example (paper's Fig. (b))")
+    path = out / "paper.png"
+    fig.savefig(path, dpi=110)
+    (out / "paper_report.txt").write_text(str(rep) + "\n")
+    print(f"wrote {path} and {out / 'paper_report.txt'}")
+    return 0 if (resp.success and rep.held) else 1
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``bmppc`` console script."""
+    parser = argparse.ArgumentParser(prog="bmppc", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("paper", help="simulate the paper's Section V example and plot it")
+    p.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
+    p.add_argument("--T", type=float, default=20.0, help="final time in s (default 20)")
+    p.add_argument("--points", type=int, default=2001, help="output time points (default 2001)")
+    args = parser.parse_args(argv)
+    if args.T <= 0 or args.points < 2:
+        parser.error("--T must be > 0 and --points >= 2")
+    return run_paper(args.out, args.T, args.points)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

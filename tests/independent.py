@@ -1,0 +1,117 @@
+"""Independent closed-loop right-hand sides, written out by hand for the tests.
+
+Nothing here imports bmppc_control: these are the paper's equations
+(sys), (sat), (dsigma), (dujt), (huj), (xi1jt)-(ai) transcribed directly
+with scalar loops, used to check the package's block diagram.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+EDGE = 1e-15
+
+
+def _T(s: float) -> float:
+    s = min(max(s, -1 + EDGE), 1 - EDGE)
+    return math.log((1 + s) / (1 - s))
+
+
+def paper_rhs(t, z, modified=True):
+    """Section V closed loop; modified=False gives standard PPC (sigma = 0)."""
+    x11, x12, x21, x22, s = z
+    if not modified:
+        s = 0.0
+    yd = (math.sin(t), math.cos(t))
+    rho = 2.0 * math.exp(-t) + 0.01
+    u = []
+    for j, (x1, x2) in enumerate(((x11, x21), (x12, x22))):
+        xi1 = (x1 - yd[j]) / (rho + 0.8 / 4.1 * s)
+        a1 = -_T(xi1)
+        xi2 = (x2 - a1) / (rho + 1.0 / 4.1 * s)
+        u.append(-_T(xi2))
+    us = [max(-5.0, min(5.0, v)) for v in u]
+    dx21 = -x21 - (2 * x11 - x12 + x11**3 + math.sin(t)) + us[0]
+    dx22 = -x22 - (2 * x12 - x11 + x12**3 + math.cos(t)) + us[1]
+    ds = (-10.0 * s + 4.1 * (abs(us[0] - u[0]) + abs(us[1] - u[1]))
+          + 0.02 * min(abs(u[0]) + abs(u[1]) - 20.0, 0.0))
+    return [x21, x22, dx21, dx22, ds if modified else 0.0]
+
+
+def paper_signals(t, z):
+    """(e, funnel_1, xi_1, xi_2, u) of the Section V loop at one instant, per channel."""
+    x11, x12, x21, x22, s = z
+    yd = (math.sin(t), math.cos(t))
+    rho = 2.0 * math.exp(-t) + 0.01
+    out = []
+    for j, (x1, x2) in enumerate(((x11, x21), (x12, x22))):
+        f1 = rho + 0.8 / 4.1 * s
+        xi1 = (x1 - yd[j]) / f1
+        f2 = rho + 1.0 / 4.1 * s
+        xi2 = (x2 + _T(xi1)) / f2
+        out.append((x1 - yd[j], f1, xi1, xi2, -_T(xi2)))
+    return out
+
+
+def solve_paper(t_eval, rtol=1e-10, atol=1e-12, modified=True):
+    z0 = [-1.0, 1.6, 0.0, 0.0, 0.0]
+
+    def exit_event(t, z):
+        sig = paper_signals(t, z) if modified else paper_signals(t, [*z[:4], 0.0])
+        return 1.0 - max(max(abs(a[2]), abs(a[3])) for a in sig)
+
+    exit_event.terminal = True
+    return solve_ivp(lambda t, z: paper_rhs(t, z, modified), (t_eval[0], t_eval[-1]), z0,
+                     method="Radau", t_eval=t_eval, rtol=rtol, atol=atol, events=exit_event)
+
+
+class GenericLoop:
+    """BM-PPC on an n-step, m-channel strict-feedback plant, with scalar loops."""
+
+    def __init__(self, n, m, f, g, yd, rho0, rho_inf, rate, k, c, mu, beta, gamma, uhat, ubar):
+        self.__dict__.update(locals())
+
+    def laws(self, t, z):
+        n, m = self.n, self.m
+        s = z[n * m]
+        prev = list(self.yd(t))
+        xis = []
+        for i in range(n):
+            alpha = []
+            for j in range(m):
+                rho = (self.rho0[i][j] - self.rho_inf[i][j]) * math.exp(-self.rate * t) \
+                    + self.rho_inf[i][j]
+                xi = (z[i * m + j] - prev[j]) / (rho + self.c[i][j] / self.mu * s)
+                xis.append(xi)
+                alpha.append(-self.k[i] * _T(xi))
+            prev = alpha
+        return prev, xis
+
+    def rhs(self, t, z):
+        n, m = self.n, self.m
+        u, _ = self.laws(t, z)
+        us = [max(-self.ubar, min(self.ubar, v)) for v in u]
+        dz = []
+        for i in range(n):
+            xbar = np.array(z[: m * (i + 1)])
+            fi = self.f[i](t, xbar)
+            gi = self.g[i](t, xbar)
+            drive = z[m * (i + 1): m * (i + 2)] if i < n - 1 else us
+            for j in range(m):
+                dz.append(fi[j] + sum(gi[j][lq] * drive[lq] for lq in range(m)))
+        s = z[n * m]
+        du = sum(abs(a - b) for a, b in zip(us, u, strict=True))
+        ds = -self.beta * s + self.mu * du + self.gamma * min(sum(abs(v) for v in u) - self.uhat,
+                                                              0.0)
+        return dz + [ds]
+
+    def solve(self, z0, t_eval, rtol=1e-10, atol=1e-12):
+        def exit_event(t, z):
+            return 1.0 - max(abs(v) for v in self.laws(t, z)[1])
+
+        exit_event.terminal = True
+        return solve_ivp(self.rhs, (t_eval[0], t_eval[-1]), list(z0), method="Radau",
+                         t_eval=t_eval, rtol=rtol, atol=atol, events=exit_event)
