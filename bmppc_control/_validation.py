@@ -19,8 +19,8 @@ def check_int(value: Any, name: str, minimum: int = 1) -> int:
 
 def finite_array(value: Any, name: str) -> np.ndarray:
     """Convert to a float array and reject NaN/inf and non-numeric input."""
-    if callable(value):
-        raise TypeError(f"{name} must be a number or an array of numbers, not a callable")
+    if callable(value) or isinstance(value, (str, bytes)):
+        raise TypeError(f"{name} must be a number or an array of numbers, got {value!r}")
     try:
         arr = np.asarray(value, dtype=float)
     except (TypeError, ValueError):

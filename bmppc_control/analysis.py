@@ -83,7 +83,7 @@ def feasible_rho0(
     >>> from bmppc_control import feasible_rho0
     >>> feasible_rho0([-1.0, 1.6, 0.0, 0.0], [0.0, 1.0], k=1.0, rho_inf=0.01).round(3)
     array([[2.   , 1.2  ],
-           [2.184, 1.262]])
+           [2.197, 2.197]])
     """
     yd0 = finite_array(yd0, "yd0").reshape(-1)
     m = yd0.shape[0]

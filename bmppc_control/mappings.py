@@ -4,7 +4,8 @@ The paper needs T(0) = 0, T(s) -> +-inf as s -> +-1 and 0 < dT/ds < inf.
 Solvers probe states outside the funnel (finite-difference Jacobians,
 rejected steps, python-control's zero placeholder passes), so every mapping
 has a *guarded* evaluation: exact on |s| <= 1 - edge and continued linearly
-(C^1, odd, increasing) beyond it, hence finite for every finite input. Real
+(C^1, odd, increasing) beyond it up to |s| = S_MAX and constant after, hence
+finite for every finite input. Real
 funnel exits are detected by events in :mod:`bmppc_control.simulation`, never
 hidden by the guard.
 """
@@ -18,6 +19,8 @@ import numpy as np
 
 #: Default distance from +-1 where the linear continuation starts.
 DEFAULT_EDGE = 1e-9
+#: |s| beyond this is treated as this (keeps the continuation finite for any finite s).
+S_MAX = 1e6
 
 
 @dataclass(frozen=True)
@@ -39,8 +42,8 @@ class Mapping:
     --------
     >>> from bmppc_control.mappings import get_mapping
     >>> T = get_mapping("log")
-    >>> float(T(0.5))  # ln(3)
-    1.0986122886681098
+    >>> round(float(T(0.5)), 12)  # ln(3)
+    1.098612288668
     >>> bool(np.isfinite(T(1.5)))
     True
     """
@@ -61,18 +64,19 @@ class Mapping:
     def __call__(self, s: np.ndarray | float) -> np.ndarray:
         """Guarded T(s): exact inside ``|s| <= 1 - edge``, linear beyond."""
         s = np.asarray(s, dtype=float)
-        a = np.abs(s)
+        a = np.minimum(np.abs(s), S_MAX)
         inside = a <= self._s_c
         s_in = np.where(inside, s, 0.0)
         outer = np.sign(s) * (self._t_c + self._d_c * (a - self._s_c))
         return np.where(inside, self.value(s_in), outer)
 
     def guarded_derivative(self, s: np.ndarray | float) -> np.ndarray:
-        """dT/ds of the guarded mapping (constant beyond the edge)."""
+        """dT/ds of the guarded mapping (constant beyond the edge, 0 beyond S_MAX)."""
         s = np.asarray(s, dtype=float)
-        inside = np.abs(s) <= self._s_c
+        a = np.abs(s)
+        inside = a <= self._s_c
         s_in = np.where(inside, s, 0.0)
-        return np.where(inside, self.derivative(s_in), self._d_c)
+        return np.where(inside, self.derivative(s_in), np.where(a > S_MAX, 0.0, self._d_c))
 
 
 def _log_value(s):

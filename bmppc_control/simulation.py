@@ -167,8 +167,16 @@ def _initial_state(sys, blocks, X0) -> np.ndarray:
 
 def _input_array(sys, inputs, t: np.ndarray) -> np.ndarray:
     if sys.ninputs == 0:
+        if inputs is not None:
+            raise ValueError(f"system {sys.name!r} has no inputs (its reference is a block); "
+                             "drop the inputs argument")
         return np.zeros((0, t.size))
-    u = np.asarray(inputs, dtype=float)
+    if inputs is None:
+        inputs = 0.0
+    try:
+        u = np.asarray(inputs, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError("inputs must be numbers: a scalar or an array") from None
     if u.ndim == 0:
         u = np.full((sys.ninputs, t.size), float(u))
     elif u.shape == (sys.ninputs,):
@@ -232,7 +240,7 @@ def _exit_at(t, law, sig) -> FunnelExit:
 
 
 def simulate(
-    sys: NonlinearIOSystem, T, X0=0.0, *, inputs=0.0, params: dict | None = None,
+    sys: NonlinearIOSystem, T, X0=0.0, *, inputs=None, params: dict | None = None,
     on_exit: str = "warn", method=DEFAULT_METHOD, rtol: float = DEFAULT_RTOL,
     atol: float = DEFAULT_ATOL, **solver_options,
 ) -> TimeResponseData:
@@ -252,7 +260,8 @@ def simulate(
         which case sigma(0) = 0 and any other block starts at rest.
     inputs : array_like, optional
         Loop inputs (e.g. ``yd[j]`` when the loop has no reference block):
-        scalar, one value per input, or an (ninputs, len(T)) array.
+        scalar, one value per input, or an (ninputs, len(T)) array; zero
+        by default. A loop without inputs takes none.
     params : dict, optional
         Parameter overrides, keyed as the blocks' ``params`` (e.g.
         ``{"sigma.gamma": 0.0}``); checked as at construction.

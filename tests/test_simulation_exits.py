@@ -1,0 +1,142 @@
+"""Funnel exits are detected, reported and end the run; guarded evaluations stay finite."""
+
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+from independent import solve_paper
+
+from bmppc_control import (
+    FunnelExitError,
+    FunnelExitWarning,
+    FunnelLaw,
+    PPCSignals,
+    paper_example,
+    paper_reference,
+    reference_signal,
+    simulate,
+)
+
+T = np.linspace(0.0, 20.0, 2001)
+
+
+def standard_ppc_loop():
+    """The Section V loop with sigma held at 0 (standard PPC, no generator)."""
+    sc = paper_example()
+    zero = ct.nlsys(None, lambda t, x, u, p: np.zeros(1), inputs=0, outputs=["sigma"],
+                    name="zero")
+    err = ct.summing_junction(inputs=["x1", "-yd"], output="e", dimension=2, name="error")
+    outs = [*sc.closed_loop.output_labels]
+    loop = ct.interconnect([sc.plant, sc.saturation, sc.law, err, reference_signal(
+        paper_reference, 2), zero], inplist=[], outlist=outs, outputs=outs)
+    return sc, loop
+
+
+def test_standard_ppc_exit_matches_independent_event():
+    ref = solve_paper(T, modified=False)
+    assert ref.status == 1
+    t_exit = ref.t_events[0][0]
+    assert 0.3 < t_exit < 0.36  # the paper's Section II motivation: an early exit
+    sc, loop = standard_ppc_loop()
+    with pytest.warns(FunnelExitWarning, match=r"t = 0\.32\d+ s: step i=2, channel j=1"):
+        resp = simulate(loop, T, sc.X0)
+    assert resp.success is False
+    assert "step i=2, channel j=1" in resp.message
+    ex = resp.funnel_exit
+    assert (ex.step, ex.channel, ex.law) == (2, 1, "ppc")
+    assert ex.time == pytest.approx(t_exit, abs=1e-5)
+    assert abs(ex.xi) == pytest.approx(1.0, abs=1e-6)
+    # the response runs up to the exit instant, no further, and is finite
+    assert resp.t[-1] == pytest.approx(t_exit, abs=1e-5)
+    assert np.all(resp.t[:-1] < t_exit) and np.all(np.isfinite(resp.outputs))
+    # prompt: the solver did not grind on with tiny steps near the boundary
+    assert resp.solver_stats.nsteps < 200
+
+
+def test_on_exit_raise():
+    sc, loop = standard_ppc_loop()
+    with pytest.raises(FunnelExitError, match="step i=2") as info:
+        simulate(loop, T, sc.X0, on_exit="raise")
+    assert info.value.exit.step == 2
+    assert info.value.response.t[-1] == pytest.approx(info.value.exit.time)
+
+
+def test_guarded_law_is_finite_everywhere():
+    sc = paper_example()
+    law = sc.law
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        u_in = rng.normal(scale=50.0, size=law.ninputs)
+        u_in[-1] = rng.uniform(-100.0, 100.0)  # sigma values that make funnels non-positive
+        assert np.all(np.isfinite(law.output(rng.uniform(0, 20), [], u_in)))
+    # python-control's placeholder pass: all-zero inputs
+    assert np.all(np.isfinite(law.output(0.0, [], np.zeros(law.ninputs))))
+    # the closed loop's right-hand side stays finite far outside the funnels
+    for _ in range(50):
+        x = rng.normal(scale=20.0, size=sc.closed_loop.nstates)
+        assert np.all(np.isfinite(sc.closed_loop.dynamics(rng.uniform(0, 20), x, [])))
+
+
+def test_loose_tolerances_still_report_the_exit():
+    sc, loop = standard_ppc_loop()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        resp = simulate(loop, np.linspace(0, 2, 21), sc.X0, method="RK23", rtol=1e-2, atol=1e-2)
+    assert resp.success is False and resp.funnel_exit is not None
+    assert resp.funnel_exit.time < 0.5
+
+
+class SpikeLaw(FunnelLaw):
+    """Test double: |xi| exceeds 1 only for about 2 ms around t = 0.5."""
+
+    n, m = 1, 1
+
+    def signals(self, t, u_in, params=None):
+        xi = np.array([[1.5 * np.exp(-(((t - 0.5) / 1e-3) ** 2))]])
+        return PPCSignals(xi, -xi, np.ones((1, 1)))
+
+
+def test_excursion_between_solver_steps_is_not_a_silent_success():
+    law = SpikeLaw(None, lambda t, x, u, p: np.zeros(1), inputs=["x1[0]"], outputs=["u[0]"],
+                   name="spike")
+    plant = ct.nlsys(lambda t, x, u, p: -x + u, None, inputs=["u[0]"], states=["x1[0]"],
+                     outputs=["x1[0]"], name="p")
+    loop = ct.interconnect([plant, law], inplist=[], outlist=["x1[0]"])
+    with pytest.warns(FunnelExitWarning, match="law 'spike' at t = 0.5 s"):
+        resp = simulate(loop, np.linspace(0, 1, 11), [1.0])
+    assert resp.success is False and resp.funnel_exit.time == 0.5
+    assert resp.t[-1] == 0.5 and resp.solver_stats.nsteps < 50
+
+
+def test_solver_statistics_and_params_recorded():
+    sc = paper_example()
+    resp = simulate(sc.closed_loop, np.linspace(0, 1, 11), sc.X0)
+    st = resp.solver_stats
+    assert st.method == "Radau" and st.nfev > 0 and st.nsteps > 0 and st.njev > 0
+    assert resp.params["sigma.beta"] == 10.0 and resp.params["ppc.mu"] == 4.1
+
+
+def test_params_override_changes_the_run():
+    sc = paper_example()
+    t = np.linspace(0, 12, 121)
+    base = simulate(sc.closed_loop, t, sc.X0)
+    off = simulate(sc.closed_loop, t, sc.X0, params={"sigma.gamma": 0.0})
+    s = base.outputs[base.output_labels.index("sigma")]
+    s_off = off.outputs[off.output_labels.index("sigma")]
+    # without the enhancement term sigma stays >= 0 (eq. (dsigma) with gamma = 0)
+    assert np.min(s_off) >= -1e-12 and np.min(s) < -0.01
+
+
+def test_full_state_x0_and_loop_inputs():
+    """A loop without a reference block takes yd as inputs; X0 may include sigma."""
+    from bmppc_control import closed_loop
+
+    sc = paper_example()
+    loop = closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma)
+    assert loop.input_labels == ["yd[0]", "yd[1]"]
+    t = np.linspace(0, 2, 201)
+    yd = np.array([np.sin(t), np.cos(t)])
+    r1 = simulate(loop, t, np.append(sc.X0, 0.0), inputs=yd)
+    r2 = simulate(sc.closed_loop, t, sc.X0)
+    assert np.max(np.abs(r1.x - r2.x)) < 1e-4
