@@ -22,6 +22,7 @@ from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, sigma_generator
 from .performance import ExponentialPerformance, PerformanceFunction
 from .plants import StrictFeedbackPlant, strict_feedback_plant
+from .plotting import plot_response
 from .saturation import Saturation, saturation
 from .simulation import (
     BMPPCWarning,
@@ -41,6 +42,6 @@ __all__ = [
     "PerformanceFunction", "Saturation", "Scenario", "SigmaGenerator", "SolverStats",
     "SolverWarning", "StrictFeedbackPlant", "Theorem2Bounds", "check_conditions",
     "closed_loop", "constraint_report", "feasible_rho0", "get_mapping", "paper_example",
-    "paper_plant", "paper_reference", "ppc_law", "ppc_signals", "reference_signal",
+    "paper_plant", "paper_reference", "plot_response", "ppc_law", "ppc_signals", "reference_signal",
     "saturation", "sigma_generator", "simulate", "strict_feedback_plant", "theorem2_bounds",
 ]

@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from control import TimeResponseData
+from numpy.typing import ArrayLike
 
 from ._validation import finite_array, step_channel_array
 from .law import FunnelLaw, PPCLaw, ppc_signals
@@ -52,7 +53,8 @@ def check_conditions(law: PPCLaw, sigma: SigmaGenerator, params: dict | None = N
 
 
 def feasible_rho0(
-    X0, yd0, k, rho_inf, *, xi0: float = 0.5, mapping: str | Mapping = "log",
+    X0: ArrayLike, yd0: ArrayLike, k: ArrayLike, rho_inf: ArrayLike, *, xi0: float = 0.5,
+    mapping: str | Mapping = "log",
 ) -> np.ndarray:
     """Smallest initial funnel sizes rho_{i,j}(0) with |xi_{i,j}(0)| <= xi0.
 
@@ -109,7 +111,24 @@ def feasible_rho0(
 
 def initial_violations(law: FunnelLaw, t0: float, u_in: np.ndarray,
                        params: dict | None = None) -> list[str]:
-    """Descriptions of every (i, j) with |xi_{i,j}(t0)| >= 1 or a non-positive funnel."""
+    """Where the initial state breaks the feasibility requirement after (xiijt).
+
+    Parameters
+    ----------
+    law : FunnelLaw
+    t0 : float
+        Initial time.
+    u_in : ndarray
+        The law's input vector at t0.
+    params : dict, optional
+        Parameter overrides.
+
+    Returns
+    -------
+    list of str
+        One description per (i, j) with |xi_{i,j}(t0)| >= 1 or a
+        non-positive funnel; empty when the initial state is feasible.
+    """
     sig = law.signals(t0, u_in, params)
     out = []
     for i, j in np.argwhere((np.abs(sig.xi) >= 1) | (sig.funnel <= 0)):
@@ -145,7 +164,21 @@ def _signal(resp: TimeResponseData, name: str) -> np.ndarray:
     return np.atleast_2d(resp.outputs)[labels.index(name)]
 
 
-def vector_signal(resp, base: str, m: int) -> np.ndarray:
+def vector_signal(resp: TimeResponseData, base: str, m: int) -> np.ndarray:
+    """Stack the outputs ``base[0] .. base[m-1]`` of a response.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+    base : str
+        Signal base name, e.g. ``"u"`` or ``"e"``.
+    m : int
+        Number of channels.
+
+    Returns
+    -------
+    ndarray, shape (m, N)
+    """
     return np.array([_signal(resp, f"{base}[{j}]") for j in range(m)])
 
 
@@ -255,9 +288,18 @@ class ConstraintReport:
 
 
 def law_inputs(resp: TimeResponseData, law: FunnelLaw) -> np.ndarray:
-    """Rebuild the law's input vector at every response time point, shape (nin, N).
+    """Rebuild the law's input vector at every time point of a response.
 
-    ``yd[j]`` is taken from the response if it is an output, else as x1[j] - e[j].
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A closed-loop response whose outputs include the law's inputs;
+        ``yd[j]`` may instead be recovered as ``x1[j] - e[j]``.
+    law : FunnelLaw
+
+    Returns
+    -------
+    ndarray, shape (law.ninputs, N)
     """
     rows = []
     for name in law.input_labels:

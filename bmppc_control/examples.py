@@ -7,6 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem
+from numpy.typing import ArrayLike
 
 from .closed_loop import closed_loop
 from .law import ppc_law
@@ -67,7 +68,7 @@ def paper_plant(name: str = "plant") -> NonlinearIOSystem:
         f=[lambda t, x: np.zeros(2), f2], g=[lambda t, x: eye, lambda t, x: eye], m=2, name=name)
 
 
-def paper_example(controller: str = "bmppc", X0=None) -> Scenario:
+def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Scenario:
     """The numerical example of Section V with its settings.
 
     ubar = 5, yd = [sin t, cos t], k_i = 1, beta = 10, c_{1,j} = 0.8,

@@ -12,6 +12,7 @@ from typing import NamedTuple
 
 import numpy as np
 from control import NonlinearIOSystem
+from numpy.typing import ArrayLike
 
 from ._signals import param_key, state_names, vector
 from ._validation import check_int, finite_array, positive_scalar, step_channel_array
@@ -94,7 +95,21 @@ class FunnelLaw(NonlinearIOSystem):
     m: int
 
     def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
-        """Internal signals from the block's input vector `u_in`."""
+        """Internal signals from the block's input vector `u_in`.
+
+        Parameters
+        ----------
+        t : float
+            Time.
+        u_in : ndarray
+            The block's input vector, ordered as ``self.input_labels``.
+        params : dict, optional
+            Parameter overrides.
+
+        Returns
+        -------
+        PPCSignals
+        """
         raise NotImplementedError
 
 
@@ -119,7 +134,22 @@ class PPCLaw(FunnelLaw):
         u_in = np.asarray(u_in, dtype=float)
         return u_in[:nm].reshape(self.n, self.m), u_in[nm: nm + self.m], float(u_in[nm + self.m])
 
-    def signals(self, t, u_in, params=None):
+    def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
+        """Evaluate :func:`ppc_signals` from the block's input vector.
+
+        Parameters
+        ----------
+        t : float
+            Time.
+        u_in : ndarray
+            The block's inputs ``[x1[0..m-1], ..., xn[..], yd[..], sigma]``.
+        params : dict, optional
+            Parameter overrides (keys as in ``self.params``).
+
+        Returns
+        -------
+        PPCSignals
+        """
         g = self.gains(params)
         x, yd, sigma = self.split(u_in)
         return ppc_signals(t, x, yd, sigma, g["k"], g["eta"], self.rho, self.mapping)
@@ -185,7 +215,8 @@ def _check_rho(rho, m: int) -> list:
 
 
 def ppc_law(
-    k, c, mu: float, rho: Sequence[PerformanceFunction], mapping: str | Mapping = "log",
+    k: ArrayLike, c: ArrayLike, mu: float, rho: Sequence[PerformanceFunction],
+    mapping: str | Mapping = "log",
     *, m: int | None = None, name: str = "ppc",
 ) -> PPCLaw:
     """Create the static BM-PPC law of eqs. (xi1jt)-(ai), u = alpha_n.

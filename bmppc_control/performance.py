@@ -10,6 +10,7 @@ from __future__ import annotations
 from typing import Protocol, runtime_checkable
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ._validation import finite_array
 
@@ -55,7 +56,7 @@ class ExponentialPerformance:
     9.2103
     """
 
-    def __init__(self, rho0, rho_inf, rate) -> None:
+    def __init__(self, rho0: ArrayLike, rho_inf: ArrayLike, rate: ArrayLike) -> None:
         rho0 = finite_array(rho0, "rho0")
         rho_inf = finite_array(rho_inf, "rho_inf")
         rate = finite_array(rate, "rate")

@@ -33,6 +33,8 @@ def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:
             f"{kind}[{i - 1}](0.0, zeros({m * i})); it must accept (t, xbar) with "
             f"xbar = [x_1; ...; x_{i}] of length m*{i}"
         ) from exc
+    if val.shape == shape and not np.all(np.isfinite(val)):
+        raise ValueError(f"{kind}[{i - 1}](0.0, zeros({m * i})) returned NaN or inf: {val!r}")
     if val.shape != shape:
         raise ValueError(
             f"{kind}[{i - 1}](t, xbar) must return shape {shape} (the paper's {kind}_{i}), "

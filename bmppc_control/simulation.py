@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
+from numpy.typing import ArrayLike
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
 
 from .analysis import check_conditions, initial_violations
@@ -240,9 +241,10 @@ def _exit_at(t, law, sig) -> FunnelExit:
 
 
 def simulate(
-    sys: NonlinearIOSystem, T, X0=0.0, *, inputs=None, params: dict | None = None,
-    on_exit: str = "warn", method=DEFAULT_METHOD, rtol: float = DEFAULT_RTOL,
-    atol: float = DEFAULT_ATOL, **solver_options,
+    sys: NonlinearIOSystem, T: ArrayLike, X0: ArrayLike = 0.0, *,
+    inputs: ArrayLike | None = None, params: dict | None = None,
+    on_exit: str = "warn", method: str | type[OdeSolver] = DEFAULT_METHOD,
+    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, **solver_options,
 ) -> TimeResponseData:
     """Simulate a closed loop with `control.input_output_response`, watching every funnel.
 

@@ -120,6 +120,7 @@ def _eye(t, x):
      r"f\[0\]\(t, xbar\) must return shape \(2,\)"),
     ([_zero, _zero], [_eye, lambda t, x: np.eye(3)], ValueError, r"shape \(2, 2\)"),
     ([lambda x: x, _zero], [_eye, _eye], TypeError, r"must accept \(t, xbar\)"),
+    ([_zero, lambda t, x: np.full(2, np.nan)], [_eye, _eye], ValueError, "NaN or inf"),
 ])
 def test_plant_bad_input(f, g, exc, match):
     with pytest.raises(exc, match=match):
