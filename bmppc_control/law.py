@@ -135,20 +135,9 @@ class PPCLaw(FunnelLaw):
         return u_in[:nm].reshape(self.n, self.m), u_in[nm: nm + self.m], float(u_in[nm + self.m])
 
     def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
-        """Evaluate :func:`ppc_signals` from the block's input vector.
+        """:meth:`FunnelLaw.signals` through :func:`ppc_signals`.
 
-        Parameters
-        ----------
-        t : float
-            Time.
-        u_in : ndarray
-            The block's inputs ``[x1[0..m-1], ..., xn[..], yd[..], sigma]``.
-        params : dict, optional
-            Parameter overrides (keys as in ``self.params``).
-
-        Returns
-        -------
-        PPCSignals
+        `u_in` is ordered ``[x1[0..m-1], ..., xn[..], yd[..], sigma]``.
         """
         g = self.gains(params)
         x, yd, sigma = self.split(u_in)
