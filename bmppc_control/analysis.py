@@ -230,7 +230,8 @@ class ConstraintReport:
     held : bool
         All |xi_{i,j}| < 1 and all funnels positive on the response grid.
     margin : ndarray, shape (m,)
-        min_t (rho_{1,j} + eta_{1,j} sigma - |e_j|), the margin of (PC).
+        min_t (rho_{1,j} + eta_{1,j} sigma - |e_j|), the margin of (PC)
+        (for a shifted funnel, half width minus the distance to its center).
     max_abs_xi : ndarray, shape (n, m)
         max_t |xi_{i,j}| per step and channel.
     t_star : ndarray, shape (m,)
@@ -245,8 +246,9 @@ class ConstraintReport:
         Whether Theorem 2's bounds held on the grid (None without a generator).
     time, e, funnel : ndarray
         The grid, e_j(t) (m, N) and rho_{1,j} + eta_{1,j} sigma (m, N).
-    xi, funnels : ndarray, shape (n, m, N)
-        Normalized errors and modified funnel sizes of every step along the grid.
+    xi, funnels, centers : ndarray, shape (n, m, N)
+        Normalized errors, funnel half widths and funnel centers of every
+        step along the grid: x_{i,j} - alpha_{i-1,j} lies in center +- funnel.
     eta_sigma : ndarray, shape (m, N)
         eta_{1,j} sigma(t).
     """
@@ -264,6 +266,7 @@ class ConstraintReport:
     funnel: np.ndarray = field(repr=False)
     xi: np.ndarray = field(repr=False)
     funnels: np.ndarray = field(repr=False)
+    centers: np.ndarray = field(repr=False)
     eta_sigma: np.ndarray = field(repr=False)
 
     def __str__(self) -> str:
@@ -347,9 +350,11 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     sig = [law.signals(t[kk], U[:, kk], params) for kk in range(t.size)]
     xi = np.stack([s.xi for s in sig], axis=-1)          # (n, m, N)
     funnel = np.stack([s.funnel for s in sig], axis=-1)  # (n, m, N)
+    center = np.stack([np.zeros_like(s.funnel) if s.center is None else s.center
+                       for s in sig], axis=-1)
     e = vector_signal(resp, "e", law.m)
     held = bool(np.all(np.abs(xi) < 1) and np.all(funnel > 0))
-    margin = np.min(funnel[0] - np.abs(e), axis=1)
+    margin = np.min(funnel[0] - np.abs(e - center[0]), axis=1)
     rho1 = law.rho[0]
     t_star = np.broadcast_to(steady_state_time(rho1, t, band), (law.m,))
     eta1_sigma = funnel[0] - np.array([np.broadcast_to(rho1(tk), (law.m,)) for tk in t]).T
@@ -371,7 +376,7 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
         held=held, margin=margin, max_abs_xi=np.max(np.abs(xi), axis=-1), t_star=t_star,
         steady_max_abs_e=ss_e, steady_eta_sigma=ss_es, steady_bound=ss_b,
         theorem2_held=thm2, time=t, e=e, funnel=funnel[0], xi=xi, funnels=funnel,
-        eta_sigma=eta1_sigma,
+        centers=center, eta_sigma=eta1_sigma,
     )
 
 

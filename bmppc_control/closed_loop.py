@@ -84,8 +84,10 @@ def closed_loop(
     sat : NonlinearIOSystem
         Inputs ``u[j]``, outputs ``usat[j]`` (e.g. :func:`saturation`).
     sigma : NonlinearIOSystem or None
-        Inputs ``u[j]``, ``usat[j]``, output ``sigma`` (e.g. :func:`sigma_generator`);
-        None for a law without a ``sigma`` input.
+        The modification block: inputs ``u[j]``, ``usat[j]`` and the outputs
+        the law reads (``sigma`` for :func:`sigma_generator`, ``sigma{i}[j]``
+        for :func:`~bmppc_control.baselines.reference_modification`); None
+        for a law without modification.
     reference : callable, optional
         ``yd(t) -> (m,)``. If given, a :func:`reference_signal` block is added
         and the loop has no inputs; otherwise ``yd[j]`` are the loop's inputs.
@@ -95,8 +97,9 @@ def closed_loop(
     Returns
     -------
     control.InterconnectedSystem
-        Outputs ``x{i}[j]``, ``u[j]``, ``usat[j]``, ``sigma`` (if present) and
-        ``e[j] = x1[j] - yd[j]``; states are those of the blocks (plant first).
+        Outputs ``x{i}[j]``, ``u[j]``, ``usat[j]``, the modification block's
+        outputs (``sigma`` for BM-PPC) and ``e[j] = x1[j] - yd[j]``; states
+        are those of the blocks (plant first).
 
     Raises
     ------
@@ -126,19 +129,21 @@ def closed_loop(
     _require(law, "law", inputs=vector("x1", m) + yd, outputs=u)
     if law.noutputs != m:
         raise ValueError(f"law has {law.noutputs} outputs but the plant has {m} inputs")
-    xs = [s for s in law.input_labels if s not in yd and s != "sigma"]
-    missing = [s for s in xs if s not in plant.output_labels]
+    mod_outputs = [] if sigma is None else list(sigma.output_labels)
+    available = set(plant.output_labels) | set(yd) | set(usat) | set(mod_outputs)
+    missing = [s for s in law.input_labels if s not in available]
+    if missing and sigma is None and any(s.startswith("sigma") for s in missing):
+        raise ValueError(f"law reads {missing}: pass its modification block "
+                         "(sigma_generator for 'sigma')")
     if missing:
-        raise ValueError(f"law reads {missing}, which plant {plant.name!r} does not output "
-                         f"(its outputs are {plant.output_labels})")
-    needs_sigma = "sigma" in law.input_labels
-    if needs_sigma and sigma is None:
-        raise ValueError("law has a 'sigma' input: pass a sigma generator (sigma_generator)")
+        raise ValueError(f"law reads {missing}, which no block outputs (plant "
+                         f"{plant.name!r} outputs {plant.output_labels})")
     syslist = [plant, sat]
     if sigma is not None:
-        _require(sigma, "sigma", inputs=u + usat, outputs=["sigma"])
+        _require(sigma, "sigma", inputs=u + usat)
         if sigma.ninputs != 2 * m:
-            raise ValueError(f"sigma generator has {sigma.ninputs // 2} channels, plant has {m}")
+            raise ValueError(f"modification block {sigma.name!r} has {sigma.ninputs // 2} "
+                             f"channels, plant has {m}")
         syslist.append(sigma)
     syslist.append(law)
     if isinstance(law, PPCLaw) and isinstance(sigma, SigmaGenerator):
@@ -150,7 +155,7 @@ def closed_loop(
         syslist.append(reference_signal(reference, m))
         inplist = []
     outlist = list(plant.output_labels) + u + usat
-    outlist += ["sigma"] if sigma is not None else []
+    outlist += mod_outputs
     outlist += vector("e", m)
     return ct.interconnect(syslist, inplist=inplist, outlist=outlist, inputs=inplist or None,
                            outputs=outlist, name=name)

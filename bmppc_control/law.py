@@ -34,12 +34,16 @@ class PPCSignals(NamedTuple):
     alpha : ndarray
         Virtual controls alpha_{i,j}, eqs. (a1) and (ai); ``alpha[-1]`` is u.
     funnel : ndarray
-        Modified funnel sizes rho_{i,j}(t) + eta_{i,j} sigma(t).
+        Modified funnel sizes rho_{i,j}(t) + eta_{i,j} sigma(t) (half widths).
+    center : ndarray or None
+        Funnel centers of x_{i,j} - alpha_{i-1,j}: None means 0 (BM-PPC
+        shifts the width, a reference modification shifts the center).
     """
 
     xi: np.ndarray
     alpha: np.ndarray
     funnel: np.ndarray
+    center: np.ndarray | None = None
 
 
 def ppc_signals(

@@ -48,12 +48,13 @@ def plot_response(resp: TimeResponseData, law: FunnelLaw, sigma: SigmaGenerator 
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     rho1 = np.array([np.broadcast_to(law.rho[0](tk), (m,)) for tk in t]).T
 
-    def funnel_panel(ax, err, bound, nominal, label, window=None):
+    def funnel_panel(ax, err, bound, nominal, label, window=None, center=None):
+        center = np.zeros_like(bound) if center is None else center
         for j in range(m):
             c = colors[j % len(colors)]
             ax.plot(t, err[j], color=c, label=f"{label}[{j}]")
-            ax.plot(t, bound[j], color=c, ls="-", lw=0.8, alpha=0.6)
-            ax.plot(t, -bound[j], color=c, ls="-", lw=0.8, alpha=0.6)
+            ax.plot(t, center[j] + bound[j], color=c, ls="-", lw=0.8, alpha=0.6)
+            ax.plot(t, center[j] - bound[j], color=c, ls="-", lw=0.8, alpha=0.6)
             if nominal is not None:
                 ax.plot(t, nominal[j], color=c, ls="--", lw=0.8, alpha=0.6)
                 ax.plot(t, -nominal[j], color=c, ls="--", lw=0.8, alpha=0.6)
@@ -62,22 +63,23 @@ def plot_response(resp: TimeResponseData, law: FunnelLaw, sigma: SigmaGenerator 
             if np.any(mask):
                 ax.set_xlim(window, t[-1])
                 lim = 1.15 * float(np.max(np.abs(np.concatenate(
-                    [bound[:, mask], nominal[:, mask] if nominal is not None else bound[:, mask]],
-                    axis=1))))
+                    [center[:, mask] + bound[:, mask], center[:, mask] - bound[:, mask],
+                     nominal[:, mask] if nominal is not None else bound[:, mask]], axis=1))))
                 ax.set_ylim(-lim, lim)
         ax.legend(loc="upper right", fontsize="small", ncol=m)
         ax.grid(True, alpha=0.3)
 
-    funnel_panel(axes[0], rep.e, rep.funnel, rho1, "e")
+    funnel_panel(axes[0], rep.e, rep.funnel, rho1, "e", center=rep.centers[0])
     axes[0].set_ylabel("output errors")
     axes[0].set_title(title or "output errors in modified funnels "
                       "(solid: rho1 + eta1*sigma, dashed: nominal rho1)")
     t_ss = float(np.min(rep.t_star))
-    funnel_panel(axes[1], rep.e, rep.funnel, rho1, "e", window=t_ss if np.isfinite(t_ss) else None)
+    funnel_panel(axes[1], rep.e, rep.funnel, rho1, "e", center=rep.centers[0],
+                 window=t_ss if np.isfinite(t_ss) else None)
     axes[1].set_ylabel("steady state")
     for i in range(1, n):
-        z = rep.xi[i] * rep.funnels[i]
-        funnel_panel(axes[1 + i], z, rep.funnels[i], None, f"x{i + 1}-a{i}")
+        z = rep.xi[i] * rep.funnels[i] + rep.centers[i]
+        funnel_panel(axes[1 + i], z, rep.funnels[i], None, f"x{i + 1}-a{i}", center=rep.centers[i])
         axes[1 + i].set_ylabel(f"step {i + 1} errors")
     if has_sigma:
         ax, ax_ss = axes[n + 1], axes[n + 2]

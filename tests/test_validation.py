@@ -135,7 +135,7 @@ def test_closed_loop_dimension_mismatches():
     renamed.update_names(inputs=["v[0]", "v[1]"])
     with pytest.raises(ValueError, match=r"sat 'sat' lacks the inputs \['u\[0\]'"):
         closed_loop(sc.plant, sc.law, renamed, sc.sigma)
-    with pytest.raises(ValueError, match="has 3 channels"):
+    with pytest.raises(ValueError, match="'sigma' has 3 channels"):
         closed_loop(sc.plant, sc.law, sc.saturation,
                     sigma_generator(3, beta=10.0, mu=4.1, gamma=0.02, uhat=20.0))
     law3 = ppc_law(1.0, 0.8, 4.1, [RHO, RHO, RHO], m=2)
@@ -143,7 +143,7 @@ def test_closed_loop_dimension_mismatches():
         closed_loop(sc.plant, law3, sc.saturation, sc.sigma)
     with pytest.raises(TypeError, match="plant must be a control.NonlinearIOSystem"):
         closed_loop("plant", sc.law, sc.saturation, sc.sigma)
-    with pytest.raises(ValueError, match="pass a sigma generator"):
+    with pytest.raises(ValueError, match=r"law reads \['sigma'\]: pass its modification block"):
         closed_loop(sc.plant, sc.law, sc.saturation, None)
     with pytest.raises(ValueError, match=r"shape \(2,\)"):
         closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma, reference=lambda t: 0.0)
