@@ -15,14 +15,22 @@ from .analysis import (
     feasible_rho0,
     theorem2_bounds,
 )
+from .baselines import (
+    lqr_controller,
+    pid_controller,
+    reference_modification,
+    refmod_ppc_law,
+    standard_ppc_law,
+)
 from .closed_loop import closed_loop, reference_signal
+from .comparison import ComparisonTable, compare
 from .examples import Scenario, paper_example, paper_plant, paper_reference
 from .law import FunnelLaw, PPCLaw, PPCSignals, ppc_law, ppc_signals
 from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, sigma_generator
 from .performance import ExponentialPerformance, PerformanceFunction
 from .plants import StrictFeedbackPlant, strict_feedback_plant
-from .plotting import plot_response
+from .plotting import plot_comparison, plot_response
 from .saturation import Saturation, saturation
 from .simulation import (
     BMPPCWarning,
@@ -37,11 +45,47 @@ from .simulation import (
 __version__ = "0.1.0"
 
 __all__ = [
-    "BMPPCWarning", "ConstraintReport", "ExponentialPerformance", "FunnelExit",
-    "FunnelExitError", "FunnelExitWarning", "FunnelLaw", "Mapping", "PPCLaw", "PPCSignals",
-    "PerformanceFunction", "Saturation", "Scenario", "SigmaGenerator", "SolverStats",
-    "SolverWarning", "StrictFeedbackPlant", "Theorem2Bounds", "check_conditions",
-    "closed_loop", "constraint_report", "feasible_rho0", "get_mapping", "paper_example",
-    "paper_plant", "paper_reference", "plot_response", "ppc_law", "ppc_signals", "reference_signal",
-    "saturation", "sigma_generator", "simulate", "strict_feedback_plant", "theorem2_bounds",
+    "BMPPCWarning",
+    "check_conditions",
+    "closed_loop",
+    "compare",
+    "ComparisonTable",
+    "constraint_report",
+    "ConstraintReport",
+    "ExponentialPerformance",
+    "feasible_rho0",
+    "FunnelExit",
+    "FunnelExitError",
+    "FunnelExitWarning",
+    "FunnelLaw",
+    "get_mapping",
+    "lqr_controller",
+    "Mapping",
+    "paper_example",
+    "paper_plant",
+    "paper_reference",
+    "PerformanceFunction",
+    "pid_controller",
+    "plot_comparison",
+    "plot_response",
+    "ppc_law",
+    "ppc_signals",
+    "PPCLaw",
+    "PPCSignals",
+    "reference_modification",
+    "reference_signal",
+    "refmod_ppc_law",
+    "saturation",
+    "Saturation",
+    "Scenario",
+    "sigma_generator",
+    "SigmaGenerator",
+    "simulate",
+    "SolverStats",
+    "SolverWarning",
+    "standard_ppc_law",
+    "strict_feedback_plant",
+    "StrictFeedbackPlant",
+    "theorem2_bounds",
+    "Theorem2Bounds",
 ]

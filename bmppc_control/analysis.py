@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from control import TimeResponseData
+from control import NonlinearIOSystem, TimeResponseData
 from numpy.typing import ArrayLike
 
 from ._validation import finite_array, step_channel_array
@@ -290,8 +290,8 @@ class ConstraintReport:
         return "\n".join(lines)
 
 
-def law_inputs(resp: TimeResponseData, law: FunnelLaw) -> np.ndarray:
-    """Rebuild the law's input vector at every time point of a response.
+def law_inputs(resp: TimeResponseData, law: NonlinearIOSystem) -> np.ndarray:
+    """Rebuild a block's input vector at every time point of a response.
 
     Parameters
     ----------

@@ -56,18 +56,64 @@ def run_paper(out: Path, final_time: float, points: int) -> int:
     return 0 if (resp.success and rep.held) else 1
 
 
+def run_compare(out: Path, final_time: float, points: int) -> int:
+    """Run the five controllers on Section V; write the table (text, CSV) and figures."""
+    import warnings
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from .comparison import compare
+    from .examples import CONTROLLERS, paper_example
+    from .plotting import plot_comparison
+    from .simulation import FunnelExitWarning, simulate
+
+    t = np.linspace(0.0, final_time, points)
+    scenarios, results = {}, {}
+    for name in CONTROLLERS:
+        sc = paper_example(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FunnelExitWarning)
+            resp = simulate(sc.closed_loop, t, sc.X0)
+        scenarios[name], results[name] = sc, resp
+        status = "ok" if resp.success else resp.message
+        print(f"{name:>13}: {resp.solver_stats}; {status}")
+    table = compare(results, scenarios)
+    print()
+    print(table)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.txt").write_text(str(table) + "\n")
+    table.to_csv(out / "compare.csv")
+    pair = {"(a) reference modification (reconstructed)": results["refmod_ppc"],
+            "(b) BM-PPC (this work)": results["bmppc"]}
+    pair_sc = {"(a) reference modification (reconstructed)": scenarios["refmod_ppc"],
+               "(b) BM-PPC (this work)": scenarios["bmppc"]}
+    plot_comparison(pair, pair_sc, title="Section V comparison (the paper's Fig. of "
+                    "comparative results)").savefig(out / "compare.png", dpi=100)
+    plot_comparison(results, scenarios, title="Section V: all controllers").savefig(
+        out / "compare_all.png", dpi=80)
+    print(f"\nwrote {out / 'compare.txt'}, {out / 'compare.csv'}, {out / 'compare.png'} "
+          f"and {out / 'compare_all.png'}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bmppc`` console script."""
     parser = argparse.ArgumentParser(prog="bmppc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("paper", help="simulate the paper's Section V example and plot it")
-    p.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
-    p.add_argument("--T", type=float, default=20.0, help="final time in s (default 20)")
-    p.add_argument("--points", type=int, default=2001, help="output time points (default 2001)")
+    c = sub.add_parser("compare", help="run BM-PPC and the baselines on Section V, side by side")
+    for q in (p, c):
+        q.add_argument("--out", type=Path, default=Path("out"),
+                       help="output folder (default out/)")
+        q.add_argument("--T", type=float, default=20.0, help="final time in s (default 20)")
+        q.add_argument("--points", type=int, default=2001,
+                       help="output time points (default 2001)")
     args = parser.parse_args(argv)
     if args.T <= 0 or args.points < 2:
         parser.error("--T must be > 0 and --points >= 2")
-    return run_paper(args.out, args.T, args.points)
+    run = run_paper if args.command == "paper" else run_compare
+    return run(args.out, args.T, args.points)
 
 
 if __name__ == "__main__":

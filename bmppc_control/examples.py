@@ -68,25 +68,48 @@ def paper_plant(name: str = "plant") -> NonlinearIOSystem:
         f=[lambda t, x: np.zeros(2), f2], g=[lambda t, x: eye, lambda t, x: eye], m=2, name=name)
 
 
-def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Scenario:
-    """The numerical example of Section V with its settings.
+#: Controllers :func:`paper_example` can put in the loop.
+CONTROLLERS = ("bmppc", "standard_ppc", "refmod_ppc", "lqr", "pid")
 
-    ubar = 5, yd = [sin t, cos t], k_i = 1, beta = 10, c_{1,j} = 0.8,
-    c_{2,j} = 1, gamma = 0.02, uhat = 20, mu = 4.1 and
-    rho_{i,j}(t) = 2 e^{-t} + 0.01 for both steps (the paper gives rho for
-    the comparison method and states that all settings are equal).
+#: LQR tuning (Bryson's rule): largest acceptable |x1|, |x2| and |u|.
+LQR_BRYSON = {"x1_max": 0.05, "x2_max": 1.0, "u_max": 5.0}
+#: PID tuning: triple closed-loop pole at -omega on x'' + x' + 2x = u.
+PID_OMEGA = 3.0
+
+
+def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Scenario:
+    """The numerical example of Section V with one of five controllers.
+
+    The plant, saturation (ubar = 5), reference yd = [sin t, cos t] and
+    initial state x1(0) = [-1, 1.6], x2(0) = 0 are those of Section V.
+
+    - ``"bmppc"``: the paper's method, k_i = 1, beta = 10, c_{1,j} = 0.8,
+      c_{2,j} = 1, gamma = 0.02, uhat = 20, mu = 4.1 and
+      rho_{i,j}(t) = 2 e^{-t} + 0.01 for both steps (the paper gives rho for
+      the comparison method and states that all settings are equal).
+    - ``"standard_ppc"``: the same law with sigma = 0 and no generator.
+    - ``"refmod_ppc"``: the reconstructed second-order reference
+      modification (k_{i,j} = 1, beta_{i,j} = 10, the same rho); see
+      :mod:`bmppc_control.baselines`.
+    - ``"lqr"``: LQR on the linearization at the origin, tuned by Bryson's
+      rule Q = diag(1/0.05^2 I, 1/1^2 I), R = I/5^2 (:data:`LQR_BRYSON`),
+      with a unit-DC-gain reference gain.
+    - ``"pid"``: decentralized PID per channel, derivative on x2 = x1',
+      back-calculation anti-windup; gains place a triple pole at -3 on the
+      per-channel linearization x'' + x' + 2 x = u (kp = 3w^2 - 2 = 25,
+      ki = w^3 = 27, kd = 3w - 1 = 8, tt = sqrt(Ti Td)).
 
     Parameters
     ----------
-    controller : {"bmppc"}, optional
-        The controller in the loop (other controllers are added by the
-        baselines module).
+    controller : {"bmppc", "standard_ppc", "refmod_ppc", "lqr", "pid"}, optional
     X0 : array_like, optional
         Plant initial state (default x1(0) = [-1, 1.6], x2(0) = 0).
 
     Returns
     -------
     Scenario
+        ``sigma`` holds the modification block (the sigma-generator for
+        BM-PPC, the filter chain for ``refmod_ppc``) or None.
 
     Examples
     --------
@@ -94,9 +117,19 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
     >>> sc = paper_example()
     >>> sc.closed_loop.output_labels[:4]
     ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]']
+    >>> paper_example("refmod_ppc").closed_loop.nstates   # 4 plant + 2m filter states
+    8
     """
-    if controller != "bmppc":
-        raise ValueError(f"unknown controller {controller!r}; available: ['bmppc']")
+    from .baselines import (
+        lqr_controller,
+        pid_controller,
+        reference_modification,
+        refmod_ppc_law,
+        standard_ppc_law,
+    )
+
+    if controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; available: {list(CONTROLLERS)}")
     x0 = PAPER_X0.copy() if X0 is None else np.asarray(X0, dtype=float).reshape(-1)
     if x0.shape != (4,):
         raise ValueError(f"X0 must hold the 4 plant states [x11, x12, x21, x22], got {x0.shape}")
@@ -104,7 +137,21 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
     rho = ExponentialPerformance(rho0=2.01, rho_inf=0.01, rate=1.0)
     plant = paper_plant()
     sat = saturation(5.0, m=2)
-    sigma = sigma_generator(2, beta=10.0, mu=mu, gamma=0.02, uhat=20.0)
-    law = ppc_law(k=1.0, c=[0.8, 1.0], mu=mu, rho=[rho, rho], m=2)
-    loop = closed_loop(plant, law, sat, sigma, reference=paper_reference)
-    return Scenario(plant, sat, sigma, law, paper_reference, loop, x0, controller)
+    mod = None
+    if controller == "bmppc":
+        mod = sigma_generator(2, beta=10.0, mu=mu, gamma=0.02, uhat=20.0)
+        law = ppc_law(k=1.0, c=[0.8, 1.0], mu=mu, rho=[rho, rho], m=2)
+    elif controller == "standard_ppc":
+        law = standard_ppc_law(1.0, [rho, rho], m=2)
+    elif controller == "refmod_ppc":
+        mod = reference_modification(2, 2, beta=10.0)
+        law = refmod_ppc_law(1.0, [rho, rho], m=2)
+    elif controller == "lqr":
+        b = LQR_BRYSON
+        Q = np.diag([1 / b["x1_max"] ** 2] * 2 + [1 / b["x2_max"] ** 2] * 2)
+        law = lqr_controller(plant, Q, np.eye(2) / b["u_max"] ** 2)
+    else:
+        w = PID_OMEGA
+        law = pid_controller(3 * w**2 - 2, w**3, 3 * w - 1, m=2)
+    loop = closed_loop(plant, law, sat, mod, reference=paper_reference)
+    return Scenario(plant, sat, mod, law, paper_reference, loop, x0, controller)

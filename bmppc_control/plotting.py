@@ -1,36 +1,195 @@
-"""Figures in the layout of the paper's Fig. (b)."""
+"""Figures in the layout of the paper's comparative figure: (a) and (b) side by side.
+
+:func:`plot_comparison` draws one column per run; :func:`plot_response` is
+its single-column case (the paper's Fig. (b) for BM-PPC).
+"""
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
 import numpy as np
-from control import TimeResponseData
+from control import NonlinearIOSystem, TimeResponseData
 
 from .analysis import constraint_report, theorem2_bounds, vector_signal
-from .law import FunnelLaw
+from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
+from .performance import PerformanceFunction, steady_state_time
 
 
-def plot_response(resp: TimeResponseData, law: FunnelLaw, sigma: SigmaGenerator | None = None,
-                  fig=None, title: str | None = None):
-    """Plot a closed-loop response with its funnels, as in the paper's Fig. (b).
+@dataclass
+class _Column:
+    """What one column of the figure shows, computed once per run."""
 
-    Panels: output errors e_j inside their modified funnels
-    +-(rho_{1,j} + eta_{1,j} sigma) with the nominal +-rho_{1,j} dashed; the
-    same in the steady-state phase; the intermediate errors
-    x_{i,j} - alpha_{i-1,j} with their funnels (i >= 2); sigma and
-    eta_{1,j} sigma; u and usat.
+    title: str
+    t: np.ndarray
+    e: np.ndarray
+    center: np.ndarray | None       # (n, m, N) funnel centers, None without a funnel law
+    width: np.ndarray | None        # (n, m, N) funnel half widths
+    xi: np.ndarray | None
+    nominal: np.ndarray | None      # (m, N) nominal rho_1
+    mod_full: list                  # [(label, series)] modification signals
+    mod_steady: list                # [(label, series)] step-1 modification terms
+    lower: float | None             # Theorem 2 lower bound on eta_1 sigma
+    u: np.ndarray
+    usat: np.ndarray
+    t_ss: float
+    exit_time: float | None
+
+
+def _column(title, resp, law, mod, nominal_rho, band=1.02) -> _Column:
+    t = np.asarray(resp.time, dtype=float)
+    m = int(sum(1 for s in resp.output_labels if s.startswith("e[")))
+    e = vector_signal(resp, "e", m)
+    center = width = xi = None
+    mod_full, mod_steady, lower = [], [], None
+    if isinstance(law, FunnelLaw):
+        rep = constraint_report(resp, law, mod if isinstance(mod, SigmaGenerator) else None, band)
+        center, width, xi = rep.centers, rep.funnels, rep.xi
+        if nominal_rho is None:
+            nominal_rho = law.rho[0]
+        if isinstance(law, PPCLaw):
+            mod_steady = [(f"eta1[{j}]*sigma", rep.eta_sigma[j]) for j in range(m)]
+            if isinstance(mod, SigmaGenerator):
+                lower = float(np.min(theorem2_bounds(law, mod, params=resp.params).lower))
+        elif np.any(center[0] != 0):
+            mod_steady = [(f"sigma1[{j}]", center[0, j]) for j in range(m)]
+    if mod is not None:
+        mod_full = [(s, np.atleast_2d(resp.outputs)[list(resp.output_labels).index(s)])
+                    for s in mod.output_labels if s in resp.output_labels]
+    nominal = None
+    t_ss = np.inf
+    if nominal_rho is not None:
+        nominal = np.array([np.broadcast_to(nominal_rho(tk), (m,)) for tk in t]).T
+        t_ss = float(np.min(steady_state_time(nominal_rho, t, band)))
+    ex = getattr(resp, "funnel_exit", None)
+    return _Column(title, t, e, center, width, xi, nominal, mod_full, mod_steady, lower,
+                   vector_signal(resp, "u", m), vector_signal(resp, "usat", m), t_ss,
+                   None if ex is None else ex.time)
+
+
+def _colors():
+    import matplotlib.pyplot as plt
+
+    return plt.rcParams["axes.prop_cycle"].by_key()["color"]
+
+
+def _funnel_panel(ax, t, err, center, width, nominal, label, window=None):
+    colors = _colors()
+    m = err.shape[0]
+    for j in range(m):
+        c = colors[j % len(colors)]
+        ax.plot(t, err[j], color=c, label=f"{label}[{j}]")
+        if width is not None:
+            ax.plot(t, center[j] + width[j], color=c, lw=0.8, alpha=0.6)
+            ax.plot(t, center[j] - width[j], color=c, lw=0.8, alpha=0.6)
+        if nominal is not None:
+            ax.plot(t, nominal[j], color=c, ls="--", lw=0.8, alpha=0.6)
+            ax.plot(t, -nominal[j], color=c, ls="--", lw=0.8, alpha=0.6)
+    if window is not None and np.any(t >= window):
+        mask = t >= window
+        edges = [np.abs(err[:, mask])]
+        if width is not None:
+            edges += [np.abs(center[:, mask] + width[:, mask]),
+                      np.abs(center[:, mask] - width[:, mask])]
+        if nominal is not None:
+            edges.append(nominal[:, mask])
+        lim = 1.15 * float(max(np.max(a) for a in edges))
+        ax.set_xlim(window, t[-1])
+        ax.set_ylim(-lim, lim)
+    ax.legend(loc="upper right", fontsize="small", ncol=m)
+    ax.grid(True, alpha=0.3)
+
+
+def _draw_column(axes, col: _Column, n_rows_steps: int) -> None:
+    colors = _colors()
+    m = col.e.shape[0]
+    ctr0 = None if col.center is None else col.center[0]
+    wid0 = None if col.width is None else col.width[0]
+    axes[0].set_title(col.title + ("" if col.exit_time is None
+                                   else f" (funnel exit at t = {col.exit_time:.3g} s)"))
+    _funnel_panel(axes[0], col.t, col.e, ctr0, wid0, col.nominal, "e")
+    window = col.t_ss if np.isfinite(col.t_ss) else None
+    _funnel_panel(axes[1], col.t, col.e, ctr0, wid0, col.nominal, "e", window=window)
+    if window is None or not np.any(col.t >= window):
+        axes[1].text(0.5, 0.5, "run ended before the steady-state phase",
+                     transform=axes[1].transAxes, ha="center", va="center")
+    for i in range(1, n_rows_steps + 1):
+        ax = axes[1 + i]
+        if col.xi is not None and i < col.xi.shape[0]:
+            z = col.xi[i] * col.width[i] + col.center[i]
+            _funnel_panel(ax, col.t, z, col.center[i], col.width[i], None, f"x{i + 1}-a{i}")
+        else:
+            ax.text(0.5, 0.5, "no intermediate funnels", transform=ax.transAxes,
+                    ha="center", va="center")
+            ax.grid(True, alpha=0.3)
+    ax_mod, ax_ss, ax_u = axes[n_rows_steps + 2], axes[n_rows_steps + 3], axes[n_rows_steps + 4]
+    for k, (label, series) in enumerate(col.mod_full):
+        ax_mod.plot(col.t, series, color=colors[k % len(colors)], label=label)
+    if col.mod_full:
+        ax_mod.legend(loc="upper right", fontsize="small", ncol=2)
+    else:
+        ax_mod.text(0.5, 0.5, "no modification signal", transform=ax_mod.transAxes,
+                    ha="center", va="center")
+    ax_mod.grid(True, alpha=0.3)
+    for k, (label, series) in enumerate(col.mod_steady):
+        ax_ss.plot(col.t, series, color=colors[k % len(colors)], label=label)
+    if col.lower is not None:
+        ax_ss.axhline(col.lower, color="grey", ls=":", lw=1, label="Theorem 2 lower bound")
+    if col.mod_steady and window is not None and np.any(col.t >= window):
+        mask = col.t >= window
+        vals = np.concatenate([s[mask] for _, s in col.mod_steady]
+                              + ([np.array([col.lower])] if col.lower is not None else []))
+        pad = 0.15 * max(float(np.ptp(vals)), 1e-4)
+        ax_ss.set_xlim(window, col.t[-1])
+        ax_ss.set_ylim(float(np.min(vals)) - pad, float(np.max(vals)) + pad)
+    if col.mod_steady:
+        ax_ss.legend(loc="upper right", fontsize="small", ncol=m + 1)
+    ax_ss.grid(True, alpha=0.3)
+    for j in range(m):
+        c = colors[j % len(colors)]
+        ax_u.plot(col.t, col.u[j], color=c, lw=0.8, alpha=0.6, label=f"u[{j}]")
+        ax_u.plot(col.t, col.usat[j], color=c, label=f"usat[{j}]")
+    ax_u.set_xlabel("time (s)")
+    ax_u.legend(loc="upper right", fontsize="small", ncol=2 * m)
+    ax_u.grid(True, alpha=0.3)
+
+
+_ROW_LABELS = ["output errors", "steady state", "modification", "step-1 modification\n(steady)",
+               "inputs"]
+
+
+def plot_comparison(
+    results: Mapping[str, TimeResponseData] | Sequence[TimeResponseData],
+    scenarios: Mapping[str, object] | None = None, *,
+    nominal_rho: PerformanceFunction | None = None, fig=None, title: str | None = None,
+):
+    """Side-by-side panels of several runs, as in the paper's comparative figure.
+
+    One column per run; rows share their axes, so the steady-state bands
+    (about 0.01 for the reference modification, about 0.005 for BM-PPC on
+    the paper example) compare at a glance. Rows: output errors inside each
+    controller's own constraint (solid, center +- width) and the nominal
+    funnel +-rho_1 (dashed); the same in the steady-state phase; the
+    intermediate errors x_i - alpha_{i-1} with their funnels; the
+    modification signals; the step-1 modification term in the steady state
+    (eta_1 sigma for BM-PPC, the center shift sigma_1 for a reference
+    modification); u and usat. Runs that ended at a funnel exit are drawn
+    up to the exit and say so in their title.
 
     Parameters
     ----------
-    resp : TimeResponseData
-        From :func:`~bmppc_control.simulate`.
-    law : FunnelLaw
-        The loop's law.
-    sigma : SigmaGenerator, optional
-        The loop's generator (its Theorem 2 lower bound is drawn).
+    results : mapping of name to TimeResponseData, or a sequence
+        Closed-loop responses with outputs ``x{i}[j]``, ``u[j]``, ``usat[j]``, ``e[j]``.
+    scenarios : mapping of name to Scenario, optional
+        The blocks of each run (``law`` and ``sigma`` attributes); without
+        one, a column shows errors, nominal funnel and inputs only.
+    nominal_rho : PerformanceFunction, optional
+        Nominal rho_1 (default: the first funnel law's rho_1).
     fig : matplotlib.figure.Figure, optional
-        Figure to draw into (a new one by default).
     title : str, optional
+        Figure title.
 
     Returns
     -------
@@ -38,84 +197,86 @@ def plot_response(resp: TimeResponseData, law: FunnelLaw, sigma: SigmaGenerator 
     """
     import matplotlib.pyplot as plt
 
-    rep = constraint_report(resp, law, sigma)
-    t, m, n = rep.time, law.m, law.n
-    has_sigma = "sigma" in resp.output_labels
-    rows = 3 + (n - 1) + (2 if has_sigma else 0)
+    named = _named(results)
+    scenarios = dict(scenarios or {})
+    if nominal_rho is None:
+        for sc in scenarios.values():
+            law = getattr(sc, "law", None)
+            if isinstance(law, FunnelLaw):
+                nominal_rho = law.rho[0]
+                break
+    cols = []
+    for name, resp in named.items():
+        sc = scenarios.get(name)
+        cols.append(_column(name, resp, getattr(sc, "law", None), getattr(sc, "sigma", None),
+                            nominal_rho))
+    steps = max([0] + [c.xi.shape[0] - 1 for c in cols if c.xi is not None])
+    rows = 5 + steps
     if fig is None:
-        fig = plt.figure(figsize=(11, 2.4 * rows), layout="constrained")
-    axes = fig.subplots(rows, 1, sharex=False, squeeze=False)[:, 0]
-    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"]
-    rho1 = np.array([np.broadcast_to(law.rho[0](tk), (m,)) for tk in t]).T
-
-    def funnel_panel(ax, err, bound, nominal, label, window=None, center=None):
-        center = np.zeros_like(bound) if center is None else center
-        for j in range(m):
-            c = colors[j % len(colors)]
-            ax.plot(t, err[j], color=c, label=f"{label}[{j}]")
-            ax.plot(t, center[j] + bound[j], color=c, ls="-", lw=0.8, alpha=0.6)
-            ax.plot(t, center[j] - bound[j], color=c, ls="-", lw=0.8, alpha=0.6)
-            if nominal is not None:
-                ax.plot(t, nominal[j], color=c, ls="--", lw=0.8, alpha=0.6)
-                ax.plot(t, -nominal[j], color=c, ls="--", lw=0.8, alpha=0.6)
-        if window is not None:
-            mask = t >= window
-            if np.any(mask):
-                ax.set_xlim(window, t[-1])
-                lim = 1.15 * float(np.max(np.abs(np.concatenate(
-                    [center[:, mask] + bound[:, mask], center[:, mask] - bound[:, mask],
-                     nominal[:, mask] if nominal is not None else bound[:, mask]], axis=1))))
-                ax.set_ylim(-lim, lim)
-        ax.legend(loc="upper right", fontsize="small", ncol=m)
-        ax.grid(True, alpha=0.3)
-
-    funnel_panel(axes[0], rep.e, rep.funnel, rho1, "e", center=rep.centers[0])
-    axes[0].set_ylabel("output errors")
-    axes[0].set_title(title or "output errors in modified funnels "
-                      "(solid: rho1 + eta1*sigma, dashed: nominal rho1)")
-    t_ss = float(np.min(rep.t_star))
-    funnel_panel(axes[1], rep.e, rep.funnel, rho1, "e", center=rep.centers[0],
-                 window=t_ss if np.isfinite(t_ss) else None)
-    axes[1].set_ylabel("steady state")
-    for i in range(1, n):
-        z = rep.xi[i] * rep.funnels[i] + rep.centers[i]
-        funnel_panel(axes[1 + i], z, rep.funnels[i], None, f"x{i + 1}-a{i}", center=rep.centers[i])
-        axes[1 + i].set_ylabel(f"step {i + 1} errors")
-    if has_sigma:
-        ax, ax_ss = axes[n + 1], axes[n + 2]
-        s = np.atleast_2d(resp.outputs)[list(resp.output_labels).index("sigma")]
-        ax.plot(t, s, color="k", label="sigma")
-        ax.set_ylabel("sigma")
-        ax.legend(loc="upper right", fontsize="small")
-        ax.grid(True, alpha=0.3)
-        for j in range(m):
-            ax_ss.plot(t, rep.eta_sigma[j], color=colors[j % len(colors)],
-                       label=f"eta1[{j}]*sigma")
-        if sigma is not None and rep.theorem2_held is not None:
-            low = theorem2_bounds(law, sigma, params=resp.params).lower
-            ax_ss.axhline(float(np.min(low)), color="grey", ls=":", lw=1,
-                          label="Theorem 2 lower bound")
-        if np.isfinite(t_ss) and np.any(t >= t_ss):
-            mask = t >= t_ss
-            lo = min(float(np.min(rep.eta_sigma[:, mask])), float(np.min(low))
-                     if sigma is not None and rep.theorem2_held is not None else np.inf)
-            hi = float(np.max(rep.eta_sigma[:, mask]))
-            pad = 0.15 * max(hi - lo, 1e-12)
-            ax_ss.set_xlim(t_ss, t[-1])
-            ax_ss.set_ylim(lo - pad, max(hi + pad, 0.0))
-        ax_ss.set_ylabel("eta1*sigma (steady)")
-        ax_ss.legend(loc="upper right", fontsize="small", ncol=m + 1)
-        ax_ss.grid(True, alpha=0.3)
-    ax = axes[rows - 1]
-    u, usat = vector_signal(resp, "u", m), vector_signal(resp, "usat", m)
-    for j in range(m):
-        c = colors[j % len(colors)]
-        ax.plot(t, u[j], color=c, lw=0.8, alpha=0.6, label=f"u[{j}]")
-        ax.plot(t, usat[j], color=c, label=f"usat[{j}]")
-    lim = max(1.2 * float(np.max(np.abs(usat))), 1e-9)
-    ax.set_ylim(-2 * lim, 2 * lim)
-    ax.set_ylabel("inputs")
-    ax.set_xlabel("time (s)")
-    ax.legend(loc="upper right", fontsize="small", ncol=2 * m)
-    ax.grid(True, alpha=0.3)
+        fig = plt.figure(figsize=(5.5 * len(cols) + 1.5, 2.3 * rows), layout="constrained")
+    axes = fig.subplots(rows, len(cols), squeeze=False)
+    for c, col in enumerate(cols):
+        _draw_column(axes[:, c], col, steps)
+    for r in range(rows):  # one y range per row: the union over the columns
+        lims = np.array([ax.get_ylim() for ax in axes[r]])
+        lo, hi = lims[:, 0].min(), lims[:, 1].max()
+        for ax in axes[r]:
+            ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+    labels = _ROW_LABELS[:2] + [f"step {i + 1} errors" for i in range(1, steps + 1)] \
+        + _ROW_LABELS[2:]
+    for r, label in enumerate(labels):
+        axes[r, 0].set_ylabel(label)
+    if title:
+        fig.suptitle(title)
     return fig
+
+
+def plot_response(resp: TimeResponseData, law: NonlinearIOSystem,
+                  sigma: NonlinearIOSystem | None = None, fig=None, title: str | None = None):
+    """Plot one closed-loop response with its funnels, as in the paper's Fig. (b).
+
+    The single-column case of :func:`plot_comparison`.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        From :func:`~bmppc_control.simulate`.
+    law : NonlinearIOSystem
+        The loop's law (funnels are drawn for a FunnelLaw).
+    sigma : NonlinearIOSystem, optional
+        The loop's modification block (its Theorem 2 lower bound is drawn
+        for a sigma-generator).
+    fig : matplotlib.figure.Figure, optional
+    title : str, optional
+        Column title (default the response's system name).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    @dataclass
+    class _Blocks:
+        law: NonlinearIOSystem
+        sigma: NonlinearIOSystem | None
+
+    name = title or resp.sysname or "response"
+    return plot_comparison({name: resp}, {name: _Blocks(law, sigma)}, fig=fig)
+
+
+def _named(results) -> dict[str, TimeResponseData]:
+    if isinstance(results, Mapping):
+        named = dict(results)
+    elif isinstance(results, Sequence) and not isinstance(results, (str, bytes)):
+        named = {}
+        for k, r in enumerate(results):
+            key = getattr(r, "sysname", None) or f"run {k}"
+            named[key if key not in named else f"{key} ({k})"] = r
+    else:
+        raise TypeError("results must be a mapping name -> TimeResponseData or a list of them")
+    for name, r in named.items():
+        if not isinstance(r, TimeResponseData):
+            raise TypeError(f"results[{name!r}] must be a control.TimeResponseData, "
+                            f"got {type(r).__name__}")
+    if not named:
+        raise ValueError("results is empty: pass at least one response")
+    return named

@@ -1,0 +1,225 @@
+"""Side-by-side figures of merit of several closed-loop runs."""
+
+from __future__ import annotations
+
+import csv
+import io
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+from control import NonlinearIOSystem, TimeResponseData
+
+from .analysis import constraint_report, law_inputs, vector_signal
+from .law import FunnelLaw
+from .modification import SigmaGenerator
+from .performance import PerformanceFunction, steady_state_time
+from .plotting import _named
+
+#: Columns of :func:`compare`, with their meaning.
+COLUMNS = {
+    "controller": "run name",
+    "IAE": "integral of sum_j |e_j| dt",
+    "ISE": "integral of sum_j e_j^2 dt",
+    "max|e| transient": "max |e_j| for t < t* (nominal rho_1 within 2 % of rho_inf)",
+    "max|e| steady": "max |e_j| for t >= t*",
+    "nominal funnel held": "|e_j| < rho_{1,j} on the whole run",
+    "own funnel held": "the controller's own (modified) constraints held (all |xi| < 1)",
+    "own steady width": "max half width of the controller's step-1 funnel for t >= t*",
+    "exit time": "time of a funnel exit, if any",
+    "int|u|": "integral of sum_j |u_j| dt",
+    "saturated fraction": "fraction of the run with some |u_j| > ubar_j",
+    "controller states": "states of the law plus its modification block",
+    "cost per call [us]": "measured wall time of one controller evaluation",
+}
+
+
+@dataclass
+class ComparisonTable:
+    """Rows of figures of merit, one per run; prints in a terminal and renders in Jupyter.
+
+    Attributes
+    ----------
+    rows : list of dict
+        One dict per run, keyed by :data:`COLUMNS`.
+    """
+
+    rows: list[dict] = field(default_factory=list)
+
+    @property
+    def columns(self) -> list[str]:
+        """Column names."""
+        return list(COLUMNS)
+
+    def __getitem__(self, name: str) -> dict:
+        for row in self.rows:
+            if row["controller"] == name:
+                return row
+        raise KeyError(f"no run named {name!r}; runs are {[r['controller'] for r in self.rows]}")
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    @staticmethod
+    def _fmt(v) -> str:
+        if v is None:
+            return "-"
+        if isinstance(v, (bool, np.bool_)):
+            return "yes" if v else "no"
+        if isinstance(v, (int, np.integer)):
+            return str(int(v))
+        if isinstance(v, float) and not np.isfinite(v):
+            return "-"
+        return f"{v:.4g}"
+
+    def _cells(self) -> list[list[str]]:
+        return [[r["controller"]] + [self._fmt(r[c]) for c in self.columns[1:]] for r in self.rows]
+
+    def __str__(self) -> str:
+        cells = [self.columns] + self._cells()
+        widths = [max(len(row[k]) for row in cells) for k in range(len(self.columns))]
+        lines = ["  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in
+                           enumerate(zip(row, widths, strict=True))) for row in cells]
+        lines.insert(1, "  ".join("-" * w for w in widths))
+        return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        head = "".join(f"<th>{c}</th>" for c in self.columns)
+        body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>"
+                       for row in self._cells())
+        return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+
+    def to_csv(self, path=None) -> str:
+        """Write the table as CSV (raw numbers) to `path` and return the text."""
+        buf = io.StringIO()
+        writer = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n")
+        writer.writeheader()
+        for r in self.rows:
+            writer.writerow({k: ("" if v is None else v) for k, v in r.items()})
+        text = buf.getvalue()
+        if path is not None:
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(text)
+        return text
+
+    def to_pandas(self):
+        """The table as a pandas DataFrame indexed by controller (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows, columns=self.columns).set_index("controller")
+
+
+def _integral(t, y) -> float:
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t))) if t.size > 1 else 0.0
+
+
+def _cost_us(blocks: list[NonlinearIOSystem], inputs: list[np.ndarray], t: float,
+             calls: int = 500, repeats: int = 5) -> float:
+    """Median wall time (us) of one evaluation of every controller block."""
+    states = [np.zeros(b.nstates) for b in blocks]
+
+    def once():
+        for b, x, u in zip(blocks, states, inputs, strict=True):
+            b.output(t, x, u)
+            if b.nstates:
+                b.dynamics(t, x, u)
+
+    once()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        for _ in range(calls):
+            once()
+        times.append((time.perf_counter() - start) / calls)
+    return float(np.median(times) * 1e6)
+
+
+def compare(
+    results: Mapping[str, TimeResponseData] | Sequence[TimeResponseData],
+    scenarios: Mapping[str, object] | None = None, *,
+    nominal_rho: PerformanceFunction | None = None, band: float = 1.02,
+    measure_cost: bool = True,
+) -> ComparisonTable:
+    """Tabulate figures of merit of several runs on the same plant (:data:`COLUMNS`).
+
+    Parameters
+    ----------
+    results : mapping of name to TimeResponseData, or a sequence
+        Closed-loop responses with outputs ``x{i}[j]``, ``u[j]``, ``usat[j]``,
+        ``e[j]``; runs that ended early at a funnel exit are fine.
+    scenarios : mapping of name to Scenario, optional
+        The blocks of each run (``law``, ``sigma``): needed for the
+        controller's own funnel, its state count and its cost per call.
+    nominal_rho : PerformanceFunction, optional
+        Nominal rho_1 of the task (default: the first funnel law's rho_1);
+        defines t* and the nominal-funnel column.
+    band : float, optional
+        Steady-state band of Remark 2 (default 1.02).
+    measure_cost : bool, optional
+        Time the controller blocks (default True).
+
+    Returns
+    -------
+    ComparisonTable
+        Always the same dependency-free type (``.to_pandas()`` converts).
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example, simulate
+    >>> from bmppc_control.comparison import compare
+    >>> sc = paper_example()
+    >>> resp = simulate(sc.closed_loop, [0.0, 0.5, 1.0], sc.X0)
+    >>> table = compare({"bmppc": resp}, {"bmppc": sc}, measure_cost=False)
+    >>> table["bmppc"]["controller states"], table["bmppc"]["own funnel held"]
+    (1, True)
+    """
+    named = _named(results)
+    scenarios = dict(scenarios or {})
+    unknown = set(scenarios) - set(named)
+    if unknown:
+        raise ValueError(f"scenarios {sorted(unknown)} have no matching run in results")
+    if nominal_rho is None:
+        for sc in scenarios.values():
+            if isinstance(getattr(sc, "law", None), FunnelLaw):
+                nominal_rho = sc.law.rho[0]
+                break
+    table = ComparisonTable()
+    for name, resp in named.items():
+        t = np.asarray(resp.time, dtype=float)
+        m = sum(1 for s in resp.output_labels if s.startswith("e["))
+        e, u = vector_signal(resp, "e", m), vector_signal(resp, "u", m)
+        usat = vector_signal(resp, "usat", m)
+        row = dict.fromkeys(COLUMNS)
+        row["controller"] = name
+        row["IAE"] = _integral(t, np.sum(np.abs(e), axis=0))
+        row["ISE"] = _integral(t, np.sum(e**2, axis=0))
+        t_star = np.inf
+        if nominal_rho is not None:
+            rho1 = np.array([np.broadcast_to(nominal_rho(tk), (m,)) for tk in t]).T
+            row["nominal funnel held"] = bool(np.all(np.abs(e) < rho1))
+            t_star = float(np.min(steady_state_time(nominal_rho, t, band)))
+        tr, ss = t < t_star, t >= t_star
+        row["max|e| transient"] = float(np.max(np.abs(e[:, tr]))) if tr.any() else None
+        row["max|e| steady"] = float(np.max(np.abs(e[:, ss]))) if ss.any() else None
+        ex = getattr(resp, "funnel_exit", None)
+        row["exit time"] = None if ex is None else ex.time
+        row["int|u|"] = _integral(t, np.sum(np.abs(u), axis=0))
+        sat_on = np.any(np.abs(u - usat) > 1e-12, axis=0).astype(float)
+        row["saturated fraction"] = _integral(t, sat_on) / max(t[-1] - t[0], 1e-300)
+        sc = scenarios.get(name)
+        if sc is not None:
+            law, mod = sc.law, getattr(sc, "sigma", None)
+            blocks = [law] + ([mod] if mod is not None else [])
+            row["controller states"] = int(sum(b.nstates for b in blocks))
+            if isinstance(law, FunnelLaw):
+                rep = constraint_report(resp, law, mod if isinstance(mod, SigmaGenerator)
+                                        else None, band)
+                row["own funnel held"] = bool(rep.held and ex is None)
+                row["own steady width"] = (float(np.nanmax(rep.steady_bound))
+                                           if np.any(np.isfinite(rep.steady_bound)) else None)
+            if measure_cost:
+                row["cost per call [us]"] = _cost_us(
+                    blocks, [law_inputs(resp, b)[:, 0] for b in blocks], float(t[0]))
+        table.rows.append(row)
+    return table
