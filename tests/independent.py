@@ -115,3 +115,56 @@ class GenericLoop:
         exit_event.terminal = True
         return solve_ivp(self.rhs, (t_eval[0], t_eval[-1]), list(z0), method="Radau",
                          t_eval=t_eval, rtol=rtol, atol=atol, events=exit_event)
+
+
+def _paper_plant(t, x11, x12, x21, x22, us):
+    return [x21, x22, -x21 - (2 * x11 - x12 + x11**3 + math.sin(t)) + us[0],
+            -x22 - (2 * x12 - x11 + x12**3 + math.cos(t)) + us[1]]
+
+
+def refmod_rhs(t, z):
+    """Reconstructed reference modification on Section V, state [x11 x12 x21 x22 s1 s1' s2 s2']."""
+    x11, x12, x21, x22, s10, s11, s20, s21 = z
+    yd = (math.sin(t), math.cos(t))
+    rho = 2.0 * math.exp(-t) + 0.01
+    u = []
+    for j, (x1, x2, s1, s2) in enumerate(((x11, x21, s10, s20), (x12, x22, s11, s21))):
+        a1 = -_T((x1 - yd[j] - s1) / rho)
+        u.append(-_T((x2 - a1 - s2) / rho))
+    us = [max(-5.0, min(5.0, v)) for v in u]
+    return _paper_plant(t, x11, x12, x21, x22, us) + [
+        -10 * s10 + s20, -10 * s11 + s21, -10 * s20 + us[0] - u[0], -10 * s21 + us[1] - u[1]]
+
+
+def refmod_xi(t, z):
+    x11, x12, x21, x22, s10, s11, s20, s21 = z
+    yd = (math.sin(t), math.cos(t))
+    rho = 2.0 * math.exp(-t) + 0.01
+    out = []
+    for j, (x1, x2, s1, s2) in enumerate(((x11, x21, s10, s20), (x12, x22, s11, s21))):
+        xi1 = (x1 - yd[j] - s1) / rho
+        out += [xi1, (x2 + _T(xi1) - s2) / rho]
+    return out
+
+
+def linear_rhs(K, N):
+    """Section V with u = -K x + N yd (static state feedback), saturated at 5."""
+    def rhs(t, x):
+        yd = np.array([math.sin(t), math.cos(t)])
+        u = -K @ np.asarray(x) + N @ yd
+        us = np.clip(u, -5.0, 5.0)
+        return _paper_plant(t, *x, us)
+    return rhs
+
+
+def pid_rhs(kp, ki, kd, tt):
+    """Section V with per-channel PID (derivative on x2) and back-calculation; state [x, z]."""
+    def rhs(t, z):
+        x11, x12, x21, x22, z0, z1 = z
+        yd = (math.sin(t), math.cos(t))
+        e = (yd[0] - x11, yd[1] - x12)
+        u = (kp * e[0] + z0 - kd * x21, kp * e[1] + z1 - kd * x22)
+        us = [max(-5.0, min(5.0, v)) for v in u]
+        return _paper_plant(t, x11, x12, x21, x22, us) + [
+            ki * e[0] + (us[0] - u[0]) / tt, ki * e[1] + (us[1] - u[1]) / tt]
+    return rhs

@@ -1,0 +1,88 @@
+"""compare and plot_comparison on arbitrary sets of runs, including a funnel exit."""
+
+import warnings
+
+import numpy as np
+import pytest
+
+from bmppc_control import FunnelExitWarning, compare, paper_example, plot_comparison, simulate
+from bmppc_control.comparison import COLUMNS
+from bmppc_control.examples import CONTROLLERS
+
+T = np.linspace(0.0, 12.0, 1201)
+
+
+@pytest.fixture(scope="module")
+def runs():
+    sc, res = {}, {}
+    for name in CONTROLLERS:
+        sc[name] = paper_example(name)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", FunnelExitWarning)
+            res[name] = simulate(sc[name].closed_loop, T, sc[name].X0)
+    return sc, res
+
+
+def _trapz(t, y):
+    return float(sum((t[k + 1] - t[k]) * (y[k + 1] + y[k]) / 2 for k in range(len(t) - 1)))
+
+
+def test_compare_figures(runs):
+    sc, res = runs
+    table = compare(res, sc)
+    assert [r["controller"] for r in table.rows] == list(CONTROLLERS)
+    for name, resp in res.items():
+        row = table[name]
+        e = np.array([resp.outputs[resp.output_labels.index(f"e[{j}]")] for j in range(2)])
+        u = np.array([resp.outputs[resp.output_labels.index(f"u[{j}]")] for j in range(2)])
+        assert row["IAE"] == pytest.approx(_trapz(resp.t, np.abs(e).sum(axis=0)), rel=1e-9)
+        assert row["ISE"] == pytest.approx(_trapz(resp.t, (e**2).sum(axis=0)), rel=1e-9)
+        assert row["int|u|"] == pytest.approx(_trapz(resp.t, np.abs(u).sum(axis=0)), rel=1e-9)
+        assert 0 <= row["saturated fraction"] <= 1
+        assert row["cost per call [us]"] > 0
+    states = {n: table[n]["controller states"] for n in CONTROLLERS}
+    assert states == {"bmppc": 1, "standard_ppc": 0, "refmod_ppc": 4, "lqr": 0, "pid": 2}
+    assert table["standard_ppc"]["exit time"] == pytest.approx(0.3277, abs=1e-3)
+    assert table["standard_ppc"]["own funnel held"] is False
+    assert table["standard_ppc"]["max|e| steady"] is None  # ended before t*
+    assert table["bmppc"]["own funnel held"] and table["refmod_ppc"]["own funnel held"]
+    assert table["bmppc"]["own steady width"] < 0.005 < 0.01 < table["refmod_ppc"][
+        "own steady width"]
+    assert table["bmppc"]["max|e| steady"] < 0.005
+    assert table["lqr"]["own funnel held"] is None and table["lqr"]["nominal funnel held"] is False
+    text = str(table)
+    assert all(n in text for n in CONTROLLERS) and all(c in text for c in COLUMNS)
+    assert "<table>" in table._repr_html_()
+    csv = table.to_csv()
+    assert csv.splitlines()[0].split(",")[0] == "controller" and len(csv.splitlines()) == 6
+
+
+def test_compare_without_scenarios_and_from_a_list(runs):
+    _, res = runs
+    table = compare([res["lqr"], res["pid"]])
+    assert len(table) == 2
+    assert table.rows[0]["controller states"] is None
+    assert table.rows[0]["nominal funnel held"] is None  # no nominal funnel known
+    with pytest.raises(ValueError, match="no matching run"):
+        compare({"lqr": res["lqr"]}, {"pid": paper_example("pid")})
+    with pytest.raises(TypeError, match="TimeResponseData"):
+        compare({"x": 1.0})
+    with pytest.raises(ValueError, match="empty"):
+        compare({})
+
+
+def test_plot_comparison_any_set_including_an_exit(runs):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    sc, res = runs
+    fig = plot_comparison(res, sc, title="all")
+    assert len(fig.axes) == 6 * len(CONTROLLERS)  # 6 rows for n = 2
+    assert "funnel exit at t = 0.328 s" in fig.axes[1].get_title()
+    # shared rows: the steady-state row has one y range across columns
+    lims = {tuple(np.round(ax.get_ylim(), 12)) for ax in fig.axes[len(CONTROLLERS):
+                                                                   2 * len(CONTROLLERS)]}
+    assert len(lims) == 1
+    fig2 = plot_comparison([res["lqr"]])
+    assert len(fig2.axes) == 5
+    matplotlib.pyplot.close("all")
