@@ -56,11 +56,11 @@ def feasible_rho0(
     X0: ArrayLike, yd0: ArrayLike, k: ArrayLike, rho_inf: ArrayLike, *, xi0: float = 0.5,
     mapping: str | Mapping = "log",
 ) -> np.ndarray:
-    """Smallest initial funnel sizes rho_{i,j}(0) with |xi_{i,j}(0)| <= xi0.
+    """Smallest initial funnel sizes rho_{i,j}(0) with ``|xi_{i,j}(0)|`` <= xi0.
 
     Computes, step by step, d_{i,j} = x_{i,j}(0) - alpha_{i-1,j}(0) with
     sigma(0) = 0 (the feasibility requirement after (xiijt)) and returns
-    rho_{i,j}(0) = max(|d_{i,j}| / xi0, 1.01 rho_{i,j,inf}).
+    rho_{i,j}(0) = max(``|d_{i,j}|`` / xi0, 1.01 rho_{i,j,inf}).
 
     Parameters
     ----------
@@ -73,7 +73,7 @@ def feasible_rho0(
     rho_inf : float or array_like, shape (n,) or (n, m)
         Steady-state funnel sizes (the result exceeds them).
     xi0 : float, optional
-        Largest initial |xi_{i,j}(0)|, in (0, 1); default 0.5.
+        Largest initial ``|xi_{i,j}(0)|``, in (0, 1); default 0.5.
     mapping : {"log", "tan"} or Mapping, optional
 
     Returns
@@ -126,7 +126,7 @@ def initial_violations(law: FunnelLaw, t0: float, u_in: np.ndarray,
     Returns
     -------
     list of str
-        One description per (i, j) with |xi_{i,j}(t0)| >= 1 or a
+        One description per (i, j) with ``|xi_{i,j}(t0)|`` >= 1 or a
         non-positive funnel; empty when the initial state is feasible.
     """
     sig = law.signals(t0, u_in, params)
@@ -228,16 +228,16 @@ class ConstraintReport:
     Attributes
     ----------
     held : bool
-        All |xi_{i,j}| < 1 and all funnels positive on the response grid.
+        All ``|xi_{i,j}|`` < 1 and all funnels positive on the response grid.
     margin : ndarray, shape (m,)
-        min_t (rho_{1,j} + eta_{1,j} sigma - |e_j|), the margin of (PC)
+        min_t (rho_{1,j} + eta_{1,j} sigma - ``|e_j|``), the margin of (PC)
         (for a shifted funnel, half width minus the distance to its center).
     max_abs_xi : ndarray, shape (n, m)
-        max_t |xi_{i,j}| per step and channel.
+        max_t ``|xi_{i,j}|`` per step and channel.
     t_star : ndarray, shape (m,)
         Start of the steady-state phase, rho_{1,j} <= 1.02 rho_{1,j,inf} (Remark 2).
     steady_max_abs_e : ndarray, shape (m,)
-        max |e_j| on [t_star, end].
+        max ``|e_j|`` on [t_star, end].
     steady_eta_sigma : ndarray, shape (m, 2)
         [min, max] of eta_{1,j} sigma on [t_star, end].
     steady_bound : ndarray, shape (m,)

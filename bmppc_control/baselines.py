@@ -255,8 +255,8 @@ def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,
                    name: str = "lqr") -> StateSpace:
     """LQR state feedback on the plant's linearization, tracking yd with a reference gain.
 
-    With (A, B) = `control.linearize`(plant, xeq, ueq, t) and
-    K = `control.lqr`(A, B, Q, R), the block is u = -K x + N yd, where
+    With (A, B) from `control.linearize` at (xeq, ueq, t) and K from
+    `control.lqr` with weights Q, R, the block is u = -K x + N yd, where
     N = -(C (A - B K)^{-1} B)^{-1} and C picks x_1 (unit DC gain from yd to
     y = x_1 on the linearization). No derivative of yd is used, as for the
     PPC laws. The saturation stays in the loop.

@@ -84,6 +84,9 @@ class ComparisonTable:
         lines.insert(1, "  ".join("-" * w for w in widths))
         return "\n".join(lines)
 
+    def __repr__(self) -> str:
+        return str(self)
+
     def _repr_html_(self) -> str:
         head = "".join(f"<th>{c}</th>" for c in self.columns)
         body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>"

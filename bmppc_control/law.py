@@ -92,7 +92,7 @@ class FunnelLaw(NonlinearIOSystem):
     """Base of the blocks whose funnels :func:`~bmppc_control.simulate` watches.
 
     Subclasses define :meth:`signals`; the simulation stops at the first
-    instant with |xi_{i,j}| = 1 or a non-positive funnel.
+    instant with ``|xi_{i,j}|`` = 1 or a non-positive funnel.
     """
 
     n: int

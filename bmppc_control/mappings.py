@@ -3,8 +3,8 @@
 The paper needs T(0) = 0, T(s) -> +-inf as s -> +-1 and 0 < dT/ds < inf.
 Solvers probe states outside the funnel (finite-difference Jacobians,
 rejected steps, python-control's zero placeholder passes), so every mapping
-has a *guarded* evaluation: exact on |s| <= 1 - edge and continued linearly
-(C^1, odd, increasing) beyond it up to |s| = S_MAX and constant after, hence
+has a *guarded* evaluation: exact on ``|s|`` <= 1 - edge and continued linearly
+(C^1, odd, increasing) beyond it up to ``|s|`` = S_MAX and constant after, hence
 finite for every finite input. Real
 funnel exits are detected by events in :mod:`bmppc_control.simulation`, never
 hidden by the guard.

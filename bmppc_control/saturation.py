@@ -14,7 +14,7 @@ SaturationLevel = float | np.ndarray | Callable[[float], np.ndarray]
 
 
 def saturate(u: np.ndarray, ubar: np.ndarray) -> np.ndarray:
-    """sat(u_j) = u_j if |u_j| < ubar_j else ubar_j sgn(u_j), eq. (sat)."""
+    """sat(u_j) = u_j if ``|u_j|`` < ubar_j else ubar_j sgn(u_j), eq. (sat)."""
     return np.clip(u, -ubar, ubar)
 
 

@@ -1,8 +1,8 @@
 """Simulation with funnel-exit detection, built on `control.input_output_response`.
 
 The PPC loop is stiff (gains ~ 1/rho_inf) and the mapping is undefined at
-|xi| >= 1. Blocks evaluate a guarded mapping, so solver probes stay finite;
-:func:`simulate` adds a terminal event on 1 - max |xi_{i,j}| so that a real
+``|xi|`` >= 1. Blocks evaluate a guarded mapping, so solver probes stay finite;
+:func:`simulate` adds a terminal event on 1 - max ``|xi_{i,j}|`` so that a real
 exit stops the run at the exit instant and is reported, never hidden.
 """
 
@@ -38,7 +38,7 @@ class BMPPCWarning(UserWarning):
 
 
 class FunnelExitWarning(BMPPCWarning):
-    """A trajectory reached |xi_{i,j}| = 1; the run stopped there."""
+    """A trajectory reached ``|xi_{i,j}|`` = 1; the run stopped there."""
 
 
 class SolverWarning(BMPPCWarning):
@@ -290,7 +290,7 @@ def simulate(
     ------
     ValueError, TypeError
         For bad T, X0, inputs or parameters, a violated (c1), or an initial
-        state outside a funnel (|xi_{i,j}(0)| >= 1; see :func:`feasible_rho0`).
+        state outside a funnel (``|xi_{i,j}(0)|`` >= 1; see :func:`feasible_rho0`).
     FunnelExitError
         With ``on_exit="raise"``, at a funnel exit.
 
