@@ -124,6 +124,8 @@ class ReferenceModification(NonlinearIOSystem):
 
     n: int
     m: int
+    #: Outputs are the filter states: no direct feedthrough.
+    feedthrough = False
 
 
 def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
@@ -392,4 +394,5 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
                         params={keys["kp"]: kp, keys["ki"]: ki, keys["kd"]: kd, keys["tt"]: tt},
                         name=name)
     sys.m = m
+    sys.feedthrough = frozenset(vector("x1", m) + x2 + vector("yd", m))  # usat enters z' only
     return sys

@@ -272,8 +272,12 @@ def ppc_law(
     nm = n * m
 
     def outfcn(t, x, u, params):
-        kk = np.broadcast_to(params[keys["k"]], (n,))
-        eta = np.broadcast_to(params[keys["c"]], (n, m)) / params[keys["mu"]]
+        kk, cc = params[keys["k"]], params[keys["c"]]
+        if np.shape(kk) != (n,):
+            kk = np.broadcast_to(kk, (n,))
+        if np.shape(cc) != (n, m):
+            cc = np.broadcast_to(cc, (n, m))
+        eta = cc / params[keys["mu"]]
         xs = u[:nm].reshape(n, m)
         return ppc_signals(t, xs, u[nm: nm + m], u[nm + m], kk, eta, rho, mapping).alpha[-1]
 

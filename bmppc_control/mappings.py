@@ -64,7 +64,10 @@ class Mapping:
     def __call__(self, s: np.ndarray | float) -> np.ndarray:
         """Guarded T(s): exact inside ``|s| <= 1 - edge``, linear beyond."""
         s = np.asarray(s, dtype=float)
-        a = np.minimum(np.abs(s), S_MAX)
+        a = np.abs(s)
+        if a.max(initial=0.0) <= self._s_c:  # the usual case: exact T, no guard needed
+            return self.value(s)
+        a = np.minimum(a, S_MAX)
         inside = a <= self._s_c
         s_in = np.where(inside, s, 0.0)
         outer = np.sign(s) * (self._t_c + self._d_c * (a - self._s_c))

@@ -44,6 +44,8 @@ class SigmaGenerator(NonlinearIOSystem):
     m: int
     norm: str
     keys: dict[str, str]
+    #: The output is the state sigma: no direct feedthrough.
+    feedthrough = False
 
     def values(self, params: dict | None = None) -> dict[str, float]:
         """The parameters beta, mu, gamma, uhat under `params` (checked)."""

@@ -21,6 +21,8 @@ class StrictFeedbackPlant(NonlinearIOSystem):
 
     n: int
     m: int
+    #: Outputs are the states: no direct feedthrough (see bmppc_control.diagram).
+    feedthrough = False
 
 
 def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:

@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
 
 from .analysis import check_conditions, initial_violations
+from .diagram import OrderedDiagram
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
 from .plants import StrictFeedbackPlant
@@ -331,10 +332,22 @@ def simulate(
         return np.array([np.interp(tt, t, row) for row in U])
 
     sys._update_params(eff)
+    # one dependency-ordered pass per evaluation instead of python-control's
+    # repeated passes; a diagram with an algebraic loop keeps python-control's
+    diagram = None
+    if isinstance(sys, InterconnectedSystem):
+        try:
+            diagram = OrderedDiagram(sys)
+        except ValueError:
+            diagram = None
+    run_sys = diagram.as_system() if diagram is not None else sys
 
     def law_input_vector(tt, xx):
-        return sys._compute_static_io(tt, xx, ufun(tt))[0] if isinstance(
-            sys, InterconnectedSystem) else ufun(tt)
+        if diagram is not None:
+            return diagram.signals(tt, xx, ufun(tt))[0]
+        if isinstance(sys, InterconnectedSystem):
+            return sys._compute_static_io(tt, xx, ufun(tt))[0]
+        return ufun(tt)
 
     if laws:
         ul0 = law_input_vector(t[0], x0)
@@ -366,7 +379,7 @@ def simulate(
         options["events"] = events
 
     start = _time.perf_counter()
-    resp = ct.input_output_response(sys, t, U, x0, params=eff, solve_ivp_kwargs=options,
+    resp = ct.input_output_response(run_sys, t, U, x0, params=eff, solve_ivp_kwargs=options,
                                     ignore_errors=True)
     wall = _time.perf_counter() - start
     solver = record[-1]
@@ -383,7 +396,7 @@ def simulate(
             times = np.append(times, te)
             x = np.column_stack([x, xe])
             u = np.column_stack([u, ufun(te)])
-            y = np.column_stack([y, sys.output(te, xe, ufun(te), params=eff)])
+            y = np.column_stack([y, run_sys.output(te, xe, ufun(te), params=eff)])
     elif laws:
         # an excursion within one solver step is caught on the output grid
         for kk in range(times.size):

@@ -1,0 +1,79 @@
+"""The dependency-ordered pass equals python-control's repeated passes, block for block."""
+
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+
+from bmppc_control import paper_example, paper_plant, reference_signal, simulate
+from bmppc_control.diagram import OrderedDiagram, feedthrough_inputs
+from bmppc_control.examples import CONTROLLERS, PAPER_X0, paper_reference
+
+
+def lag_loop():
+    sc = paper_example()
+    plant = paper_plant()
+    plant.update_names(inputs=["ua[0]", "ua[1]"])
+    lag = ct.nlsys(ct.append(ct.ss(ct.tf(1, [0.01, 1])), ct.ss(ct.tf(1, [0.01, 1]))),
+                   inputs=["usat[0]", "usat[1]"], outputs=["ua[0]", "ua[1]"],
+                   states=["l0", "l1"], name="actuator")
+    err = ct.summing_junction(inputs=["x1", "-yd"], output="e", dimension=2, name="error")
+    outs = sc.closed_loop.output_labels
+    return ct.interconnect([plant, lag, sc.saturation, sc.sigma, sc.law, err,
+                            reference_signal(paper_reference, 2)], inplist=[], outlist=outs,
+                           outputs=outs)
+
+
+LOOPS = {name: (lambda name=name: paper_example(name).closed_loop) for name in CONTROLLERS}
+LOOPS["actuator lag"] = lag_loop
+
+
+@pytest.mark.parametrize("name", list(LOOPS))
+def test_ordered_pass_equals_python_control(name):
+    loop = LOOPS[name]()
+    loop._update_params({})
+    fast = OrderedDiagram(loop)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        x = rng.normal(scale=0.7, size=loop.nstates)
+        t = float(rng.uniform(0, 20))
+        u = np.zeros(0)
+        np.testing.assert_array_equal(fast.dynamics(t, x, u), loop._rhs(t, x, u))
+        np.testing.assert_array_equal(fast.output(t, x, u), loop._out(t, x, u))
+
+
+def test_order_and_declared_feedthrough():
+    fast = OrderedDiagram(paper_example("pid").closed_loop)
+    order = [b[0].name for b in fast._order]
+    assert order.index("pid") < order.index("sat")   # pid's output does not read usat
+    pid = paper_example("pid").law
+    mask = feedthrough_inputs(pid)
+    assert [n for n, f in zip(pid.input_labels, mask, strict=True) if not f] == [
+        "usat[0]", "usat[1]"]
+    assert not feedthrough_inputs(paper_plant()).any()
+
+
+def test_cycle_falls_back_to_python_control():
+    """A block of unknown feedthrough in a cycle: the ordered pass refuses, simulate still runs."""
+    a = ct.nlsys(lambda t, x, u, p: -x + u, lambda t, x, u, p: x, inputs=["v"], outputs=["w"],
+                 states=["xa"], name="a")          # output = state, feedthrough not declared
+    b = ct.nlsys(None, lambda t, x, u, p: 0.5 * u, inputs=["w"], outputs=["v"], name="b")
+    loop = ct.interconnect([a, b], inplist=[], outlist=["w"])
+    with pytest.raises(ValueError, match="algebraic loop"):
+        OrderedDiagram(loop)
+    resp = simulate(loop, np.linspace(0, 1, 11), [1.0])
+    np.testing.assert_allclose(resp.x[0], np.exp(-0.5 * resp.t), rtol=1e-5)
+
+
+def test_simulate_unchanged_by_the_ordered_pass():
+    """Same trajectory through the ordered pass and through python-control's own system."""
+    sc = paper_example()
+    t = np.linspace(0, 3, 301)
+    fast = simulate(sc.closed_loop, t, PAPER_X0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ref = ct.input_output_response(sc.closed_loop, t, 0, np.append(PAPER_X0, 0.0),
+                                       solve_ivp_method="Radau",
+                                       solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8})
+    np.testing.assert_allclose(fast.x, ref.x, atol=1e-12)
