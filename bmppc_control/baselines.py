@@ -46,11 +46,19 @@ class StandardPPCLaw(FunnelLaw):
 
     def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
         """:meth:`FunnelLaw.signals`; `u_in` is ``[x1.., ..., xn.., yd..]``."""
-        nm = self.n * self.m
-        u_in = np.asarray(u_in, dtype=float)
-        return ppc_signals(t, u_in[:nm].reshape(self.n, self.m), u_in[nm:nm + self.m], 0.0,
-                           self.gains(params)["k"], np.zeros((self.n, self.m)), self.rho,
-                           self.mapping)
+        return self.prepare(params)(t, u_in)
+
+    def prepare(self, params: dict | None = None):
+        """:meth:`FunnelLaw.prepare`: the gains are checked once."""
+        k, n, m, rho, mapping = self.gains(params)["k"], self.n, self.m, self.rho, self.mapping
+        eta = np.zeros((n, m))
+
+        def evaluate(t, u_in):
+            u_in = np.asarray(u_in, dtype=float)
+            return ppc_signals(t, u_in[:n * m].reshape(n, m), u_in[n * m:n * m + m], 0.0, k,
+                               eta, rho, mapping)
+
+        return evaluate
 
     def rho_inf(self) -> np.ndarray:
         """rho_{i,j,inf} as an (n, m) array."""
@@ -186,15 +194,19 @@ def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
 class RefModPPCLaw(StandardPPCLaw):
     """PPC with reference-modified funnels; created by :func:`refmod_ppc_law`."""
 
-    def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
-        """:meth:`FunnelLaw.signals`; `u_in` is ``[x.., yd.., sigma1.., ..., sigman..]``."""
-        nm = self.n * self.m
-        u_in = np.asarray(u_in, dtype=float)
-        s = u_in[nm + self.m:].reshape(self.n, self.m)
-        x = u_in[:nm].reshape(self.n, self.m)
-        sig = ppc_signals(t, x - s, u_in[nm:nm + self.m], 0.0, self.gains(params)["k"],
-                          np.zeros((self.n, self.m)), self.rho, self.mapping)
-        return sig._replace(center=s)
+    def prepare(self, params: dict | None = None):
+        """:meth:`FunnelLaw.prepare`; `u_in` is ``[x.., yd.., sigma1.., ..., sigman..]``."""
+        k, n, m, rho, mapping = self.gains(params)["k"], self.n, self.m, self.rho, self.mapping
+        eta = np.zeros((n, m))
+
+        def evaluate(t, u_in):
+            u_in = np.asarray(u_in, dtype=float)
+            s = u_in[n * m + m:].reshape(n, m)
+            x = u_in[:n * m].reshape(n, m)
+            sig = ppc_signals(t, x - s, u_in[n * m:n * m + m], 0.0, k, eta, rho, mapping)
+            return sig._replace(center=s)
+
+        return evaluate
 
 
 def refmod_ppc_law(

@@ -116,6 +116,20 @@ class FunnelLaw(NonlinearIOSystem):
         """
         raise NotImplementedError
 
+    def prepare(self, params: dict | None = None):
+        """``(t, u_in) -> PPCSignals`` with `params` checked once (for repeated calls).
+
+        Parameters
+        ----------
+        params : dict, optional
+            Parameter overrides, fixed for the life of the returned callable.
+
+        Returns
+        -------
+        callable
+        """
+        return lambda t, u_in: self.signals(t, u_in, params)
+
 
 class PPCLaw(FunnelLaw):
     """The law u = alpha_n of Section IV-B; created by :func:`ppc_law`."""
@@ -143,9 +157,18 @@ class PPCLaw(FunnelLaw):
 
         `u_in` is ordered ``[x1[0..m-1], ..., xn[..], yd[..], sigma]``.
         """
+        return self.prepare(params)(t, u_in)
+
+    def prepare(self, params: dict | None = None):
+        """:meth:`FunnelLaw.prepare`: the gains are checked once."""
         g = self.gains(params)
-        x, yd, sigma = self.split(u_in)
-        return ppc_signals(t, x, yd, sigma, g["k"], g["eta"], self.rho, self.mapping)
+        k, eta, rho, mapping, split = g["k"], g["eta"], self.rho, self.mapping, self.split
+
+        def evaluate(t, u_in):
+            x, yd, sigma = split(u_in)
+            return ppc_signals(t, x, yd, sigma, k, eta, rho, mapping)
+
+        return evaluate
 
     def rho_inf(self) -> np.ndarray:
         """rho_{i,j,inf} as an (n, m) array."""

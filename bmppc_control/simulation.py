@@ -222,11 +222,11 @@ def _recording(cls: type[OdeSolver], record: list) -> type[OdeSolver]:
     return Recorded
 
 
-def _worst(law_blocks, t, ulist, params):
+def _worst(law_blocks, t, ulist, evaluators):
     """(value, law, signals) with value = min over laws of 1 - max|xi| (<= 0 at an exit)."""
     worst = (np.inf, None, None)
-    for b in law_blocks:
-        sig = b.sys.signals(t, ulist[b.inputs], params)
+    for b, evaluate in zip(law_blocks, evaluators, strict=True):
+        sig = evaluate(t, ulist[b.inputs])
         val = 1.0 - float(np.max(np.abs(sig.xi)))
         if np.any(sig.funnel <= 0):
             val = min(val, -1.0)
@@ -360,9 +360,10 @@ def simulate(
                 "or start closer to the reference")
 
     last: dict = {}
+    evaluators = [b.sys.prepare(eff) for b in laws]
 
     def funnel_event(tt, xx):
-        val, law, sig = _worst(laws, tt, law_input_vector(tt, xx), eff)
+        val, law, sig = _worst(laws, tt, law_input_vector(tt, xx), evaluators)
         last.update(t=tt, x=np.array(xx), law=law, sig=sig, val=val)
         return val
 
@@ -378,8 +379,12 @@ def simulate(
     if events:
         options["events"] = events
 
+    # without inputs, interpolating U on the full grid at every call is wasted work:
+    # give python-control the end points and ask for the grid as evaluation times
+    grid, U_in = (t[[0, -1]], U[:, [0, -1]]) if U.shape[0] == 0 else (t, U)
     start = _time.perf_counter()
-    resp = ct.input_output_response(run_sys, t, U, x0, params=eff, solve_ivp_kwargs=options,
+    resp = ct.input_output_response(run_sys, grid, U_in, x0, params=eff,
+                                    solve_ivp_kwargs=options, evaluation_times=t,
                                     ignore_errors=True)
     wall = _time.perf_counter() - start
     solver = record[-1]
@@ -400,7 +405,8 @@ def simulate(
     elif laws:
         # an excursion within one solver step is caught on the output grid
         for kk in range(times.size):
-            val, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]), eff)
+            val, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]),
+                                   evaluators)
             if val <= 0:
                 exit_ = _exit_at(times[kk], law, sig)
                 times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
