@@ -35,7 +35,6 @@ from .performance import PerformanceFunction
 class StandardPPCLaw(FunnelLaw):
     """The law (xi1jt)-(ai) with sigma = 0; created by :func:`standard_ppc_law`."""
 
-    rho: list
     mapping: Mapping
     keys: dict[str, str]
 
@@ -59,10 +58,6 @@ class StandardPPCLaw(FunnelLaw):
                                eta, rho, mapping)
 
         return evaluate
-
-    def rho_inf(self) -> np.ndarray:
-        """rho_{i,j,inf} as an (n, m) array."""
-        return np.array([np.broadcast_to(r.rho_inf, (self.m,)) for r in self.rho], dtype=float)
 
 
 def standard_ppc_law(

@@ -97,6 +97,11 @@ class FunnelLaw(NonlinearIOSystem):
 
     n: int
     m: int
+    rho: list
+
+    def rho_inf(self) -> np.ndarray:
+        """rho_{i,j,inf} as an (n, m) array."""
+        return np.array([np.broadcast_to(r.rho_inf, (self.m,)) for r in self.rho], dtype=float)
 
     def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
         """Internal signals from the block's input vector `u_in`.
@@ -134,7 +139,6 @@ class FunnelLaw(NonlinearIOSystem):
 class PPCLaw(FunnelLaw):
     """The law u = alpha_n of Section IV-B; created by :func:`ppc_law`."""
 
-    rho: list
     mapping: Mapping
     keys: dict[str, str]
 
@@ -169,10 +173,6 @@ class PPCLaw(FunnelLaw):
             return ppc_signals(t, x, yd, sigma, k, eta, rho, mapping)
 
         return evaluate
-
-    def rho_inf(self) -> np.ndarray:
-        """rho_{i,j,inf} as an (n, m) array."""
-        return np.array([np.broadcast_to(r.rho_inf, (self.m,)) for r in self.rho], dtype=float)
 
 
 def _gain_k(k, n: int) -> np.ndarray:

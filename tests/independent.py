@@ -122,21 +122,8 @@ def _paper_plant(t, x11, x12, x21, x22, us):
             -x22 - (2 * x12 - x11 + x12**3 + math.cos(t)) + us[1]]
 
 
-def refmod_rhs(t, z):
-    """Reconstructed reference modification on Section V, state [x11 x12 x21 x22 s1 s1' s2 s2']."""
-    x11, x12, x21, x22, s10, s11, s20, s21 = z
-    yd = (math.sin(t), math.cos(t))
-    rho = 2.0 * math.exp(-t) + 0.01
-    u = []
-    for j, (x1, x2, s1, s2) in enumerate(((x11, x21, s10, s20), (x12, x22, s11, s21))):
-        a1 = -_T((x1 - yd[j] - s1) / rho)
-        u.append(-_T((x2 - a1 - s2) / rho))
-    us = [max(-5.0, min(5.0, v)) for v in u]
-    return _paper_plant(t, x11, x12, x21, x22, us) + [
-        -10 * s10 + s20, -10 * s11 + s21, -10 * s20 + us[0] - u[0], -10 * s21 + us[1] - u[1]]
-
-
 def refmod_xi(t, z):
+    """[xi_1,0, xi_2,0, xi_1,1, xi_2,1] of the reconstructed reference modification."""
     x11, x12, x21, x22, s10, s11, s20, s21 = z
     yd = (math.sin(t), math.cos(t))
     rho = 2.0 * math.exp(-t) + 0.01
@@ -145,6 +132,16 @@ def refmod_xi(t, z):
         xi1 = (x1 - yd[j] - s1) / rho
         out += [xi1, (x2 + _T(xi1) - s2) / rho]
     return out
+
+
+def refmod_rhs(t, z):
+    """Reconstructed reference modification on Section V, state [x11 x12 x21 x22 s1 s1' s2 s2']."""
+    x11, x12, x21, x22, s10, s11, s20, s21 = z
+    xi = refmod_xi(t, z)
+    u = [-_T(xi[1]), -_T(xi[3])]
+    us = [max(-5.0, min(5.0, v)) for v in u]
+    return _paper_plant(t, x11, x12, x21, x22, us) + [
+        -10 * s10 + s20, -10 * s11 + s21, -10 * s20 + us[0] - u[0], -10 * s21 + us[1] - u[1]]
 
 
 def linear_rhs(K, N):
