@@ -41,6 +41,7 @@ from .simulation import (
     SolverWarning,
     simulate,
 )
+from .sweep import SweepResult, sweep
 
 __version__ = "0.1.0"
 
@@ -83,6 +84,8 @@ __all__ = [
     "simulate",
     "SolverStats",
     "SolverWarning",
+    "sweep",
+    "SweepResult",
     "standard_ppc_law",
     "strict_feedback_plant",
     "StrictFeedbackPlant",

@@ -1,0 +1,182 @@
+"""Many simulations at once: tuning sweeps, Monte Carlo, comparisons.
+
+:func:`sweep` runs ``build(case)`` then :func:`~bmppc_control.simulate` for
+every case on joblib (local processes by default, or any joblib backend,
+e.g. a Dask cluster). A failed case (funnel exit, bad parameters, solver
+failure) is recorded in its row and never aborts the sweep.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+import warnings
+from collections.abc import Callable, Sequence
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
+
+from .analysis import constraint_report
+from .law import FunnelLaw
+from .modification import SigmaGenerator
+from .simulation import BMPPCWarning, simulate
+
+
+@dataclass
+class SweepResult:
+    """Runs and summary rows of a :func:`sweep`, in case order.
+
+    Attributes
+    ----------
+    runs : list of TimeResponseData or None
+        The responses (None where the case failed before simulating).
+    rows : list of dict
+        Per case: its parameters (``case.*`` for a dict case, else ``case``),
+        ``success``, ``exit_time``, ``message``, ``held``, ``max_abs_xi``,
+        ``steady_bound``, ``steady_max_abs_e`` and ``wall_time`` (s).
+    """
+
+    runs: list
+    rows: list = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.rows)
+
+    def column(self, name: str) -> list:
+        """One column of the summary, in case order."""
+        return [r.get(name) for r in self.rows]
+
+    def to_pandas(self):
+        """The summary as a pandas DataFrame (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.rows)
+
+
+def _blocks(loop: NonlinearIOSystem):
+    subs = loop.syslist if isinstance(loop, InterconnectedSystem) else [loop]
+    law = next((s for s in subs if isinstance(s, FunnelLaw)), None)
+    gen = next((s for s in subs if isinstance(s, SigmaGenerator)), None)
+    return law, gen
+
+
+def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
+    row: dict[str, Any] = ({f"case.{k}": v for k, v in case.items()} if isinstance(case, dict)
+                           else {"case": case})
+    row.update(success=False, exit_time=None, message=None, held=None, max_abs_xi=None,
+               steady_bound=None, steady_max_abs_e=None)
+    start = time.perf_counter()
+    resp = None
+    try:
+        loop, x0 = build(case)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", BMPPCWarning)   # recorded in the row instead
+            resp = simulate(loop, T, x0, **options)
+        row.update(success=bool(resp.success), message=resp.message)
+        if resp.funnel_exit is not None:
+            row["exit_time"] = resp.funnel_exit.time
+        law, gen = _blocks(loop)
+        if law is not None:
+            rep = constraint_report(resp, law, gen)
+            row.update(held=rep.held and resp.funnel_exit is None,
+                       max_abs_xi=float(np.max(rep.max_abs_xi)),
+                       steady_bound=float(np.nanmax(rep.steady_bound))
+                       if np.any(np.isfinite(rep.steady_bound)) else None,
+                       steady_max_abs_e=float(np.nanmax(rep.steady_max_abs_e))
+                       if np.any(np.isfinite(rep.steady_max_abs_e)) else None)
+    except Exception as exc:  # noqa: BLE001 - a failed case is data, reported in its row
+        row["message"] = f"{type(exc).__name__}: {exc}"
+    row["wall_time"] = time.perf_counter() - start
+    return resp, row
+
+
+def sweep(
+    build: Callable[[Any], tuple[NonlinearIOSystem, Any]], cases: Sequence[Any], T, *,
+    n_jobs: int | None = None, progress: bool = True, backend: str | None = None,
+    **simulate_options,
+) -> SweepResult:
+    """Simulate ``build(case)`` for every case, in parallel, and summarize each run.
+
+    Parameters
+    ----------
+    build : callable
+        ``build(case) -> (closed_loop, X0)``. It runs in worker processes, so
+        it must be picklable (module-level functions, or functions defined in
+        a notebook, work with joblib's default loky backend).
+    cases : sequence
+        The cases; dict cases get one summary column per key.
+    T : array_like or float
+        Time points (or final time) passed to :func:`~bmppc_control.simulate`.
+    n_jobs : int, optional
+        Number of workers (default: the number of CPUs; 1 runs in-process).
+    progress : bool, optional
+        Show a tqdm progress bar (terminal or Jupyter).
+    backend : str, optional
+        A joblib backend name: None for local processes ("loky"), "threading",
+        or "dask" for a Dask cluster (needs ``bmppc_control[distributed]`` and
+        an active ``dask.distributed.Client``). A backend set with
+        ``joblib.parallel_config`` is honoured when `backend` is None.
+    **simulate_options
+        Passed to :func:`~bmppc_control.simulate` (e.g. ``rtol``).
+
+    Returns
+    -------
+    SweepResult
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a non-callable `build`, non-sequence `cases` or a bad `n_jobs`.
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example, sweep
+    >>> def build(x11):
+    ...     sc = paper_example(X0=[x11, 1.6, 0.0, 0.0])
+    ...     return sc.closed_loop, sc.X0
+    >>> res = sweep(build, [-1.0, -0.5], [0.0, 0.5, 1.0], n_jobs=1, progress=False)
+    >>> res.column("success"), res.column("held")
+    ([True, True], [True, True])
+    """
+    import joblib
+
+    if not callable(build):
+        raise TypeError("build must be a callable build(case) -> (closed_loop, X0)")
+    if isinstance(cases, (str, bytes)) or not isinstance(cases, Sequence):
+        raise TypeError("cases must be a sequence (list or tuple) of cases")
+    if n_jobs is None:
+        n_jobs = os.cpu_count() or 1
+    if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
+        raise ValueError(f"n_jobs must be a nonzero int (-1 for all CPUs), got {n_jobs!r}")
+    cases = list(cases)
+    runs: list = [None] * len(cases)
+    rows: list = [None] * len(cases)
+    bar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        bar = tqdm(total=len(cases), desc="sweep", unit="run")
+    jobs = (joblib.delayed(_indexed)(k, build, c, T, simulate_options)
+            for k, c in enumerate(cases))
+    # a named backend goes through parallel_config, which also registers joblib's
+    # external backends ("dask") on first use
+    config = joblib.parallel_config(backend=backend) if backend is not None else nullcontext()
+    try:
+        with config:
+            parallel = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")
+            for k, resp, row in parallel(jobs):
+                runs[k], rows[k] = resp, row
+                if bar is not None:
+                    bar.update(1)
+    finally:
+        if bar is not None:
+            bar.close()
+    return SweepResult(runs, rows)
+
+
+def _indexed(k, build, case, T, options):
+    resp, row = _run_case(build, case, T, options)
+    return k, resp, row

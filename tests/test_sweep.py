@@ -1,0 +1,83 @@
+"""sweep: local processes, in-process and a Dask LocalCluster give the same runs."""
+
+import numpy as np
+import pytest
+
+from bmppc_control import paper_example, simulate, sweep
+from bmppc_control.examples import PAPER_X0
+
+T = np.linspace(0.0, 2.0, 201)
+
+
+def build(case):
+    """Paper example with a perturbed initial state, or another controller, or bad gains."""
+    sc = paper_example(case.get("controller", "bmppc"), X0=PAPER_X0 + case.get("dx", 0.0))
+    if case.get("bad"):
+        from bmppc_control import closed_loop, sigma_generator
+
+        # violates (c1): c_2 gamma uhat = 0.02 * 30 = 0.6 >= mu beta rho_inf = 0.41
+        closed_loop(sc.plant, sc.law, sc.saturation,
+                    sigma_generator(2, beta=10.0, mu=4.1, gamma=0.02, uhat=30.0))
+    return sc.closed_loop, sc.X0
+
+
+CASES = [{"dx": d} for d in (0.0, 0.05, -0.05, 0.1)] + [
+    {"controller": "standard_ppc"}, {"bad": True}]
+
+
+@pytest.fixture(scope="module")
+def local():
+    return sweep(build, CASES, T, n_jobs=2, progress=False)
+
+
+def test_local_processes_match_in_process_and_direct(local):
+    seq = sweep(build, CASES, T, n_jobs=1, progress=False)
+    assert len(local) == len(CASES) == len(seq)
+    for k, case in enumerate(CASES[:4]):
+        loop, x0 = build(case)
+        direct = simulate(loop, T, x0)
+        # worker processes may run other BLAS kernels: equal within the solver tolerance
+        np.testing.assert_allclose(local.runs[k].x, direct.x, rtol=0, atol=1e-8)
+        np.testing.assert_array_equal(seq.runs[k].x, direct.x)
+        assert local.rows[k]["case.dx"] == case["dx"] and local.rows[k]["held"] is True
+    assert local.column("success")[:4] == [True] * 4
+
+
+def test_failures_are_rows_not_aborts(local):
+    exit_row, bad_row = local.rows[4], local.rows[5]
+    assert exit_row["success"] is False and exit_row["held"] is False
+    assert exit_row["exit_time"] == pytest.approx(0.3277, abs=1e-3)
+    assert "step i=2" in exit_row["message"]
+    assert bad_row["success"] is False and local.runs[5] is None
+    assert bad_row["message"].startswith("ValueError: condition (c1)")
+    assert all(r["wall_time"] >= 0 for r in local.rows)
+
+
+def test_dask_local_cluster_matches_local(local):
+    distributed = pytest.importorskip("dask.distributed")
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=2, processes=False,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        res = sweep(build, CASES, T, backend="dask", progress=False)
+    assert res.column("success") == local.column("success")
+    assert res.column("message") == local.column("message")
+    for a, b in zip(res.runs, local.runs, strict=True):
+        if a is None:
+            assert b is None
+        else:
+            np.testing.assert_allclose(a.x, b.x, rtol=0, atol=1e-8)
+
+
+def test_bad_arguments():
+    with pytest.raises(TypeError, match="build must be a callable"):
+        sweep(3, CASES, T)
+    with pytest.raises(TypeError, match="cases must be a sequence"):
+        sweep(build, "abc", T)
+    with pytest.raises(ValueError, match="n_jobs must be a nonzero int"):
+        sweep(build, CASES, T, n_jobs=0)
+
+
+def test_progress_bar_runs(capsys):
+    res = sweep(build, CASES[:2], T, n_jobs=1, progress=True)
+    assert res.column("success") == [True, True]
+    assert "sweep" in capsys.readouterr().err
