@@ -7,7 +7,8 @@ atol 1e-8), with the max state error of each against a tight reference
 `control.input_output_response` with its defaults (RK45) on the same
 interconnected system.
 
-Target 2: a 64-run sweep; not implemented yet (reported as such).
+Target 2: `sweep` of 64 paper-example runs from initial states near the
+paper's against 64 sequential runs of the hand-fused Radau baseline.
 
 Target 3: wall time per simulated second for n, m in {1, 2, 4, 8} on a
 generic coupled plant, and how it grows.
@@ -19,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import statistics
 import sys
@@ -75,6 +77,28 @@ def target1(repeats: int, with_rk45: bool) -> dict:
     return out
 
 
+def _paper_case(dx):
+    sc = bm.paper_example(X0=bm.examples.PAPER_X0 + np.asarray(dx))
+    return sc.closed_loop, sc.X0
+
+
+def target2(n_runs: int, n_jobs: int | None) -> dict:
+    rng = np.random.default_rng(0)
+    cases = [tuple(d) for d in rng.uniform(-0.05, 0.05, (n_runs, 4))]
+    start = time.perf_counter()
+    fused = [solve_ivp(monolithic_rhs, (0, 20), np.append(Z0[:4] + np.asarray(d), 0.0),
+                       method="Radau", t_eval=T, rtol=1e-6, atol=1e-8) for d in cases]
+    t_fused = time.perf_counter() - start
+    start = time.perf_counter()
+    res = bm.sweep(_paper_case, cases, T, n_jobs=n_jobs, progress=False)
+    t_sweep = time.perf_counter() - start
+    diff = max(float(np.max(np.abs(r.x - f.y))) for r, f in zip(res.runs, fused, strict=True))
+    return {"runs": n_runs, "n_jobs": n_jobs or os.cpu_count(), "hand_fused_sequential_s": t_fused,
+            "sweep_s": t_sweep, "ratio_sweep_over_sequential_hand_fused": t_sweep / t_fused,
+            "all_success": all(res.column("success")),
+            "max_state_difference_sweep_vs_hand_fused": diff}
+
+
 def generic_loop(n: int, m: int):
     rng = np.random.default_rng(10 * n + m)
     W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
@@ -119,15 +143,37 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", type=Path, default=Path(__file__).parent / "results.json")
     p.add_argument("--quick", action="store_true", help="skip the slow RK45 baseline, small sizes")
+    p.add_argument("--only", nargs="*", default=["1", "2", "3"], help="targets to run")
     a = p.parse_args(argv)
     info = {"python": platform.python_version(), "machine": platform.machine(),
             "processor": platform.processor() or platform.machine(), "numpy": np.__version__,
             "scipy": scipy.__version__, "control": ct.__version__, "date": time.strftime("%F")}
-    res = {"machine": info, "target1": target1(a.repeats, not a.quick),
-           "target2": "not implemented yet (sweep is issue 5's remaining work)",
-           "target3": target3((1, 2) if a.quick else (1, 2, 4, 8), 1.0 if a.quick else 2.0)}
-    t1 = res["target1"]
+    res = {"machine": info}
+    if "1" in a.only:
+        res["target1"] = target1(a.repeats, not a.quick)
+    if "2" in a.only:
+        res["target2"] = target2(8 if a.quick else 64, None)
+    if "3" in a.only:
+        res["target3"] = target3((1, 2) if a.quick else (1, 2, 4, 8), 1.0 if a.quick else 2.0)
     print(f"machine: {info}")
+    if "target1" in res:
+        _print1(res["target1"])
+    if "target2" in res:
+        t2 = res["target2"]
+        print(f"target 2 ({t2['runs']} runs, {t2['n_jobs']} workers): "
+              f"sweep {t2['sweep_s']:.1f} s vs sequential hand-fused "
+              f"{t2['hand_fused_sequential_s']:.1f} s: ratio "
+              f"{t2['ratio_sweep_over_sequential_hand_fused']:.2f} (target <= 0.5); all success "
+              f"{t2['all_success']}; max state difference "
+              f"{t2['max_state_difference_sweep_vs_hand_fused']:.1e}")
+    if "target3" in res:
+        _print3(res["target3"])
+    a.json.write_text(json.dumps(res, indent=2))
+    print(f"wrote {a.json}")
+    return 0
+
+
+def _print1(t1: dict) -> None:
     print("target 1 (paper example, 20 s):")
     print(f"  hand-fused Radau: median {t1['hand_fused_radau_s']['median']:.3f} s "
           f"[{t1['hand_fused_radau_s']['min']:.3f}, {t1['hand_fused_radau_s']['max']:.3f}], "
@@ -141,15 +187,14 @@ def main(argv=None) -> int:
         print(f"  plain input_output_response (RK45): "
               f"{t1['plain_input_output_response_rk45_s']['median']:.1f} s, "
               f"ratio simulate / plain = {t1['ratio_simulate_over_plain_iosys']:.3f}")
-    print(f"target 2: {res['target2']}")
+
+
+def _print3(rows: list) -> None:
     print("target 3 (wall time per simulated second):")
     print(f"  {'n':>2} {'m':>2} {'states':>6} {'s per sim s':>12} {'rhs calls':>10} ok")
-    for r in res["target3"]:
+    for r in rows:
         print(f"  {r['n']:2d} {r['m']:2d} {r['states']:6d} {r['wall_per_sim_second']:12.3f} "
               f"{r['rhs_calls']:10d} {r['success']}")
-    a.json.write_text(json.dumps(res, indent=2))
-    print(f"wrote {a.json}")
-    return 0
 
 
 if __name__ == "__main__":
