@@ -206,14 +206,24 @@ def _solver_class(method) -> tuple[type[OdeSolver], str]:
     raise TypeError("method must be a solver name or a scipy.integrate.OdeSolver subclass")
 
 
-def _recording(cls: type[OdeSolver], record: list) -> type[OdeSolver]:
+def _recording(cls: type[OdeSolver], record: list, max_steps: int | None = None,
+               max_wall_time: float | None = None) -> type[OdeSolver]:
     class Recorded(cls):  # keeps a handle on the solver instance for its counters
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.nsteps_accepted = 0
+            self._start = _time.perf_counter()
             record.append(self)
 
         def _step_impl(self):
+            # a budget ends the run like a solver failure: solve_ivp stops cleanly and
+            # the response up to here is returned with success=False
+            if max_steps is not None and self.nsteps_accepted >= max_steps:
+                return False, f"step budget max_steps={max_steps} used up at t = {self.t:.6g} s"
+            if max_wall_time is not None and \
+                    _time.perf_counter() - self._start > max_wall_time:
+                return False, (f"wall-time budget max_wall_time={max_wall_time:g} s used up "
+                               f"at t = {self.t:.6g} s")
             out = super()._step_impl()
             self.nsteps_accepted += int(out[0])
             return out
@@ -245,7 +255,8 @@ def simulate(
     sys: NonlinearIOSystem, T: ArrayLike, X0: ArrayLike = 0.0, *,
     inputs: ArrayLike | None = None, params: dict | None = None,
     on_exit: str = "warn", method: str | type[OdeSolver] = DEFAULT_METHOD,
-    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, **solver_options,
+    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int | None = None,
+    max_wall_time: float | None = None, **solver_options,
 ) -> TimeResponseData:
     """Simulate a closed loop with `control.input_output_response`, watching every funnel.
 
@@ -277,6 +288,11 @@ def simulate(
         equal accuracy on the stiff paper example).
     rtol, atol : float, optional
         Solver tolerances (defaults 1e-6, 1e-8).
+    max_steps, max_wall_time : int or float, optional
+        Budgets on accepted solver steps and on integration wall time (s).
+        When one runs out the run stops there and returns with
+        ``success=False``, a message naming the budget and a
+        :class:`SolverWarning`, so that a stiff run cannot grind for minutes.
     **solver_options
         Further keywords of `scipy.integrate.solve_ivp` (e.g. ``max_step``).
 
@@ -312,6 +328,12 @@ def simulate(
     for tol, label in ((rtol, "rtol"), (atol, "atol")):
         if not (np.isscalar(tol) and np.isfinite(tol) and tol > 0):
             raise ValueError(f"{label} must be a finite number > 0, got {tol!r}")
+    if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int)
+                                  or max_steps < 1):
+        raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
+    if max_wall_time is not None and not (np.isscalar(max_wall_time)
+                                          and np.isfinite(max_wall_time) and max_wall_time > 0):
+        raise ValueError(f"max_wall_time must be a number of seconds > 0, got {max_wall_time!r}")
     t = _time_grid(T)
     cls, method_name = _solver_class(method)
     blocks = _blocks(sys)
@@ -375,7 +397,8 @@ def simulate(
     if user_events is not None:
         events += list(user_events) if isinstance(user_events, (list, tuple)) else [user_events]
     record: list = []
-    options.update(method=_recording(cls, record), rtol=rtol, atol=atol)
+    options.update(method=_recording(cls, record, max_steps, max_wall_time), rtol=rtol,
+                   atol=atol)
     if events:
         options["events"] = events
 
@@ -393,7 +416,19 @@ def simulate(
 
     times, y, x, u = resp.t, resp.y, resp.x, resp.u
     exit_ = None
-    if resp.success and laws and times[-1] < t[-1] and last and last["val"] <= 1e-6:
+    event_hit = bool(resp.success and laws and times[-1] < t[-1] and last
+                     and last["val"] <= 1e-6)
+    if laws:
+        # an excursion within one solver step is caught on the output grid; the
+        # earliest violation wins over a later terminal event
+        for kk in range(times.size):
+            val, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]),
+                                   evaluators)
+            if val <= 0:
+                exit_ = _exit_at(times[kk], law, sig)
+                times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
+                break
+    if exit_ is None and event_hit:
         # a terminal funnel event: append the exit instant itself
         exit_ = _exit_at(last["t"], last["law"], last["sig"])
         te, xe = last["t"], last["x"]
@@ -402,18 +437,11 @@ def simulate(
             x = np.column_stack([x, xe])
             u = np.column_stack([u, ufun(te)])
             y = np.column_stack([y, run_sys.output(te, xe, ufun(te), params=eff)])
-    elif laws:
-        # an excursion within one solver step is caught on the output grid
-        for kk in range(times.size):
-            val, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]),
-                                   evaluators)
-            if val <= 0:
-                exit_ = _exit_at(times[kk], law, sig)
-                times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
-                break
     success, message = resp.success, resp.message
     if exit_ is not None:
-        success, message = False, str(exit_)
+        # keep the solver's own reason too (a budget, a failure) when it also stopped
+        success = False
+        message = str(exit_) if resp.success else f"{exit_} (solver: {resp.message})"
     out = TimeResponseData(
         times, y, x, u, issiso=resp.issiso, output_labels=resp.output_labels,
         state_labels=resp.state_labels, input_labels=resp.input_labels, title=resp.title,

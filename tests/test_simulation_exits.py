@@ -140,3 +140,43 @@ def test_full_state_x0_and_loop_inputs():
     r1 = simulate(loop, t, np.append(sc.X0, 0.0), inputs=yd)
     r2 = simulate(sc.closed_loop, t, sc.X0)
     assert np.max(np.abs(r1.x - r2.x)) < 1e-4
+
+
+def test_step_and_wall_time_budgets_end_the_run_cleanly():
+    from bmppc_control import SolverWarning
+
+    sc = paper_example()
+    with pytest.warns(SolverWarning, match="step budget max_steps=40"):
+        resp = simulate(sc.closed_loop, T, sc.X0, max_steps=40)
+    assert resp.success is False and resp.funnel_exit is None
+    assert resp.solver_stats.nsteps == 40 and 0 < resp.t[-1] < 20
+    assert np.all(np.isfinite(resp.x))
+    # the partial run equals the start of the full run
+    full = simulate(sc.closed_loop, T, sc.X0)
+    np.testing.assert_array_equal(resp.x, full.x[:, :resp.t.size])
+    with pytest.warns(SolverWarning, match="wall-time budget"):
+        r2 = simulate(sc.closed_loop, T, sc.X0, max_wall_time=0.05)
+    assert r2.success is False and r2.t[-1] < 20
+    for bad in (dict(max_steps=0), dict(max_steps=2.5), dict(max_wall_time=-1.0)):
+        with pytest.raises(ValueError, match="max_"):
+            simulate(sc.closed_loop, T, sc.X0, **bad)
+
+
+class LateSpikeLaw(SpikeLaw):
+    """Test double: a brief excursion at t = 0.5, then a real exit at t = 0.8."""
+
+    def signals(self, t, u_in, params=None):
+        spike = 1.5 * np.exp(-(((t - 0.5) / 1e-3) ** 2))
+        xi = np.array([[max(spike, 1.25 * t)]])
+        return PPCSignals(xi, -xi, np.ones((1, 1)))
+
+
+def test_earliest_violation_wins_over_a_later_event():
+    law = LateSpikeLaw(None, lambda t, x, u, p: np.zeros(1), inputs=["x1[0]"],
+                       outputs=["u[0]"], name="late")
+    plant = ct.nlsys(lambda t, x, u, p: -x + u, None, inputs=["u[0]"], states=["x1[0]"],
+                     outputs=["x1[0]"], name="p")
+    loop = ct.interconnect([plant, law], inplist=[], outlist=["x1[0]"])
+    with pytest.warns(FunnelExitWarning, match="t = 0.5 s"):
+        resp = simulate(loop, np.linspace(0, 1, 11), [1.0])
+    assert resp.funnel_exit.time == 0.5 and resp.t[-1] == 0.5
