@@ -43,21 +43,51 @@ class StandardPPCLaw(FunnelLaw):
         p = self.params if params is None else {**self.params, **params}
         return {"k": _gain_k(p[self.keys["k"]], self.n)}
 
+    def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """The recursion's x (n, m), yd (m,) and funnel centers (None: unshifted)."""
+        nm = self.n * self.m
+        u_in = np.asarray(u_in, dtype=float)
+        return u_in[:nm].reshape(self.n, self.m), u_in[nm:nm + self.m], None
+
     def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
-        """:meth:`FunnelLaw.signals`; `u_in` is ``[x1.., ..., xn.., yd..]``."""
+        """:meth:`FunnelLaw.signals`; `u_in` is ordered as ``self.input_labels``."""
         return self.prepare(params)(t, u_in)
 
     def prepare(self, params: dict | None = None):
         """:meth:`FunnelLaw.prepare`: the gains are checked once."""
-        k, n, m, rho, mapping = self.gains(params)["k"], self.n, self.m, self.rho, self.mapping
-        eta = np.zeros((n, m))
+        k, rho, mapping, split = self.gains(params)["k"], self.rho, self.mapping, self.split
+        eta = np.zeros((self.n, self.m))
 
         def evaluate(t, u_in):
-            u_in = np.asarray(u_in, dtype=float)
-            return ppc_signals(t, u_in[:n * m].reshape(n, m), u_in[n * m:n * m + m], 0.0, k,
-                               eta, rho, mapping)
+            x, yd, center = split(u_in)
+            sig = ppc_signals(t, x, yd, 0.0, k, eta, rho, mapping)
+            return sig if center is None else sig._replace(center=center)
 
         return evaluate
+
+
+def _sigma_free_law(cls, k, rho, mapping, m, name, extra_inputs):
+    """Build a static PPC law with sigma = 0: the standard one or a reference-modified one."""
+    if not isinstance(rho, Sequence) or isinstance(rho, (str, bytes)) or len(rho) == 0:
+        raise TypeError("rho must be a non-empty list with one performance function per step")
+    n = len(rho)
+    m = _infer_m(0.0, rho, m)
+    rho = _check_rho(rho, m)
+    mapping = get_mapping(mapping)
+    key = param_key(name, "k")
+    eta = np.zeros((n, m))
+
+    def outfcn(t, x, u, params):
+        k = params[key]
+        if np.shape(k) != (n,):
+            k = np.broadcast_to(k, (n,))
+        xs, yd, _ = sys.split(u)
+        return ppc_signals(t, xs, yd, 0.0, k, eta, rho, mapping).alpha[-1]
+
+    sys = cls(None, outfcn, inputs=state_names(n, m) + vector("yd", m) + extra_inputs(n, m),
+              outputs=vector("u", m), params={key: _gain_k(k, n)}, name=name)
+    sys.n, sys.m, sys.rho, sys.mapping, sys.keys = n, m, rho, mapping, {"k": key}
+    return sys
 
 
 def standard_ppc_law(
@@ -96,25 +126,7 @@ def standard_ppc_law(
     >>> law.input_labels
     ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]', 'yd[0]', 'yd[1]']
     """
-    if not isinstance(rho, Sequence) or isinstance(rho, (str, bytes)) or len(rho) == 0:
-        raise TypeError("rho must be a non-empty list with one performance function per step")
-    n = len(rho)
-    m = _infer_m(0.0, rho, m)
-    rho = _check_rho(rho, m)
-    mapping = get_mapping(mapping)
-    key = param_key(name, "k")
-    nm = n * m
-    eta = np.zeros((n, m))
-
-    def outfcn(t, x, u, params):
-        k = np.broadcast_to(params[key], (n,))
-        return ppc_signals(t, u[:nm].reshape(n, m), u[nm:nm + m], 0.0, k, eta, rho,
-                           mapping).alpha[-1]
-
-    sys = StandardPPCLaw(None, outfcn, inputs=state_names(n, m) + vector("yd", m),
-                         outputs=vector("u", m), params={key: _gain_k(k, n)}, name=name)
-    sys.n, sys.m, sys.rho, sys.mapping, sys.keys = n, m, rho, mapping, {"k": key}
-    return sys
+    return _sigma_free_law(StandardPPCLaw, k, rho, mapping, m, name, lambda n, m: [])
 
 
 def modification_names(n: int, m: int) -> list[str]:
@@ -189,19 +201,13 @@ def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
 class RefModPPCLaw(StandardPPCLaw):
     """PPC with reference-modified funnels; created by :func:`refmod_ppc_law`."""
 
-    def prepare(self, params: dict | None = None):
-        """:meth:`FunnelLaw.prepare`; `u_in` is ``[x.., yd.., sigma1.., ..., sigman..]``."""
-        k, n, m, rho, mapping = self.gains(params)["k"], self.n, self.m, self.rho, self.mapping
-        eta = np.zeros((n, m))
-
-        def evaluate(t, u_in):
-            u_in = np.asarray(u_in, dtype=float)
-            s = u_in[n * m + m:].reshape(n, m)
-            x = u_in[:n * m].reshape(n, m)
-            sig = ppc_signals(t, x - s, u_in[n * m:n * m + m], 0.0, k, eta, rho, mapping)
-            return sig._replace(center=s)
-
-        return evaluate
+    def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """x - sigma (n, m), yd (m,) and the centers sigma (n, m), from
+        ``[x.., yd.., sigma1.., ..., sigman..]``: the funnels shift by sigma (eq. (y))."""
+        nm = self.n * self.m
+        u_in = np.asarray(u_in, dtype=float)
+        s = u_in[nm + self.m:].reshape(self.n, self.m)
+        return u_in[:nm].reshape(self.n, self.m) - s, u_in[nm:nm + self.m], s
 
 
 def refmod_ppc_law(
@@ -242,21 +248,7 @@ def refmod_ppc_law(
     >>> law.input_labels[-4:]
     ['sigma1[0]', 'sigma1[1]', 'sigma2[0]', 'sigma2[1]']
     """
-    base = standard_ppc_law(k, rho, mapping, m=m, name=name)
-    n, m, rho, mapping, key = base.n, base.m, base.rho, base.mapping, base.keys["k"]
-    nm = n * m
-    eta = np.zeros((n, m))
-
-    def outfcn(t, x, u, params):
-        kk = np.broadcast_to(params[key], (n,))
-        shifted = u[:nm].reshape(n, m) - u[nm + m:].reshape(n, m)
-        return ppc_signals(t, shifted, u[nm:nm + m], 0.0, kk, eta, rho, mapping).alpha[-1]
-
-    sys = RefModPPCLaw(None, outfcn, inputs=state_names(n, m) + vector("yd", m)
-                       + modification_names(n, m), outputs=vector("u", m),
-                       params=dict(base.params), name=name)
-    sys.n, sys.m, sys.rho, sys.mapping, sys.keys = n, m, rho, mapping, base.keys
-    return sys
+    return _sigma_free_law(RefModPPCLaw, k, rho, mapping, m, name, modification_names)
 
 
 def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,

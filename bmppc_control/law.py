@@ -292,7 +292,6 @@ def ppc_law(
     c = step_channel_array(c, "c", n, m)
     mu = positive_scalar(mu, "mu")
     keys = {"k": param_key(name, "k"), "c": param_key(name, "c"), "mu": param_key(name, "mu")}
-    nm = n * m
 
     def outfcn(t, x, u, params):
         kk, cc = params[keys["k"]], params[keys["c"]]
@@ -300,9 +299,8 @@ def ppc_law(
             kk = np.broadcast_to(kk, (n,))
         if np.shape(cc) != (n, m):
             cc = np.broadcast_to(cc, (n, m))
-        eta = cc / params[keys["mu"]]
-        xs = u[:nm].reshape(n, m)
-        return ppc_signals(t, xs, u[nm: nm + m], u[nm + m], kk, eta, rho, mapping).alpha[-1]
+        xs, yd, sigma = sys.split(u)
+        return ppc_signals(t, xs, yd, sigma, kk, cc / params[keys["mu"]], rho, mapping).alpha[-1]
 
     sys = PPCLaw(
         None, outfcn, inputs=state_names(n, m) + vector("yd", m) + ["sigma"],
