@@ -347,7 +347,8 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     t = np.asarray(resp.time, dtype=float)
     params = resp.params
     U = law_inputs(resp, law)
-    sig = [law.signals(t[kk], U[:, kk], params) for kk in range(t.size)]
+    evaluate = law.prepare(params)  # parameters checked once, not at every point
+    sig = [evaluate(t[kk], U[:, kk]) for kk in range(t.size)]
     xi = np.stack([s.xi for s in sig], axis=-1)          # (n, m, N)
     funnel = np.stack([s.funnel for s in sig], axis=-1)  # (n, m, N)
     center = np.stack([np.zeros_like(s.funnel) if s.center is None else s.center

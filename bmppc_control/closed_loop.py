@@ -12,8 +12,17 @@ from ._signals import vector
 from ._validation import check_int
 
 
+class ReferenceSignal(NonlinearIOSystem):
+    """Static block ``yd[j] = yd(t)[j]``; created by :func:`reference_signal`."""
+
+    #: The desired trajectory ``yd(t) -> (m,)``.
+    yd: Callable[[float], np.ndarray]
+    m: int
+    feedthrough = False
+
+
 def reference_signal(yd: Callable[[float], np.ndarray], m: int,
-                     name: str = "reference") -> NonlinearIOSystem:
+                     name: str = "reference") -> ReferenceSignal:
     """Create a static block with no inputs and outputs ``yd[j] = yd(t)[j]``.
 
     Parameters
@@ -28,7 +37,8 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
 
     Returns
     -------
-    control.NonlinearIOSystem
+    ReferenceSignal
+        A static `control.NonlinearIOSystem` with no inputs and outputs ``yd[j]``.
 
     Examples
     --------
@@ -50,7 +60,9 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
     def outfcn(t, x, u, params):
         return np.asarray(yd(t), dtype=float)
 
-    return NonlinearIOSystem(None, outfcn, inputs=0, outputs=vector("yd", m), name=name)
+    sys = ReferenceSignal(None, outfcn, inputs=0, outputs=vector("yd", m), name=name)
+    sys.yd, sys.m = yd, m
+    return sys
 
 
 def _require(sys, role: str, inputs=(), outputs=()) -> None:

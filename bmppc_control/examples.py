@@ -63,9 +63,11 @@ def paper_plant(name: str = "plant") -> NonlinearIOSystem:
         return np.array([-x21 - (2 * x11 - x12 + x11**3 + np.sin(t)),
                          -x22 - (2 * x12 - x11 + x12**3 + np.cos(t))])
 
-    eye = np.eye(2)
+    def g(t, x):
+        return np.eye(2)
+
     return strict_feedback_plant(
-        f=[lambda t, x: np.zeros(2), f2], g=[lambda t, x: eye, lambda t, x: eye], m=2, name=name)
+        f=[lambda t, x: np.zeros(2), f2], g=[g, g], m=2, name=name)
 
 
 #: Controllers :func:`paper_example` can put in the loop.

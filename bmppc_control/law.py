@@ -75,17 +75,41 @@ def ppc_signals(
     -------
     PPCSignals
     """
+    xi, alpha, funnel = recursion(x, yd, [r(t) for r in rho], sigma, k, eta, mapping)
+    return PPCSignals(xi, alpha, funnel)
+
+
+def recursion(x, yd, base, sigma, k, eta, mapping):
+    """The loop over steps i = 1..n of :func:`ppc_signals`, given ``base[i] = rho_i(t)``.
+
+    Returns ``(xi, alpha, funnel)``; written for numpy and numba alike (see
+    :mod:`bmppc_control.compiled`).
+    """
     n, m = x.shape
     xi = np.empty((n, m))
     alpha = np.empty((n, m))
     funnel = np.empty((n, m))
     prev = yd
     for i in range(n):
-        funnel[i] = rho[i](t) + eta[i] * sigma                       # (PC), (rijt)
+        funnel[i] = base[i] + eta[i] * sigma                          # (PC), (rijt)
         xi[i] = (x[i] - prev) / np.maximum(funnel[i], FUNNEL_FLOOR)   # (xi1jt), (xiijt)
         alpha[i] = -k[i] * mapping(xi[i])                             # (ep1j)-(ai)
         prev = alpha[i]
-    return PPCSignals(xi, alpha, funnel)
+    return xi, alpha, funnel
+
+
+def funnel_margin(xi, funnel) -> float:
+    """1 - max ``|xi_{i,j}|``, or at most -1 when a funnel is not positive: <= 0 at an exit."""
+    val = 1.0 - np.max(np.abs(xi))
+    if np.any(funnel <= 0):
+        val = min(val, -1.0)
+    return val
+
+
+def split_law_input(u_in, n: int, m: int):
+    """``[x1[..], ..., xn[..], yd[..], sigma]`` -> x (n, m), yd (m,), sigma."""
+    nm = n * m
+    return u_in[:nm].reshape(n, m), u_in[nm: nm + m], u_in[nm + m]
 
 
 class FunnelLaw(NonlinearIOSystem):
@@ -152,9 +176,8 @@ class PPCLaw(FunnelLaw):
 
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Split the input vector into x (n, m), yd (m,), sigma."""
-        nm = self.n * self.m
-        u_in = np.asarray(u_in, dtype=float)
-        return u_in[:nm].reshape(self.n, self.m), u_in[nm: nm + self.m], float(u_in[nm + self.m])
+        x, yd, sigma = split_law_input(np.asarray(u_in, dtype=float), self.n, self.m)
+        return x, yd, float(sigma)
 
     def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
         """:meth:`FunnelLaw.signals` through :func:`ppc_signals`.

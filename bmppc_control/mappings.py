@@ -63,15 +63,7 @@ class Mapping:
 
     def __call__(self, s: np.ndarray | float) -> np.ndarray:
         """Guarded T(s): exact inside ``|s| <= 1 - edge``, linear beyond."""
-        s = np.asarray(s, dtype=float)
-        a = np.abs(s)
-        if a.max(initial=0.0) <= self._s_c:  # the usual case: exact T, no guard needed
-            return self.value(s)
-        a = np.minimum(a, S_MAX)
-        inside = a <= self._s_c
-        s_in = np.where(inside, s, 0.0)
-        outer = np.sign(s) * (self._t_c + self._d_c * (a - self._s_c))
-        return np.where(inside, self.value(s_in), outer)
+        return guarded(np.asarray(s, dtype=float), self.value, self._s_c, self._t_c, self._d_c)
 
     def guarded_derivative(self, s: np.ndarray | float) -> np.ndarray:
         """dT/ds of the guarded mapping (constant beyond the edge, 0 beyond S_MAX)."""
@@ -80,6 +72,22 @@ class Mapping:
         inside = a <= self._s_c
         s_in = np.where(inside, s, 0.0)
         return np.where(inside, self.derivative(s_in), np.where(a > S_MAX, 0.0, self._d_c))
+
+
+def guarded(s: np.ndarray, value, s_c: float, t_c: float, d_c: float) -> np.ndarray:
+    """The guard of :class:`Mapping`: ``value(s)`` for ``|s|`` <= s_c, else the C^1 line.
+
+    ``t_c`` and ``d_c`` are ``value(s_c)`` and its slope; ``|s|`` is capped at
+    :data:`S_MAX`. Written for numpy and numba alike (see
+    :mod:`bmppc_control.compiled`).
+    """
+    a = np.abs(s)
+    if a.size == 0 or a.max() <= s_c:  # the usual case: exact T, no guard needed
+        return value(s)
+    a = np.minimum(a, S_MAX)
+    inside = a <= s_c
+    outer = np.sign(s) * (t_c + d_c * (a - s_c))
+    return np.where(inside, value(np.where(inside, s, 0.0)), outer)
 
 
 def _log_value(s):

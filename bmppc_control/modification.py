@@ -13,7 +13,11 @@ _NORMS = {"l1": 1, "l2": 2}
 
 def input_norm(v: np.ndarray, norm: str = "l1") -> float:
     """||v||_1 (the paper's choice) or ||v||_2 (Remark 3)."""
-    return float(np.linalg.norm(v, _NORMS[norm]))
+    if norm == "l1":
+        return float(np.sum(np.abs(v)))
+    if norm == "l2":
+        return float(np.sqrt(np.sum(v * v)))
+    raise ValueError("norm must be 'l1' or 'l2'")
 
 
 def saturation_deficiency(u: np.ndarray, usat: np.ndarray) -> np.ndarray:

@@ -15,6 +15,11 @@ from numpy.typing import ArrayLike
 from ._validation import finite_array
 
 
+def exponential_rho(t, rho0, rho_inf, rate):
+    """rho(t) = (rho0 - rho_inf) e^{-rate t} + rho_inf, eq. (rijt), elementwise."""
+    return (rho0 - rho_inf) * np.exp(-rate * t) + rho_inf
+
+
 @runtime_checkable
 class PerformanceFunction(Protocol):
     """What the law needs from a performance function.
@@ -84,7 +89,7 @@ class ExponentialPerformance:
 
     def __call__(self, t: float) -> np.ndarray:
         """rho(t)."""
-        return (self.rho0 - self.rho_inf) * np.exp(-self.rate * t) + self.rho_inf
+        return exponential_rho(t, self.rho0, self.rho_inf, self.rate)
 
     def derivative(self, t: float) -> np.ndarray:
         """d rho / dt at t (not used by the law, which needs no derivatives)."""

@@ -21,8 +21,16 @@ class StrictFeedbackPlant(NonlinearIOSystem):
 
     n: int
     m: int
+    #: The paper's f_i and g_i, as given.
+    f: list
+    g: list
     #: Outputs are the states: no direct feedthrough (see bmppc_control.diagram).
     feedthrough = False
+
+
+def strict_feedback_step(f_i, g_i, drive):
+    """x_i' = f_i + g_i drive, with f_i, g_i at (tilde x_i, t): one step of eq. (sys)."""
+    return f_i + g_i @ drive
 
 
 def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:
@@ -102,12 +110,12 @@ def strict_feedback_plant(
         for i in range(n):  # eq. (sys), step i + 1
             xbar = x[: m * (i + 1)]
             drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u
-            dx[m * i: m * (i + 1)] = f[i](t, xbar) + g[i](t, xbar) @ drive
+            dx[m * i: m * (i + 1)] = strict_feedback_step(f[i](t, xbar), g[i](t, xbar), drive)
         return dx
 
     names = state_names(n, m)
     sys = StrictFeedbackPlant(
         updfcn, None, inputs=vector("usat", m), states=names, outputs=names, name=name,
     )
-    sys.n, sys.m = n, m
+    sys.n, sys.m, sys.f, sys.g = n, m, f, g
     return sys

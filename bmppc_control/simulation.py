@@ -16,11 +16,12 @@ import control as ct
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
 from numpy.typing import ArrayLike
-from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau, solve_ivp
 
+from . import compiled as _compiled
 from .analysis import check_conditions, initial_violations
 from .diagram import OrderedDiagram
-from .law import FunnelLaw, PPCLaw
+from .law import FunnelLaw, PPCLaw, funnel_margin
 from .modification import SigmaGenerator
 from .plants import StrictFeedbackPlant
 
@@ -100,9 +101,15 @@ class SolverStats:
     nlu: int
     nsteps: int
     wall_time: float
+    #: How the right-hand side was evaluated: "compiled" (numba, see
+    #: bmppc_control.compiled), "ordered" (one dependency-ordered numpy pass) or
+    #: "python-control" (its repeated passes, for a diagram with an algebraic loop).
+    path: str = "ordered"
+    #: Why the compiled path was not taken, when it was tried.
+    note: str = ""
 
     def __str__(self) -> str:
-        return (f"{self.method}: {self.nsteps} steps, {self.nfev} rhs calls, "
+        return (f"{self.method} ({self.path}): {self.nsteps} steps, {self.nfev} rhs calls, "
                 f"{self.njev} Jacobians, {self.nlu} LU decompositions, {self.wall_time:.3f} s")
 
 
@@ -237,12 +244,27 @@ def _worst(law_blocks, t, ulist, evaluators):
     worst = (np.inf, None, None)
     for b, evaluate in zip(law_blocks, evaluators, strict=True):
         sig = evaluate(t, ulist[b.inputs])
-        val = 1.0 - float(np.max(np.abs(sig.xi)))
-        if np.any(sig.funnel <= 0):
-            val = min(val, -1.0)
+        val = float(funnel_margin(sig.xi, sig.funnel))
         if val < worst[0]:
             worst = (val, b.sys, sig)
     return worst
+
+
+def _run_compiled(sys, fast, diagram, t, x0, options):
+    """solve_ivp on the compiled right-hand side; a response like python-control's."""
+    sol = solve_ivp(fast.rhs, (t[0], t[-1]), x0, t_eval=t, **options)
+    times, x = sol.t, sol.y
+    Yb, margins = fast.grid(times, x)
+    y = diagram._out_map @ np.vstack([Yb, diagram._C @ Yb])
+    resp = TimeResponseData(
+        times, y, x, np.zeros((0, times.size)), issiso=sys.issiso(),
+        output_labels=sys.output_labels, state_labels=sys.state_labels,
+        input_labels=sys.input_labels, title="Input/output response for " + sys.name,
+        sysname=sys.name, success=sol.success, message=sol.message)
+    events = sol.t_events or []
+    if sol.status == 1 and events and events[0].size:
+        resp.t_exit = (float(events[0][0]), np.array(sol.y_events[0][0]))
+    return resp, margins
 
 
 def _exit_at(t, law, sig) -> FunnelExit:
@@ -256,7 +278,7 @@ def simulate(
     inputs: ArrayLike | None = None, params: dict | None = None,
     on_exit: str = "warn", method: str | type[OdeSolver] = DEFAULT_METHOD,
     rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int | None = None,
-    max_wall_time: float | None = None, **solver_options,
+    max_wall_time: float | None = None, compiled: bool | None = None, **solver_options,
 ) -> TimeResponseData:
     """Simulate a closed loop with `control.input_output_response`, watching every funnel.
 
@@ -279,10 +301,13 @@ def simulate(
     params : dict, optional
         Parameter overrides, keyed as the blocks' ``params`` (e.g.
         ``{"sigma.gamma": 0.0}``); checked as at construction.
-    on_exit : {"warn", "raise"}, optional
+    on_exit : {"warn", "raise", "quiet"}, optional
         At a funnel exit, return the response up to the exit with
         ``success=False`` and warn with :class:`FunnelExitWarning` ("warn",
-        default) or raise :class:`FunnelExitError` ("raise").
+        default), raise :class:`FunnelExitError` ("raise"), or return it
+        without a warning ("quiet": the exit and any solver failure are
+        only in ``success``, ``message`` and ``funnel_exit``, as
+        :func:`~bmppc_control.sweep` records them).
     method : str or scipy.integrate.OdeSolver subclass, optional
         ODE method (default "Radau": about 10x fewer rhs calls than RK45 at
         equal accuracy on the stiff paper example).
@@ -293,6 +318,11 @@ def simulate(
         When one runs out the run stops there and returns with
         ``success=False``, a message naming the budget and a
         :class:`SolverWarning`, so that a stiff run cannot grind for minutes.
+    compiled : bool or None, optional
+        Evaluate the loop with numba (:mod:`bmppc_control.compiled`): None
+        (default) when numba is installed and the loop has a compiled form,
+        True to require it (ValueError saying why not), False never. The
+        first run of a loop structure in a process compiles it (seconds).
     **solver_options
         Further keywords of `scipy.integrate.solve_ivp` (e.g. ``max_step``).
 
@@ -321,8 +351,8 @@ def simulate(
     """
     if not isinstance(sys, NonlinearIOSystem):
         raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
-    if on_exit not in ("warn", "raise"):
-        raise ValueError(f"on_exit must be 'warn' or 'raise', got {on_exit!r}")
+    if on_exit not in ("warn", "raise", "quiet"):
+        raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
     if params is not None and not isinstance(params, dict):
         raise TypeError("params must be a dict of parameter overrides")
     for tol, label in ((rtol, "rtol"), (atol, "atol")):
@@ -383,10 +413,25 @@ def simulate(
 
     last: dict = {}
     evaluators = [b.sys.prepare(eff) for b in laws]
+    fast, note = None, ""
+    if compiled is not False and isinstance(sys, InterconnectedSystem) and \
+            (compiled or _compiled.available()):
+        try:
+            fast = _compiled.compile_loop(sys, eff)
+        except _compiled.NotCompilable as exc:
+            if compiled:
+                raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
+                                 "Use compiled=None (the numpy path then)") from None
+            note = str(exc)
+
+    def margin(tt, xx):
+        if fast is not None:
+            return fast.margin(tt, xx)
+        return _worst(laws, tt, law_input_vector(tt, xx), evaluators)[0]
 
     def funnel_event(tt, xx):
-        val, law, sig = _worst(laws, tt, law_input_vector(tt, xx), evaluators)
-        last.update(t=tt, x=np.array(xx), law=law, sig=sig, val=val)
+        val = margin(tt, xx)
+        last.update(t=tt, x=np.array(xx), val=val)
         return val
 
     funnel_event.terminal = True
@@ -402,17 +447,24 @@ def simulate(
     if events:
         options["events"] = events
 
-    # without inputs, interpolating U on the full grid at every call is wasted work:
-    # give python-control the end points and ask for the grid as evaluation times
-    grid, U_in = (t[[0, -1]], U[:, [0, -1]]) if U.shape[0] == 0 else (t, U)
     start = _time.perf_counter()
-    resp = ct.input_output_response(run_sys, grid, U_in, x0, params=eff,
-                                    solve_ivp_kwargs=options, evaluation_times=t,
-                                    ignore_errors=True)
+    if fast is not None:
+        resp, margins = _run_compiled(sys, fast, diagram, t, x0, options)
+        path = "compiled"
+    else:
+        # without inputs, interpolating U on the full grid at every call is wasted work:
+        # give python-control the end points and ask for the grid as evaluation times
+        grid, U_in = (t[[0, -1]], U[:, [0, -1]]) if U.shape[0] == 0 else (t, U)
+        resp = ct.input_output_response(run_sys, grid, U_in, x0, params=eff,
+                                        solve_ivp_kwargs=options, evaluation_times=t,
+                                        ignore_errors=True)
+        margins = None
+        path = "ordered" if diagram is not None else "python-control"
     wall = _time.perf_counter() - start
     solver = record[-1]
     stats = SolverStats(method_name, int(solver.nfev), int(getattr(solver, "njev", 0)),
-                        int(getattr(solver, "nlu", 0)), int(solver.nsteps_accepted), wall)
+                        int(getattr(solver, "nlu", 0)), int(solver.nsteps_accepted), wall,
+                        path, note)
 
     times, y, x, u = resp.t, resp.y, resp.x, resp.u
     exit_ = None
@@ -421,17 +473,20 @@ def simulate(
     if laws:
         # an excursion within one solver step is caught on the output grid; the
         # earliest violation wins over a later terminal event
-        for kk in range(times.size):
-            val, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]),
-                                   evaluators)
-            if val <= 0:
-                exit_ = _exit_at(times[kk], law, sig)
-                times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
-                break
+        if margins is None:
+            margins = np.array([margin(times[kk], x[:, kk]) for kk in range(times.size)])
+        bad = np.flatnonzero(margins <= 0)
+        if bad.size:
+            kk = int(bad[0])
+            _, law, sig = _worst(laws, times[kk], law_input_vector(times[kk], x[:, kk]),
+                                 evaluators)
+            exit_ = _exit_at(times[kk], law, sig)
+            times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
     if exit_ is None and event_hit:
         # a terminal funnel event: append the exit instant itself
-        exit_ = _exit_at(last["t"], last["law"], last["sig"])
-        te, xe = last["t"], last["x"]
+        te, xe = getattr(resp, "t_exit", None) or (last["t"], last["x"])
+        _, law, sig = _worst(laws, te, law_input_vector(te, xe), evaluators)
+        exit_ = _exit_at(te, law, sig)
         if te > times[-1]:
             times = np.append(times, te)
             x = np.column_stack([x, xe])
@@ -448,6 +503,8 @@ def simulate(
         sysname=resp.sysname, params=eff, success=success, message=message,
     )
     out.funnel_exit, out.solver_stats = exit_, stats
+    if on_exit == "quiet":
+        return out
     if exit_ is not None:
         if on_exit == "raise":
             raise FunnelExitError(exit_, out)

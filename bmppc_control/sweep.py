@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import os
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -22,7 +21,7 @@ from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
 from .analysis import constraint_report
 from .law import FunnelLaw
 from .modification import SigmaGenerator
-from .simulation import BMPPCWarning, simulate
+from .simulation import simulate
 
 
 @dataclass
@@ -72,9 +71,9 @@ def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
     resp = None
     try:
         loop, x0 = build(case)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", BMPPCWarning)   # recorded in the row instead
-            resp = simulate(loop, T, x0, **options)
+        # exits and solver failures are recorded in the row ("quiet": no warnings, whose
+        # filters are not thread-safe on a threaded Dask worker)
+        resp = simulate(loop, T, x0, **{"on_exit": "quiet", **options})
         row.update(success=bool(resp.success), message=resp.message)
         if resp.funnel_exit is not None:
             row["exit_time"] = resp.funnel_exit.time

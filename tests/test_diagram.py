@@ -70,7 +70,8 @@ def test_simulate_unchanged_by_the_ordered_pass():
     """Same trajectory through the ordered pass and through python-control's own system."""
     sc = paper_example()
     t = np.linspace(0, 3, 301)
-    fast = simulate(sc.closed_loop, t, PAPER_X0)
+    fast = simulate(sc.closed_loop, t, PAPER_X0, compiled=False)
+    assert fast.solver_stats.path == "ordered"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         ref = ct.input_output_response(sc.closed_loop, t, 0, np.append(PAPER_X0, 0.0),

@@ -1,0 +1,527 @@
+"""An optional compiled closed loop: numba compiles the blocks' own functions.
+
+The equations stay where they are: :func:`~bmppc_control.law.recursion`,
+:func:`~bmppc_control.mappings.guarded`, :func:`~bmppc_control.performance.exponential_rho`,
+:func:`~bmppc_control.saturation.saturate`, :func:`~bmppc_control.modification.sigma_rate`
+and :func:`~bmppc_control.plants.strict_feedback_step` are plain numpy functions
+that the blocks call, and this module registers the very same functions with
+numba (``register_jitable``). What it writes itself is only the wiring of
+one closed loop: which slice of the signal vector feeds which block, in the
+order of :class:`~bmppc_control.diagram.OrderedDiagram`. The user's plant
+functions f_i, g_i and reference yd are compiled with ``numba.njit`` as
+they are; a loop that cannot be compiled (a block of another kind, a plant
+function numba cannot type, loop inputs) is reported by
+:class:`NotCompilable` and :func:`~bmppc_control.simulate` keeps the numpy
+path.
+
+Compiled loops are cached per process by their structure and by the code
+(and closure values) of the user's functions, so the many loops of a sweep
+compile once; parameter values are passed at run time.
+
+Install with ``pip install "bmppc_control[compiled]"`` (numba).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.util
+import os
+import sys
+import threading
+import types
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from control import InterconnectedSystem, StateSpace
+
+from .closed_loop import ReferenceSignal
+from .diagram import OrderedDiagram, feedthrough_inputs
+from .law import PPCLaw, funnel_margin, recursion, split_law_input
+from .mappings import LOG, TAN, _log_value, _tan_value, guarded
+from .modification import (
+    SigmaGenerator,
+    enhancement_term,
+    input_norm,
+    saturation_deficiency,
+    sigma_rate,
+)
+from .performance import ExponentialPerformance, exponential_rho
+from .plants import StrictFeedbackPlant, strict_feedback_step
+from .saturation import Saturation, saturate
+
+
+class NotCompilable(Exception):
+    """The loop has no compiled form; ``str(exc)`` says why."""
+
+
+def available() -> bool:
+    """True when numba can be imported."""
+    try:
+        import numba  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+#: The blocks' own functions that compiled code calls (registered with numba as they are).
+_KERNELS = (guarded, _log_value, _tan_value, exponential_rho, recursion, split_law_input,
+            funnel_margin, saturate, input_norm, saturation_deficiency, enhancement_term,
+            sigma_rate, strict_feedback_step)
+
+# Block kernels: the wiring of one block's functions to the run-time parameter
+# vector P (its slice starts at o). They are compiled once per machine (numba's
+# disk cache); the generated per-loop code only calls them.
+_LOG_SC, _LOG_TC, _LOG_DC = LOG._s_c, LOG._t_c, LOG._d_c
+_TAN_SC, _TAN_TC, _TAN_DC = TAN._s_c, TAN._t_c, TAN._d_c
+
+
+def _map_log(s):
+    return guarded(s, _log_value, _LOG_SC, _LOG_TC, _LOG_DC)
+
+
+def _map_tan(s):
+    return guarded(s, _tan_value, _TAN_SC, _TAN_TC, _TAN_DC)
+
+
+def _law_parts(t, u, P, o, n, m):
+    nm = n * m
+    x, yd, sigma = split_law_input(u, n, m)
+    base = exponential_rho(t, P[o:o + nm].reshape(n, m), P[o + nm:o + 2 * nm].reshape(n, m),
+                           P[o + 2 * nm:o + 3 * nm].reshape(n, m))
+    k = P[o + 3 * nm:o + 3 * nm + n]
+    eta = P[o + 3 * nm + n:o + 4 * nm + n].reshape(n, m)
+    return np.ascontiguousarray(x), yd.copy(), base, sigma, k, eta
+
+
+def _law_log(t, u, P, o, n, m):
+    x, yd, base, sigma, k, eta = _law_parts(t, u, P, o, n, m)
+    xi, alpha, funnel = recursion(x, yd, base, sigma, k, eta, _map_log)
+    return alpha[n - 1].copy(), funnel_margin(xi, funnel)
+
+
+def _law_tan(t, u, P, o, n, m):
+    x, yd, base, sigma, k, eta = _law_parts(t, u, P, o, n, m)
+    xi, alpha, funnel = recursion(x, yd, base, sigma, k, eta, _map_tan)
+    return alpha[n - 1].copy(), funnel_margin(xi, funnel)
+
+
+def _sigma(s, u, P, o, m, norm):
+    return sigma_rate(s, u[:m], u[m:], P[o], P[o + 1], P[o + 2], P[o + 3], norm)
+
+
+def _sat(u, P, o, m):
+    return saturate(u, P[o:o + m])
+
+
+def _matvec(M, v):
+    return M @ v
+
+
+_BLOCK_KERNELS = {}
+_registered = False
+#: Compiling is serialized (threads of a Dask cluster may build the same loop at once).
+_LOCK = threading.RLock()
+
+
+def _numba():
+    with _LOCK:
+        return _numba_locked()
+
+
+def _numba_locked():
+    global _registered
+    try:
+        import numba
+        from numba.extending import register_jitable
+    except ImportError:
+        raise NotCompilable(
+            'numba is not installed (pip install "bmppc_control[compiled]")') from None
+    if not _registered:
+        for fn in _KERNELS + (_law_parts, _map_log, _map_tan):
+            register_jitable(fn)
+        jit = numba.njit(cache=True)
+        for fn in (_law_log, _law_tan, _sigma, _sat, _matvec):
+            _BLOCK_KERNELS[fn.__name__] = jit(fn)
+        _registered = True
+    return numba
+
+
+# --- the user's functions -------------------------------------------------------------
+
+def _value_key(v):
+    if isinstance(v, (bool, int, float, complex, str)):
+        return (type(v).__name__, v)
+    if isinstance(v, np.ndarray):
+        return ("array", v.dtype.str, v.shape, v.tobytes())
+    if callable(v):
+        return _fn_key(v)
+    return None
+
+
+def _fn_key(fn):
+    """A hashable key equal for functions with the same code and closure values."""
+    if type(fn).__name__ == "CPUDispatcher":
+        return ("dispatcher", id(fn), fn)
+    code = getattr(fn, "__code__", None)
+    if code is None:
+        return None
+    cells = []
+    for cell in getattr(fn, "__closure__", None) or ():
+        key = _value_key(cell.cell_contents)
+        if key is None:
+            return None
+        cells.append(key)
+    return ("function", code, tuple(cells))
+
+
+_USER: dict = {}
+
+
+def _user(fn, what: str):
+    key = _fn_key(fn)
+    if key is None:
+        raise NotCompilable(f"{what} is not a plain function of numbers and arrays "
+                            "(its closure holds other objects)")
+    if key not in _USER:
+        _USER[key] = fn if key[0] == "dispatcher" else _numba().njit(fn)
+    return key, _USER[key]
+
+
+# --- code generation ------------------------------------------------------------------
+
+def _const(M) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(M, dtype=float))
+
+
+@dataclass
+class _Builder:
+    """Collects the generated lines, the constants they name and the parameter layout."""
+
+    out: list = field(default_factory=list)
+    rhs: list = field(default_factory=list)
+    margin: list = field(default_factory=list)
+    names: dict = field(default_factory=dict)
+    keys: list = field(default_factory=list)
+    chunks: list = field(default_factory=list)
+    ints: list = field(default_factory=list)
+    size: int = 0
+
+    def name(self, prefix: str, value) -> str:
+        label = f"{prefix}{len(self.names)}"
+        self.names[label] = value
+        return label
+
+    def offset(self, value: int) -> str:
+        """An int passed as a run-time value (literals would make numba specialize)."""
+        self.ints.append(int(value))
+        return f"O[{len(self.ints) - 1}]"
+
+    def param(self, values) -> str:
+        """Append `values` to the run-time parameter vector; return its slice."""
+        arr = np.asarray(values, dtype=float).reshape(-1)
+        start = self.size
+        self.chunks.append(arr)
+        self.size += arr.size
+        return f"P[{start}:{self.size}]"
+
+
+def _sl(s: slice) -> str:
+    return f"{s.start}:{s.stop}"
+
+
+def _emit_law(b: _Builder, k, sub: PPCLaw, ys, u, params):
+    if sub.mapping not in (LOG, TAN):
+        raise NotCompilable(f"law {sub.name!r} uses the mapping {sub.mapping.name!r}; "
+                            "only the built-in 'log' and 'tan' are compiled")
+    if not all(isinstance(r, ExponentialPerformance) for r in sub.rho):
+        raise NotCompilable(f"law {sub.name!r} has performance functions other than "
+                            "ExponentialPerformance")
+    n, m = sub.n, sub.m
+    g = sub.gains(params)
+    o = b.size
+    for a in ("rho0", "rho_inf", "rate"):
+        b.param(np.array([np.broadcast_to(getattr(r, a), (m,)) for r in sub.rho]))
+    b.param(g["k"])
+    b.param(g["eta"])
+    b.keys.append(("ppc", n, m, sub.mapping.name))
+    b.out += [f"al{k}, mg{k} = _law_{sub.mapping.name}(t, {u}, P, {b.offset(o)}, "
+              f"{b.offset(n)}, {b.offset(m)})",
+              f"y[{_sl(ys)}] = al{k}"]
+    b.margin.append(f"mg = min(mg, mg{k})")
+
+
+def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, params) -> None:
+    if isinstance(sub, StrictFeedbackPlant):
+        n, m = sub.n, sub.m
+        fs = [_user(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
+        gs = [_user(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
+        b.keys.append(("plant", n, m, tuple(f[0] for f in fs), tuple(g[0] for g in gs)))
+        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
+        x0 = xs.start
+        for i in range(n):
+            fi, gi = b.name("F", fs[i][1]), b.name("G", gs[i][1])
+            drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
+                     if i < n - 1 else u)
+            xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
+            b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = strict_feedback_step("
+                         f"{fi}(t, {xbar}), {gi}(t, {xbar}), {drive})")
+    elif isinstance(sub, SigmaGenerator):
+        v = sub.values(params)
+        o = b.size
+        b.param([v["beta"], v["mu"], v["gamma"], v["uhat"]])
+        b.keys.append(("sigma", sub.m, sub.norm))
+        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
+        b.names["NORM_" + sub.norm] = sub.norm
+        b.rhs.append(f"dz[{xs.start}] = _sigma(z[{xs.start}], {u}, P, {b.offset(o)}, "
+                     f"{b.offset(sub.m)}, NORM_{sub.norm})")
+    elif isinstance(sub, Saturation):
+        if callable({**sub.params, **(params or {})}[sub.level_key]):
+            raise NotCompilable(f"saturation {sub.name!r} has a time-varying level")
+        b.keys.append(("sat", sub.m))
+        o = b.size
+        b.param(sub.level(0.0, params))
+        b.out.append(f"y[{_sl(ys)}] = _sat({u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+    elif isinstance(sub, PPCLaw):
+        _emit_law(b, k, sub, ys, u, params)
+    elif isinstance(sub, ReferenceSignal):
+        key, fn = _user(sub.yd, f"reference {sub.name!r}")
+        b.keys.append(("reference", sub.m, key))
+        b.out.append(f"y[{_sl(ys)}] = {b.name('R', fn)}(t)")
+    elif isinstance(sub, StateSpace) and sub.isctime():
+        A, B, C, D = (_const(M) for M in (sub.A, sub.B, sub.C, sub.D))
+        b.keys.append(("ss",) + tuple((M.shape, M.tobytes()) for M in (A, B, C, D)))
+        terms = []
+        if sub.nstates:
+            terms.append(f"_matvec({b.name('C', C)}, z[{_sl(xs)}])")
+            rhs = [f"_matvec({b.name('A', A)}, z[{_sl(xs)}])"]
+            if sub.ninputs:
+                rhs.append(f"_matvec({b.name('B', B)}, {u})")
+            b.rhs.append(f"dz[{_sl(xs)}] = " + " + ".join(rhs))
+        if sub.ninputs and np.any(D):
+            terms.append(f"_matvec({b.name('D', D)}, {u})")
+        b.out.append(f"y[{_sl(ys)}] = " + (" + ".join(terms) if terms else "0.0"))
+    else:
+        raise NotCompilable(f"block {sub.name!r} ({type(sub).__name__}) has no compiled form")
+
+
+_CACHE: dict = {}
+
+
+class CompiledLoop:
+    """A closed loop's right-hand side and signals, compiled by numba.
+
+    One compiled function ``core(t, z) -> (dz/dt, y, margin)`` gives the
+    state derivative, the block outputs ``y`` (ordered as the diagram's
+    signal vector, ``sys.connect_map``'s columns) and the funnel margin:
+    min over the funnel laws of 1 - max ``|xi_{i,j}|`` (see
+    :func:`~bmppc_control.law.funnel_margin`); <= 0 at an exit.
+    """
+
+    def __init__(self, core, P: np.ndarray) -> None:
+        self._core, self.P = core, P
+
+    def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        """dz/dt at (t, z)."""
+        # one signature only (C-contiguous float64), so the disk cache always applies
+        return self._core(float(t), np.ascontiguousarray(z, dtype=float), self.P)[0]
+
+    def margin(self, t: float, z: np.ndarray) -> float:
+        """Funnel margin at (t, z)."""
+        return self._core(float(t), np.ascontiguousarray(z, dtype=float), self.P)[2]
+
+    def grid(self, ts: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Block outputs (rows) and margins at the columns of Z."""
+        Y = np.empty((0, ts.size))
+        M = np.empty(ts.size)
+        for j in range(ts.size):
+            _, y, M[j] = self._core(float(ts[j]), np.ascontiguousarray(Z[:, j], dtype=float),
+                                    self.P)
+            if j == 0:
+                Y = np.empty((y.size, ts.size))
+            Y[:, j] = y
+        return Y, M
+
+
+def compile_loop(sys: InterconnectedSystem, params: dict | None = None) -> CompiledLoop:
+    """Compile `sys` (continuous time, no inputs, blocks of this package or LTI).
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+    params : dict, optional
+        Parameter overrides (checked by the blocks as in the numpy path).
+
+    Returns
+    -------
+    CompiledLoop
+
+    Raises
+    ------
+    NotCompilable
+        With the reason; the numpy path of :func:`~bmppc_control.simulate`
+        applies then.
+    """
+    if not isinstance(sys, InterconnectedSystem):
+        raise NotCompilable("only interconnected systems are compiled")
+    if sys.ninputs:
+        raise NotCompilable(f"the loop has inputs {sys.input_labels}; give the reference "
+                            "as a block (closed_loop(..., reference=yd))")
+    if not sys.isctime():
+        raise NotCompilable("the loop is not continuous-time")
+    try:
+        diagram = OrderedDiagram(sys)
+    except ValueError as exc:
+        raise NotCompilable(str(exc)) from None
+    _numba()
+    C = diagram._C
+    b = _Builder()
+    gathers = {}
+    for k, (sub, _, us, _) in enumerate(diagram._blocks):
+        rows = C[us]
+        if sub.ninputs == 0:
+            gathers[k] = None
+        elif np.all(np.count_nonzero(rows, axis=1) == 1) and np.all(rows[rows != 0] == 1):
+            gathers[k] = b.name("I", np.argmax(rows != 0, axis=1).astype(np.int64))
+        else:
+            gathers[k] = b.name("M", _const(rows))
+    index = {id(blk[0]): k for k, blk in enumerate(diagram._blocks)}
+
+    def gather(k):
+        g = gathers[k]
+        return "" if g is None else (f"y[{g}]" if g.startswith("I") else f"{g} @ y")
+
+    for sub, xs, us, ys, _ in diagram._order:
+        k = index[id(sub)]
+        if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
+            b.out.append(f"u{k} = {gather(k)}")
+        _emit(b, k, sub, xs, us, ys, f"u{k}", params)
+    rhs_gather = [f"u{k} = {gather(k)}" for k, blk in enumerate(diagram._blocks)
+                  if blk[0].nstates and gathers[k] is not None]
+    nx, ny = sys.nstates, diagram._ny
+    key = (tuple(b.keys), C.shape, C.tobytes(), tuple(index[id(o[0])] for o in diagram._order))
+    P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
+    with _LOCK:
+        if key not in _CACHE:
+            _CACHE[key] = _generate(b, rhs_gather, nx, ny)
+        compiled = _CACHE[key]
+    if isinstance(compiled, NotCompilable):
+        raise compiled
+    return CompiledLoop(compiled, P)
+
+
+def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
+    numba = _numba()
+    ns = {"np": np, "strict_feedback_step": strict_feedback_step, **_BLOCK_KERNELS,
+          **b.names, "O": np.array(b.ints, dtype=np.int64)}
+    body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
+                           + b.rhs + ["mg = np.inf"] + b.margin)
+    src = f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n"
+    try:
+        module = _cached_module(src, b.names, numba.__version__)
+        if module is None:
+            exec(src, ns)  # noqa: S102 - generated wiring only
+            core = numba.njit(ns["core"])
+        else:
+            vars(module).update(ns)
+            core = numba.njit(cache=True)(module.core)
+        # compile (or load) now, so that a function numba cannot type is reported here
+        core(0.0, np.zeros(nx), np.concatenate(b.chunks) if b.chunks else np.zeros(0))
+    except NotCompilable:
+        raise
+    except Exception as exc:  # noqa: BLE001 - numba's typing errors, reported as the reason
+        if os.environ.get("BMPPC_DEBUG"):
+            raise
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        return NotCompilable(f"numba could not compile the loop: {first}")
+    return core
+
+
+# --- numba's disk cache for the generated wiring ---------------------------------------
+#
+# numba caches a function by its source file. The wiring is written to a file
+# named by a digest of everything compiled into it: the generated source, the
+# source files of the block functions, numba's version and a stable description
+# of each user function (its bytecode, constants, closure values and the
+# globals it reads). A loop whose user functions cannot be described stably
+# (objects other than numbers, arrays, modules and functions) is compiled in
+# memory instead.
+
+_SOURCES = ("law.py", "mappings.py", "performance.py", "saturation.py", "modification.py",
+            "plants.py", "compiled.py")
+
+
+def cache_dir() -> Path:
+    """Where compiled loops are cached: ``$BMPPC_CACHE_DIR`` or ``~/.cache/bmppc_control``."""
+    env = os.environ.get("BMPPC_CACHE_DIR")
+    return Path(env) if env else Path.home() / ".cache" / "bmppc_control"
+
+
+def _stable(v, depth: int = 0) -> str | None:
+    if depth > 6:
+        return None
+    if v is None or isinstance(v, (bool, int, float, complex, str)):
+        return repr(v)
+    if isinstance(v, np.ndarray):
+        return f"array({v.dtype.str},{v.shape},{hashlib.sha256(v.tobytes()).hexdigest()})"
+    if isinstance(v, types.ModuleType):
+        return f"module({v.__name__})"
+    if isinstance(v, tuple):
+        parts = [_stable(e, depth + 1) for e in v]
+        return None if None in parts else "(" + ",".join(parts) + ")"
+    if isinstance(v, types.CodeType):
+        parts = [_stable(c, depth + 1) for c in v.co_consts]
+        if None in parts:
+            return None
+        return "code(" + "|".join([v.co_code.hex(), repr(v.co_names), repr(v.co_varnames),
+                                    repr(v.co_freevars)] + parts) + ")"
+    if type(v).__name__ == "CPUDispatcher":
+        return _stable(v.py_func, depth + 1)
+    if isinstance(v, types.FunctionType):
+        parts = [_stable(v.__code__, depth + 1)]
+        parts += [_stable(c.cell_contents, depth + 1) for c in v.__closure__ or ()]
+        for name in _names(v.__code__):
+            if name in v.__globals__:
+                parts.append(name + "=" + str(_stable(v.__globals__[name], depth + 1)))
+        return None if None in parts or any(p.endswith("=None") for p in parts[1:]) \
+            else "function(" + "|".join(parts) + ")"
+    if isinstance(v, (np.ufunc, types.BuiltinFunctionType)):
+        return f"builtin({getattr(v, '__module__', '')}.{v.__name__})"
+    return None
+
+
+def _names(code: types.CodeType) -> set:
+    out = set(code.co_names)
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            out |= _names(c)
+    return out
+
+
+def _cached_module(src: str, names: dict, numba_version: str):
+    here = Path(__file__).parent
+    parts = [src, numba_version, sys.version]
+    parts += [hashlib.sha256((here / f).read_bytes()).hexdigest() for f in _SOURCES]
+    for label in sorted(names):
+        desc = _stable(names[label])
+        if desc is None:
+            return None
+        parts.append(f"{label}={desc}")
+    digest = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
+    name = f"bmppc_core_{digest}"
+    path = cache_dir() / f"{name}.py"
+    try:
+        if not path.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_suffix(f".{os.getpid()}.tmp")
+            tmp.write_text("# generated by bmppc_control.compiled; safe to delete\n"
+                           "# (the wiring of one closed loop; its names are bound at load)\n"
+                           + src)
+            os.replace(tmp, path)
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    except OSError:
+        return None
+    return module

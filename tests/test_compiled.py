@@ -1,0 +1,149 @@
+"""The numba path of simulate: same equations, same trajectories, same exits, clear refusals."""
+
+import warnings
+
+import numpy as np
+import pytest
+from independent import GenericLoop
+
+import bmppc_control as bm
+from bmppc_control import compiled
+from bmppc_control.diagram import OrderedDiagram
+from bmppc_control.examples import PAPER_X0
+
+pytest.importorskip("numba")
+
+
+def compilable_problem(n, m, ubar):
+    """The coupled plant of test_generic_plants, written with closures numba can type."""
+    rng = np.random.default_rng(100 * n + m)
+    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
+
+    def f_i():
+        def f(t, xb):
+            return -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
+        return f
+
+    def g_i(Wi):
+        def g(t, xb):
+            cpl = np.tanh(Wi * (1.0 + xb[:m].sum() + 0.3 * np.cos(t)))
+            return 1.5 * np.eye(m) + 0.4 * (cpl - np.diag(np.diag(cpl)))
+        return g
+
+    def yd(t):
+        return 0.5 * np.sin(t + np.arange(m))
+
+    f, g = [f_i() for _ in range(n)], [g_i(W[i]) for i in range(n)]
+    x0 = np.zeros(n * m)
+    x0[:m] = yd(0.0) + 0.3 * (-1.0) ** np.arange(m)
+    rho0, rho_inf, c = np.full((n, m), 3.0), np.full((n, m), 0.05), np.full((n, m), 0.5)
+    k, mu, beta, gamma, uhat = [1.0] * n, 2.0, 5.0, 0.05, 10.0
+    rho = [bm.ExponentialPerformance(rho0[i], rho_inf[i], 1.0) for i in range(n)]
+    loop = bm.closed_loop(bm.strict_feedback_plant(f, g, m), bm.ppc_law(k, c, mu, rho),
+                          bm.saturation(ubar, m=m), bm.sigma_generator(m, beta, mu, gamma, uhat),
+                          reference=yd)
+    ref = GenericLoop(n, m, f, g, yd, rho0, rho_inf, 1.0, k, c, mu, beta, gamma, uhat, ubar)
+    return loop, ref, x0
+
+
+def test_paper_loop_rhs_equals_the_numpy_pass():
+    sc = bm.paper_example()
+    fast = compiled.compile_loop(sc.closed_loop)
+    diagram = OrderedDiagram(sc.closed_loop)
+    sc.closed_loop._update_params({})
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        z, t = rng.normal(size=5) * 0.6, rng.uniform(0, 10)
+        want = diagram.dynamics(t, z, np.zeros(0))
+        np.testing.assert_allclose(fast.rhs(t, z), want, rtol=1e-12, atol=1e-12)
+    # far outside the funnels (solver probes): still finite, still equal
+    z = np.array([5.0, -4.0, 30.0, -30.0, -2.0])
+    assert np.all(np.isfinite(fast.rhs(0.5, z)))
+    np.testing.assert_allclose(fast.rhs(0.5, z), diagram.dynamics(0.5, z, np.zeros(0)),
+                               rtol=1e-12)
+
+
+def test_paper_example_compiled_matches_numpy_path():
+    sc = bm.paper_example()
+    t = np.linspace(0, 20, 2001)
+    fast = bm.simulate(sc.closed_loop, t, sc.X0)
+    slow = bm.simulate(sc.closed_loop, t, sc.X0, compiled=False)
+    assert fast.solver_stats.path == "compiled" and slow.solver_stats.path == "ordered"
+    assert fast.success and fast.x.shape == slow.x.shape
+    assert np.max(np.abs(fast.x - slow.x)) < 1e-4
+    assert fast.output_labels == slow.output_labels and fast.state_labels == slow.state_labels
+    rep_fast = bm.constraint_report(fast, sc.law, sc.sigma)
+    rep_slow = bm.constraint_report(slow, sc.law, sc.sigma)
+    assert rep_fast.held and rep_slow.held
+    np.testing.assert_allclose(rep_fast.max_abs_xi, rep_slow.max_abs_xi, atol=1e-3)
+
+
+@pytest.mark.parametrize(("n", "m"), [(1, 1), (3, 2)])
+def test_generic_compiled_matches_independent_loop(n, m):
+    loop, ref, x0 = compilable_problem(n, m, 0.3)
+    t = np.linspace(0.0, 3.0, 151)
+    want = ref.solve(np.append(x0, 0.0), t)
+    assert want.status == 0
+    resp = bm.simulate(loop, t, x0, rtol=1e-9, atol=1e-11, compiled=True)
+    assert resp.solver_stats.path == "compiled" and resp.success
+    assert np.max(np.abs(resp.x - want.y) / (1.0 + np.abs(want.y))) < 1e-5
+
+
+def test_compiled_exit_time_matches_independent_loop():
+    loop, ref, x0 = compilable_problem(3, 1, 1.0)
+    t = np.linspace(0.0, 3.0, 151)
+    want = ref.solve(np.append(x0, 0.0), t)
+    assert want.status == 1
+    with pytest.warns(bm.FunnelExitWarning, match=r"step i=3"):
+        resp = bm.simulate(loop, t, x0, rtol=1e-9, atol=1e-11, compiled=True)
+    assert resp.solver_stats.path == "compiled"
+    assert resp.funnel_exit.time == pytest.approx(want.t_events[0][0], abs=1e-6)
+    assert resp.t[-1] == pytest.approx(want.t_events[0][0], abs=1e-6)
+    assert np.all(np.isfinite(resp.outputs))
+
+
+def test_loops_without_a_compiled_form_are_refused_with_the_reason():
+    W = [np.eye(1)]  # a plant function closing over a list: numba cannot take it
+    plant = bm.strict_feedback_plant([lambda t, x: -x], [lambda t, x: W[0]], 1)
+    rho = [bm.ExponentialPerformance(2.0, 0.1, 1.0)]
+    loop = bm.closed_loop(plant, bm.ppc_law(1.0, 0.5, 2.0, rho, m=1), bm.saturation(5.0, m=1),
+                          bm.sigma_generator(1, 5.0, 2.0, 0.0, 0.0),
+                          reference=lambda t: np.array([np.sin(t)]))
+    with pytest.raises(ValueError, match=r"compiled=True, but .*closure holds other objects"):
+        bm.simulate(loop, [0.0, 0.5], [0.3], compiled=True)
+    resp = bm.simulate(loop, [0.0, 0.5], [0.3])
+    assert resp.solver_stats.path == "ordered"
+    assert "closure" in resp.solver_stats.note
+    sc = bm.paper_example("standard_ppc")
+    with pytest.raises(ValueError, match="has no compiled form"):
+        bm.simulate(sc.closed_loop, [0.0, 0.1], sc.X0, compiled=True)
+    sc = bm.paper_example()
+    open_loop = bm.closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma)  # yd as inputs
+    with pytest.raises(ValueError, match="the loop has inputs"):
+        bm.simulate(open_loop, [0.0, 0.1], sc.X0, inputs=[0.0, 1.0], compiled=True)
+
+
+def test_same_structure_compiles_once():
+    compiled.compile_loop(bm.paper_example().closed_loop)
+    size = len(compiled._CACHE)
+    other = bm.paper_example(X0=PAPER_X0 + 0.01).closed_loop
+    compiled.compile_loop(other, {"sigma.gamma": 0.05})  # new values, same structure
+    assert len(compiled._CACHE) == size
+
+
+def test_stable_descriptions_follow_code_and_closure_values():
+    def make(a):
+        return lambda t, x: a * x
+
+    assert compiled._stable(make(np.ones(2))) == compiled._stable(make(np.ones(2)))
+    assert compiled._stable(make(np.ones(2))) != compiled._stable(make(np.zeros(2)))
+    assert compiled._stable(make([1.0])) is None  # a list: compiled in memory, never cached
+
+
+def test_without_numba_the_numpy_path_runs(monkeypatch):
+    monkeypatch.setattr(compiled, "available", lambda: False)
+    sc = bm.paper_example()
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        resp = bm.simulate(sc.closed_loop, [0.0, 0.5, 1.0], sc.X0)
+    assert resp.solver_stats.path == "ordered" and resp.solver_stats.note == ""
