@@ -58,10 +58,19 @@ def target1(repeats: int, with_rk45: bool) -> dict:
     fused, t_fused = timed(lambda: solve_ivp(monolithic_rhs, (0, 20), Z0, method="Radau",
                                              t_eval=T, rtol=1e-6, atol=1e-8), repeats)
     sc = bm.paper_example()
+    start = time.perf_counter()
+    first = bm.simulate(sc.closed_loop, T, sc.X0)  # compiles the loop, or loads it from disk
+    first_s = time.perf_counter() - start
     resp, t_sim = timed(lambda: bm.simulate(sc.closed_loop, T, sc.X0), repeats)
+    numpy_path, t_numpy = timed(lambda: bm.simulate(sc.closed_loop, T, sc.X0, compiled=False),
+                                max(1, repeats // 2))
     out = {
-        "hand_fused_radau_s": t_fused, "simulate_s": t_sim,
+        "hand_fused_radau_s": t_fused, "simulate_s": t_sim, "path": resp.solver_stats.path,
         "ratio_simulate_over_hand_fused": t_sim["median"] / t_fused["median"],
+        "first_simulate_in_process_s": first_s, "first_path": first.solver_stats.path,
+        "simulate_numpy_path_s": t_numpy,
+        "ratio_numpy_path_over_hand_fused": t_numpy["median"] / t_fused["median"],
+        "max_state_error_numpy_path": float(np.max(np.abs(numpy_path.x - ref.y))),
         "max_state_error_simulate": float(np.max(np.abs(resp.x - ref.y))),
         "max_state_error_hand_fused": float(np.max(np.abs(fused.y - ref.y))),
         "rhs_calls_simulate": resp.solver_stats.nfev, "rhs_calls_hand_fused": int(fused.nfev),
@@ -96,6 +105,7 @@ def target2(n_runs: int, n_jobs: int | None) -> dict:
     return {"runs": n_runs, "n_jobs": n_jobs or os.cpu_count(), "hand_fused_sequential_s": t_fused,
             "sweep_s": t_sweep, "ratio_sweep_over_sequential_hand_fused": t_sweep / t_fused,
             "all_success": all(res.column("success")),
+            "paths": sorted({r.solver_stats.path for r in res.runs}),
             "max_state_difference_sweep_vs_hand_fused": diff}
 
 
@@ -106,13 +116,13 @@ def generic_loop(n: int, m: int):
     def f(i):
         return lambda t, xb: -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
 
-    def g(i):
+    def g(Wi):  # closes over one array (numba compiles it), not the list W
         def gi(t, xb):
-            cpl = np.tanh(W[i] * (1.0 + xb[:m].sum()))
+            cpl = np.tanh(Wi * (1.0 + xb[:m].sum()))
             return 1.5 * np.eye(m) + 0.4 * (cpl - np.diag(np.diag(cpl)))
         return gi
 
-    plant = bm.strict_feedback_plant([f(i) for i in range(n)], [g(i) for i in range(n)], m)
+    plant = bm.strict_feedback_plant([f(i) for i in range(n)], [g(W[i]) for i in range(n)], m)
     rho = [bm.ExponentialPerformance(3.0, 0.05, 1.0)] * n
     law = bm.ppc_law(1.0, 0.5, 2.0, rho, m=m)
     gen = bm.sigma_generator(m, 5.0, 2.0, 0.05, 10.0)
@@ -123,7 +133,7 @@ def generic_loop(n: int, m: int):
     return loop, x0
 
 
-def target3(sizes, horizon: float) -> list:
+def target3(sizes, horizon: float, budget: float) -> list:
     rows = []
     for n in sizes:
         for m in sizes:
@@ -131,10 +141,21 @@ def target3(sizes, horizon: float) -> list:
             t = np.linspace(0, horizon, int(100 * horizon) + 1)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                resp, tm = timed(lambda loop=loop, x0=x0, t=t: bm.simulate(loop, t, x0), 1)
+                start = time.perf_counter()
+                bm.simulate(loop, [0.0, 1e-3], x0)  # compiles this structure (or loads it)
+                compile_s = time.perf_counter() - start
+                resp, tm = timed(lambda loop=loop, x0=x0, t=t: bm.simulate(
+                    loop, t, x0, max_wall_time=budget), 1)
+            ex = resp.funnel_exit
+            outcome = ("held" if resp.success else
+                       f"exit at {ex.time:.3f} s (step {ex.step})" if ex is not None else
+                       f"stopped at {resp.t[-1]:.3f} s (budget)")
             rows.append({"n": n, "m": m, "states": loop.nstates, "horizon_s": horizon,
-                         "wall_per_sim_second": tm["median"] / resp.t[-1],
-                         "success": bool(resp.success), "rhs_calls": resp.solver_stats.nfev})
+                         "simulated_s": float(resp.t[-1]),
+                         "wall_per_sim_second": tm["median"] / max(resp.t[-1], 1e-9),
+                         "compile_or_load_s": compile_s, "path": resp.solver_stats.path,
+                         "success": bool(resp.success), "outcome": outcome,
+                         "rhs_calls": resp.solver_stats.nfev})
     return rows
 
 
@@ -154,7 +175,8 @@ def main(argv=None) -> int:
     if "2" in a.only:
         res["target2"] = target2(8 if a.quick else 64, None)
     if "3" in a.only:
-        res["target3"] = target3((1, 2) if a.quick else (1, 2, 4, 8), 1.0 if a.quick else 2.0)
+        res["target3"] = target3((1, 2) if a.quick else (1, 2, 4, 8), 1.0 if a.quick else 2.0,
+                                 60.0)
     print(f"machine: {info}")
     if "target1" in res:
         _print1(res["target1"])
@@ -182,7 +204,12 @@ def _print1(t1: dict) -> None:
           f"[{t1['simulate_s']['min']:.3f}, {t1['simulate_s']['max']:.3f}], "
           f"max err {t1['max_state_error_simulate']:.2e}, {t1['rhs_calls_simulate']} rhs")
     print(f"  ratio simulate / hand-fused: {t1['ratio_simulate_over_hand_fused']:.2f} "
-          "(target <= 1.0)")
+          f"(target <= 1.0; path {t1['path']})")
+    print(f"  first simulate in this process (compile or disk-cache load included): "
+          f"{t1['first_simulate_in_process_s']:.2f} s")
+    print(f"  numpy path (compiled=False): median {t1['simulate_numpy_path_s']['median']:.3f} s, "
+          f"ratio {t1['ratio_numpy_path_over_hand_fused']:.2f}, "
+          f"max err {t1['max_state_error_numpy_path']:.2e}")
     if "ratio_simulate_over_plain_iosys" in t1:
         print(f"  plain input_output_response (RK45): "
               f"{t1['plain_input_output_response_rk45_s']['median']:.1f} s, "
@@ -191,10 +218,11 @@ def _print1(t1: dict) -> None:
 
 def _print3(rows: list) -> None:
     print("target 3 (wall time per simulated second):")
-    print(f"  {'n':>2} {'m':>2} {'states':>6} {'s per sim s':>12} {'rhs calls':>10} ok")
+    print(f"  {'n':>2} {'m':>2} {'states':>6} {'s per sim s':>12} {'rhs calls':>10} "
+          f"{'compile s':>9} {'path':>9}  outcome")
     for r in rows:
         print(f"  {r['n']:2d} {r['m']:2d} {r['states']:6d} {r['wall_per_sim_second']:12.3f} "
-              f"{r['rhs_calls']:10d} {r['success']}")
+              f"{r['rhs_calls']:10d} {r['compile_or_load_s']:9.2f} {r['path']:>9}  {r['outcome']}")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ from .baselines import (
     refmod_ppc_law,
     standard_ppc_law,
 )
-from .closed_loop import closed_loop, reference_signal
+from .closed_loop import ReferenceSignal, closed_loop, reference_signal
 from .comparison import ComparisonTable, compare
 from .examples import Scenario, paper_example, paper_plant, paper_reference
 from .law import FunnelLaw, PPCLaw, PPCSignals, ppc_law, ppc_signals
@@ -75,6 +75,7 @@ __all__ = [
     "PPCSignals",
     "reference_modification",
     "reference_signal",
+    "ReferenceSignal",
     "refmod_ppc_law",
     "saturation",
     "Saturation",
