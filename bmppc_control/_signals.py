@@ -8,9 +8,9 @@ def vector(base: str, m: int) -> list[str]:
     return [f"{base}[{j}]" for j in range(m)]
 
 
-def state_names(n: int, m: int) -> list[str]:
+def state_names(n: int, m: int, prefix: str = "x") -> list[str]:
     """Plant state names ``x1[0] ... xn[m-1]``, step-major as in tilde x_n."""
-    return [name for i in range(1, n + 1) for name in vector(f"x{i}", m)]
+    return [name for i in range(1, n + 1) for name in vector(f"{prefix}{i}", m)]
 
 
 def param_key(block: str, name: str) -> str:

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import control as ct
 import numpy as np
@@ -82,7 +82,7 @@ def _require(sys, role: str, inputs=(), outputs=()) -> None:
 def closed_loop(
     plant: NonlinearIOSystem, law: NonlinearIOSystem, sat: NonlinearIOSystem,
     sigma: NonlinearIOSystem | None, reference: Callable[[float], np.ndarray] | None = None,
-    *, name: str = "bmppc",
+    *, blocks: Sequence[NonlinearIOSystem] = (), name: str = "bmppc",
 ) -> InterconnectedSystem:
     """Interconnect plant, saturation, sigma-generator and law (Fig. of Section IV).
 
@@ -103,6 +103,12 @@ def closed_loop(
     reference : callable, optional
         ``yd(t) -> (m,)``. If given, a :func:`reference_signal` block is added
         and the loop has no inputs; otherwise ``yd[j]`` are the loop's inputs.
+    blocks : sequence of NonlinearIOSystem, optional
+        Further blocks wired in by signal name, e.g. the scenario blocks of
+        :mod:`bmppc_control.scenarios` (an actuator fault between ``usat``
+        and a plant built with ``input="ua"``, a disturbance feeding
+        ``d{i}[j]``, sensor noise between a plant built with
+        ``output="xp"`` and the law). Their outputs are loop outputs too.
     name : str, optional
         Name of the interconnected system (default ``"bmppc"``).
 
@@ -130,11 +136,22 @@ def closed_loop(
     from .analysis import check_conditions
     from .law import PPCLaw
     from .modification import SigmaGenerator
+    from .plants import StrictFeedbackPlant
 
     _require(plant, "plant")
-    m = plant.ninputs
+    extras = list(blocks)
+    for k, blk in enumerate(extras):
+        _require(blk, f"blocks[{k}]")
+    m = plant.m if isinstance(plant, StrictFeedbackPlant) else plant.ninputs
     usat, u, yd = vector("usat", m), vector("u", m), vector("yd", m)
-    _require(plant, "plant", inputs=usat, outputs=vector("x1", m))
+    extra_outputs = [s for blk in extras for s in blk.output_labels]
+    if not extras:
+        _require(plant, "plant", inputs=usat, outputs=vector("x1", m))
+    else:
+        missing = [s for s in plant.input_labels if s not in usat + extra_outputs]
+        if missing:
+            raise ValueError(f"plant {plant.name!r} reads {missing}, which neither the "
+                             "saturation nor the extra blocks output")
     _require(sat, "sat", inputs=u, outputs=usat)
     if sat.ninputs != m:
         raise ValueError(f"sat has {sat.ninputs} channels but the plant has {m}")
@@ -142,7 +159,8 @@ def closed_loop(
     if law.noutputs != m:
         raise ValueError(f"law has {law.noutputs} outputs but the plant has {m} inputs")
     mod_outputs = [] if sigma is None else list(sigma.output_labels)
-    available = set(plant.output_labels) | set(yd) | set(usat) | set(mod_outputs)
+    available = set(plant.output_labels) | set(yd) | set(usat) | set(mod_outputs) \
+        | set(extra_outputs)
     missing = [s for s in law.input_labels if s not in available]
     if missing and sigma is None and any(s.startswith("sigma") for s in missing):
         raise ValueError(f"law reads {missing}: pass its modification block "
@@ -150,7 +168,13 @@ def closed_loop(
     if missing:
         raise ValueError(f"law reads {missing}, which no block outputs (plant "
                          f"{plant.name!r} outputs {plant.output_labels})")
-    syslist = [plant, sat]
+    signals = available | set(u)
+    for k, blk in enumerate(extras):
+        missing = [s for s in blk.input_labels if s not in signals]
+        if missing:
+            raise ValueError(f"blocks[{k}] ({blk.name!r}) reads {missing}, which no block "
+                             "outputs")
+    syslist = [plant, sat] + extras
     if sigma is not None:
         _require(sigma, "sigma", inputs=u + usat)
         if sigma.ninputs != 2 * m:
@@ -169,5 +193,6 @@ def closed_loop(
     outlist = list(plant.output_labels) + u + usat
     outlist += mod_outputs
     outlist += vector("e", m)
+    outlist += [s for s in extra_outputs if s not in outlist]
     return ct.interconnect(syslist, inplist=inplist, outlist=outlist, inputs=inplist or None,
                            outputs=outlist, name=name)

@@ -254,6 +254,8 @@ def _emit_law(b: _Builder, k, sub: PPCLaw, ys, u, params):
 def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, params) -> None:
     if isinstance(sub, StrictFeedbackPlant):
         n, m = sub.n, sub.m
+        if sub.ninputs != m:
+            raise NotCompilable(f"plant {sub.name!r} has disturbance inputs")
         fs = [_user(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
         gs = [_user(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
         b.keys.append(("plant", n, m, tuple(f[0] for f in fs), tuple(g[0] for g in gs)))

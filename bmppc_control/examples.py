@@ -53,21 +53,45 @@ def paper_reference(t: float) -> np.ndarray:
     return np.array([np.sin(t), np.cos(t)])
 
 
-def paper_plant(name: str = "plant") -> NonlinearIOSystem:
-    """The plant of Section V (n = 2, m = 2).
+def paper_plant(
+    name: str = "plant", *, stiffness: float = 2.0, coupling: float = 1.0, cubic: float = 1.0,
+    damping: float = 1.0, gain: float = 1.0, **plant_options,
+) -> NonlinearIOSystem:
+    """The plant of Section V (n = 2, m = 2), with its coefficients as parameters.
 
-    x1' = x2,  x2' = -x2 - [2 x11 - x12 + x11^3 + sin t; 2 x12 - x11 + x12^3 + cos t] + sat(u).
+    x1' = x2,  x2' = -d x2 - [a x11 - b x12 + c x11^3 + sin t; a x12 - b x11 + c x12^3 + cos t]
+    + g sat(u), with the paper's a = 2 (`stiffness`), b = 1 (`coupling`),
+    c = 1 (`cubic`), d = 1 (`damping`) and g = 1 (`gain`). Other values
+    model plant uncertainty; the controller never reads them.
+
+    Parameters
+    ----------
+    name : str, optional
+        Block name.
+    stiffness, coupling, cubic, damping, gain : float, optional
+        The coefficients above.
+    **plant_options
+        ``input``, ``output``, ``disturbance`` of :func:`strict_feedback_plant`.
+
+    Returns
+    -------
+    StrictFeedbackPlant
     """
-    def f2(t, x):
-        x11, x12, x21, x22 = x
-        return np.array([-x21 - (2 * x11 - x12 + x11**3 + np.sin(t)),
-                         -x22 - (2 * x12 - x11 + x12**3 + np.cos(t))])
+    a, b, c, d, k = (float(v) for v in (stiffness, coupling, cubic, damping, gain))
 
-    def g(t, x):
+    def f2(t, x):
+        x11, x12, x21, x22 = x[0], x[1], x[2], x[3]
+        return np.array([-d * x21 - (a * x11 - b * x12 + c * x11**3 + np.sin(t)),
+                         -d * x22 - (a * x12 - b * x11 + c * x12**3 + np.cos(t))])
+
+    def g1(t, x):
         return np.eye(2)
 
+    def g2(t, x):
+        return k * np.eye(2)
+
     return strict_feedback_plant(
-        f=[lambda t, x: np.zeros(2), f2], g=[g, g], m=2, name=name)
+        f=[lambda t, x: np.zeros(2), f2], g=[g1, g2], m=2, name=name, **plant_options)
 
 
 #: Controllers :func:`paper_example` can put in the loop.

@@ -24,6 +24,8 @@ class StrictFeedbackPlant(NonlinearIOSystem):
     #: The paper's f_i and g_i, as given.
     f: list
     g: list
+    #: True when the plant has disturbance inputs d{i}[j].
+    disturbance: bool = False
     #: Outputs are the states: no direct feedthrough (see bmppc_control.diagram).
     feedthrough = False
 
@@ -54,6 +56,7 @@ def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:
 
 def strict_feedback_plant(
     f: Sequence[DriftFunction], g: Sequence[GainFunction], m: int, name: str = "plant",
+    *, input: str = "usat", output: str = "x", disturbance: bool = False,
 ) -> StrictFeedbackPlant:
     """Create the high-order MIMO strict-feedback plant of eq. (sys).
 
@@ -72,12 +75,24 @@ def strict_feedback_plant(
         Channels per step (inputs, outputs, and states per step).
     name : str, optional
         Block name (default ``"plant"``).
+    input : str, optional
+        Name of the input vector (default ``"usat"``; e.g. ``"ua"`` behind an
+        :func:`~bmppc_control.scenarios.actuator_effectiveness` block).
+    output : str, optional
+        Prefix of the output names (default ``"x"``: outputs ``x{i}[j]``;
+        e.g. ``"xp"`` in front of a :func:`~bmppc_control.scenarios.sensor_noise`
+        block). The states are always ``x{i}[j]``.
+    disturbance : bool, optional
+        If True, the plant has further inputs ``d{i}[j]`` added to the x_i
+        equations (x_i' = f_i + g_i x_{i+1} + d_i), fed e.g. by
+        :func:`~bmppc_control.scenarios.disturbance`.
 
     Returns
     -------
     StrictFeedbackPlant
-        A `control.NonlinearIOSystem` with inputs ``usat[j]`` and states and
-        outputs ``x{i}[j]`` (i = 1..n, j = 0..m-1), in the order of tilde x_n.
+        A `control.NonlinearIOSystem` with inputs ``usat[j]`` (then ``d{i}[j]``)
+        and states and outputs ``x{i}[j]`` (i = 1..n, j = 0..m-1), in the
+        order of tilde x_n.
 
     Examples
     --------
@@ -105,17 +120,24 @@ def strict_feedback_plant(
                 raise TypeError(f"{kind}[{i - 1}] must be a callable (t, xbar) -> array")
             _probe(fun, i, kind, m, (m,) if kind == "f" else (m, m))
 
+    for label, val in (("input", input), ("output", output)):
+        if not isinstance(val, str) or not val.isidentifier():
+            raise ValueError(f"{label} must be a signal name such as 'usat' or 'x', got {val!r}")
+
     def updfcn(t, x, u, params):
         dx = np.empty(n * m)
         for i in range(n):  # eq. (sys), step i + 1
             xbar = x[: m * (i + 1)]
-            drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u
+            drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
             dx[m * i: m * (i + 1)] = strict_feedback_step(f[i](t, xbar), g[i](t, xbar), drive)
+        if disturbance:
+            dx += u[m:]
         return dx
 
     names = state_names(n, m)
+    inputs = vector(input, m) + (state_names(n, m, "d") if disturbance else [])
     sys = StrictFeedbackPlant(
-        updfcn, None, inputs=vector("usat", m), states=names, outputs=names, name=name,
+        updfcn, None, inputs=inputs, states=names, outputs=state_names(n, m, output), name=name,
     )
-    sys.n, sys.m, sys.f, sys.g = n, m, f, g
+    sys.n, sys.m, sys.f, sys.g, sys.disturbance = n, m, f, g, bool(disturbance)
     return sys
