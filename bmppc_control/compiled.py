@@ -149,42 +149,17 @@ def _numba_locked():
 
 # --- the user's functions -------------------------------------------------------------
 
-def _value_key(v):
-    if isinstance(v, (bool, int, float, complex, str)):
-        return (type(v).__name__, v)
-    if isinstance(v, np.ndarray):
-        return ("array", v.dtype.str, v.shape, v.tobytes())
-    if callable(v):
-        return _fn_key(v)
-    return None
-
-
-def _fn_key(fn):
-    """A hashable key equal for functions with the same code and closure values."""
-    if type(fn).__name__ == "CPUDispatcher":
-        return ("dispatcher", id(fn), fn)
-    code = getattr(fn, "__code__", None)
-    if code is None:
-        return None
-    cells = []
-    for cell in getattr(fn, "__closure__", None) or ():
-        key = _value_key(cell.cell_contents)
-        if key is None:
-            return None
-        cells.append(key)
-    return ("function", code, tuple(cells))
-
-
 _USER: dict = {}
 
 
 def _user(fn, what: str):
-    key = _fn_key(fn)
+    """`fn` compiled by numba, once per stable description (:func:`_stable`) in a process."""
+    key = _stable(fn)
     if key is None:
-        raise NotCompilable(f"{what} is not a plain function of numbers and arrays "
-                            "(its closure holds other objects)")
+        raise NotCompilable(f"{what} is not a plain function of numbers and arrays (its "
+                            "closure, or a global it reads, holds other objects)")
     if key not in _USER:
-        _USER[key] = fn if key[0] == "dispatcher" else _numba().njit(fn)
+        _USER[key] = fn if type(fn).__name__ == "CPUDispatcher" else _numba().njit(fn)
     return key, _USER[key]
 
 
