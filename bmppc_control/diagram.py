@@ -117,15 +117,28 @@ class OrderedDiagram:
             y[ys] = np.reshape(sub._out(t, x[xs], gather(y, u)), -1)
         return self._C @ y + self._B @ u, y
 
-    def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """dx/dt of the whole diagram (same as ``sys.dynamics`` with current params)."""
-        x = np.asarray(x, dtype=float)
-        ulist, _ = self.signals(t, x, u)
+    def _blocks_rhs(self, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         dx = np.empty(x.size)
         for sub, xs, us, _ in self._blocks:
             if sub.nstates:
                 dx[xs] = np.reshape(sub._rhs(t, x[xs], ulist[us]), -1)
         return dx
+
+    def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """dx/dt of the whole diagram (same as ``sys.dynamics`` with current params).
+
+        For a discrete-time diagram this is the next state x[k+1].
+        """
+        x = np.asarray(x, dtype=float)
+        ulist, _ = self.signals(t, x, u)
+        return self._blocks_rhs(t, x, ulist)
+
+    def evaluate(self, t: float, x: np.ndarray, u: np.ndarray):
+        """``(dynamics, output, ulist)`` from one pass (a sampled controller's step)."""
+        x = np.asarray(x, dtype=float)
+        ulist, y = self.signals(t, x, u)
+        return (self._blocks_rhs(t, x, ulist), self._out_map @ np.concatenate([y, ulist]),
+                ulist)
 
     def output(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Outputs of the whole diagram (its output map reads block outputs, then inputs)."""

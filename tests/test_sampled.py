@@ -1,0 +1,177 @@
+"""Sampled-data control: discrete blocks, the hybrid loop, and exits between samples.
+
+Checks against independent derivations: the closed-form zero-order-hold
+solution of (dsigma), the exact recursion x_{k+1} = (1 - K dt) x_k of an
+integrator under sampled proportional feedback, and first-order convergence
+of the sampled BM-PPC loop to the continuous one as dt -> 0.
+"""
+
+import warnings
+
+import control as ct
+import numpy as np
+import pytest
+
+import bmppc_control as bm
+from bmppc_control.examples import PAPER_X0, paper_reference
+from bmppc_control.sampled import (
+    SampledLoop,
+    sampled,
+    sampled_controller,
+    sampled_loop,
+    simulate_sampled,
+)
+
+T1 = np.linspace(0.0, 1.0, 101)
+
+
+def paper_sampled(dt):
+    sc = bm.paper_example()
+    return sc, sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=dt)
+
+
+def test_sampled_sigma_generator_is_the_exact_zoh_solution():
+    beta, mu, gamma, uhat, dt = 10.0, 4.1, 0.02, 20.0, 0.05
+    gen = sampled(bm.sigma_generator(2, beta=beta, mu=mu, gamma=gamma, uhat=uhat), dt)
+    assert gen.isdtime(strict=True) and gen.dt == dt
+    u, usat, s0 = np.array([7.0, -1.0]), np.array([5.0, -1.0]), 0.3
+    # held input w = mu ||usat - u||_1 + gamma min(||u||_1 - uhat, 0) = 4.1*2 + 0.02*(8 - 20)
+    w = mu * 2.0 + gamma * (8.0 - uhat)
+    want = np.exp(-beta * dt) * s0 + (1 - np.exp(-beta * dt)) / beta * w
+    got = gen.dynamics(0.0, [s0], np.concatenate([u, usat]))
+    assert got[0] == pytest.approx(want, rel=1e-13)
+    assert gen.output(0.0, [s0], np.concatenate([u, usat]))[0] == s0
+
+
+def test_sampled_static_blocks_keep_their_function_and_class():
+    sc = bm.paper_example()
+    law = sampled(sc.law, 1e-3)
+    assert isinstance(law, bm.PPCLaw) and law.dt == 1e-3 and sc.law.dt == 0
+    u_in = [-1.0, 1.6, 0.0, 0.0, 0.0, 1.0, 0.05]
+    assert np.array_equal(law.output(0.2, [], u_in), sc.law.output(0.2, [], u_in))
+    assert law.input_labels == sc.law.input_labels
+    sat = sampled(sc.saturation, 1e-3)
+    assert sat.output(0.0, [], [7.0, -9.0]).tolist() == [5.0, -5.0]
+
+
+def test_forward_euler_for_other_dynamic_blocks_and_zoh_for_lti():
+    pid = bm.baselines.pid_controller(25.0, 27.0, 8.0, m=1)
+    d = sampled(pid, 0.01)
+    x, u = np.array([0.2]), np.array([0.1, 0.0, 0.3, 0.1])
+    want = x + 0.01 * pid.dynamics(0.0, x, u)
+    assert np.allclose(d.dynamics(0.0, x, u), want, rtol=1e-14)
+    lti = ct.ss([[-2.0]], [[1.0]], [[1.0]], [[0.0]])
+    dl = sampled(lti, 0.1)
+    assert dl.A[0, 0] == pytest.approx(np.exp(-0.2))
+    assert dl.B[0, 0] == pytest.approx((1 - np.exp(-0.2)) / 2)
+
+
+def test_hybrid_loop_matches_the_exact_recursion():
+    """x' = u, u_k = -K x_k held: x(k dt) = (1 - K dt)^k x0 exactly."""
+    K, dt, x0 = 3.0, 0.05, 2.0
+    plant = bm.strict_feedback_plant(f=[lambda t, x: np.zeros(1)], g=[lambda t, x: np.eye(1)],
+                                     m=1)
+    ctrl = ct.nlsys(None, lambda t, x, u, p: -K * u, inputs=["x1[0]"], outputs=["usat[0]"],
+                    dt=dt, name="p")
+    loop = SampledLoop(plant, ctrl)
+    t = np.arange(0, 21) * dt
+    resp = simulate_sampled(loop, t, [x0])
+    assert resp.success and resp.funnel_exit is None
+    want = (1 - K * dt) ** np.arange(21) * x0
+    assert np.allclose(resp.states[0], want, rtol=1e-12, atol=1e-14)
+    # between samples the state moves linearly under the held command
+    mid = simulate_sampled(loop, [0.0, dt / 2, dt], [x0])
+    assert mid.states[0, 1] == pytest.approx(x0 - K * x0 * dt / 2, rel=1e-12)
+
+
+def test_sampled_bmppc_converges_to_the_continuous_loop_at_first_order():
+    sc = bm.paper_example()
+    cont = bm.simulate(sc.closed_loop, T1, sc.X0)
+    errs = []
+    for dt in (1e-4, 2e-4):
+        _, loop = paper_sampled(dt)
+        resp = simulate_sampled(loop, T1, sc.X0)
+        assert resp.success and resp.t.size == T1.size
+        errs.append(np.max(np.abs(resp.states[:4] - cont.states[:4])))
+    assert errs[0] < 3e-4
+    assert 1.6 < errs[1] / errs[0] < 2.4      # zero-order hold: error ~ dt
+
+
+def test_rk4_and_solve_ivp_agree_on_the_exit():
+    _, loop = paper_sampled(1e-3)
+    a = simulate_sampled(loop, T1, PAPER_X0, on_exit="quiet")
+    b = simulate_sampled(loop, T1, PAPER_X0, on_exit="quiet", method="RK45")
+    assert a.funnel_exit is not None and b.funnel_exit is not None
+    assert a.funnel_exit.time == pytest.approx(b.funnel_exit.time, abs=1e-9)
+    assert (a.funnel_exit.step, a.funnel_exit.channel) == (b.funnel_exit.step,
+                                                           b.funnel_exit.channel)
+
+
+def test_too_slow_sampling_is_reported_at_the_exit():
+    sc, loop = paper_sampled(1e-3)
+    with pytest.warns(bm.FunnelExitWarning, match="funnel exit"):
+        resp = simulate_sampled(loop, T1, sc.X0)
+    ex = resp.funnel_exit
+    assert not resp.success and 0.2 < ex.time < 0.5 and resp.t[-1] == ex.time
+    # |xi| = 1 at the reported instant, recomputed from the returned state by the law
+    lab = resp.output_labels
+    x = resp.outputs[:4, -1]
+    sigma = resp.outputs[lab.index("sigma"), -1]
+    u_in = np.concatenate([x, paper_reference(ex.time), [sigma]])
+    xi = sc.law.signals(ex.time, u_in).xi
+    assert np.max(np.abs(xi)) == pytest.approx(1.0, abs=1e-6)
+    assert np.all(np.isfinite(resp.outputs))
+    with pytest.raises(bm.FunnelExitError):
+        simulate_sampled(loop, T1, sc.X0, on_exit="raise")
+
+
+def test_sampled_baselines_compose():
+    """Sampled LQR and PID (static gain, Euler-discretized PID) on the paper plant."""
+    for name in ("lqr", "pid"):
+        sc = bm.paper_example(name)
+        ctrl = sampled_controller(sc.law, sc.saturation, None, sc.reference, dt=1e-3)
+        resp = simulate_sampled(SampledLoop(sc.plant, ctrl), T1, sc.X0)
+        cont = bm.simulate(sc.closed_loop, T1, sc.X0)
+        assert resp.success
+        assert np.max(np.abs(resp.states[:4] - cont.states[:4])) < 0.05
+
+
+def test_bad_inputs():
+    sc = bm.paper_example()
+    with pytest.raises(ValueError, match="dt must be a finite sample period"):
+        sampled(sc.law, -1.0)
+    with pytest.raises(TypeError, match="dt must be a sample period"):
+        sampled(sc.law, True)
+    with pytest.raises(TypeError, match="interconnection"):
+        sampled(sc.closed_loop, 0.1)
+    with pytest.raises(ValueError, match="already discrete"):
+        sampled(sampled(sc.law, 0.1), 0.1)
+    with pytest.raises(TypeError, match="reference must be a callable"):
+        sampled_controller(sc.law, sc.saturation, sc.sigma, None, dt=0.1)
+    ctrl = sampled_controller(sc.law, sc.saturation, sc.sigma, sc.reference, dt=1e-3)
+    with pytest.raises(ValueError, match="must be discrete-time"):
+        SampledLoop(sc.plant, sc.law)
+    with pytest.raises(ValueError, match="must be continuous-time"):
+        SampledLoop(sampled(sc.plant, 0.1), ctrl)
+    with pytest.raises(ValueError, match="does not output"):
+        SampledLoop(bm.examples.paper_plant(output="xp"), ctrl)
+    loop = SampledLoop(sc.plant, ctrl)
+    with pytest.raises(ValueError, match="method must be one of"):
+        simulate_sampled(loop, T1, sc.X0, method="euler")
+    with pytest.raises(ValueError, match="substeps"):
+        simulate_sampled(loop, T1, sc.X0, substeps=0)
+    with pytest.raises(ValueError, match="X0 must hold the 4 states"):
+        simulate_sampled(loop, T1, [0.0, 1.0])
+    with pytest.raises(ValueError, match="outside the funnels"):
+        simulate_sampled(loop, T1, [3.0, 1.6, 0.0, 0.0])
+    with pytest.raises(TypeError, match="SampledLoop"):
+        simulate_sampled(sc.closed_loop, T1, sc.X0)
+
+
+def test_wall_time_budget_stops_the_run():
+    sc, loop = paper_sampled(1e-5)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bm.SolverWarning)
+        resp = simulate_sampled(loop, T1, sc.X0, max_wall_time=0.2)
+    assert not resp.success and "max_wall_time" in resp.message
+    assert resp.t[-1] < 1.0
