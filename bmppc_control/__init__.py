@@ -31,6 +31,15 @@ from .modification import SigmaGenerator, sigma_generator
 from .performance import ExponentialPerformance, PerformanceFunction
 from .plants import StrictFeedbackPlant, strict_feedback_plant
 from .plotting import plot_comparison, plot_response
+from .sampled import (
+    PeriodSearch,
+    SampledLoop,
+    largest_safe_period,
+    sampled,
+    sampled_controller,
+    sampled_loop,
+    simulate_sampled,
+)
 from .saturation import Saturation, saturation
 from .simulation import (
     BMPPCWarning,
@@ -42,6 +51,7 @@ from .simulation import (
     simulate,
 )
 from .sweep import SweepResult, sweep
+from .tuning import Trial, TuneResult, tune
 
 __version__ = "0.1.0"
 
@@ -60,12 +70,14 @@ __all__ = [
     "FunnelExitWarning",
     "FunnelLaw",
     "get_mapping",
+    "largest_safe_period",
     "lqr_controller",
     "Mapping",
     "paper_example",
     "paper_plant",
     "paper_reference",
     "PerformanceFunction",
+    "PeriodSearch",
     "pid_controller",
     "plot_comparison",
     "plot_response",
@@ -77,19 +89,27 @@ __all__ = [
     "reference_signal",
     "ReferenceSignal",
     "refmod_ppc_law",
-    "saturation",
+    "sampled",
+    "sampled_controller",
+    "sampled_loop",
+    "SampledLoop",
     "Saturation",
+    "saturation",
     "Scenario",
     "sigma_generator",
     "SigmaGenerator",
     "simulate",
+    "simulate_sampled",
     "SolverStats",
     "SolverWarning",
-    "sweep",
-    "SweepResult",
     "standard_ppc_law",
     "strict_feedback_plant",
     "StrictFeedbackPlant",
+    "sweep",
+    "SweepResult",
     "theorem2_bounds",
     "Theorem2Bounds",
+    "Trial",
+    "tune",
+    "TuneResult",
 ]

@@ -181,3 +181,48 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
         law = pid_controller(3 * w**2 - 2, w**3, 3 * w - 1, m=2)
     loop = closed_loop(plant, law, sat, mod, reference=paper_reference)
     return Scenario(plant, sat, mod, law, paper_reference, loop, x0, controller)
+
+
+def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
+                       effectiveness_after: float = 0.6) -> dict:
+    """The two faults of issue 6 on the Section V plant, as :func:`~bmppc_control.tune` checks.
+
+    - ``"ubar 5->3"``: the saturation level drops from 5 to `level_after` at `t_fault`;
+    - ``"40% loss"``: the actuator effectiveness drops from 1 to `effectiveness_after`
+      (the names follow the values).
+
+    Parameters
+    ----------
+    t_fault : float, optional
+        Fault instant (s).
+    level_after, effectiveness_after : float, optional
+        Values after the fault.
+
+    Returns
+    -------
+    dict
+        Name -> ``check(law, sat, sigma) -> closed loop``.
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example
+    >>> from bmppc_control.examples import paper_fault_checks
+    >>> sc = paper_example()
+    >>> loops = {name: chk(sc.law, sc.saturation, sc.sigma)
+    ...          for name, chk in paper_fault_checks().items()}
+    >>> sorted(loops), loops["40% loss"].nstates
+    (['40% loss', 'ubar 5->3'], 5)
+    """
+    from .scenarios import actuator_effectiveness, step_change
+
+    def level_drop(law, sat, sigma):
+        dropped = saturation(step_change(t_fault, 5.0, level_after), m=2)
+        return closed_loop(paper_plant(), law, dropped, sigma, reference=paper_reference)
+
+    def effectiveness_loss(law, sat, sigma):
+        fault = actuator_effectiveness(step_change(t_fault, 1.0, effectiveness_after), 2)
+        return closed_loop(paper_plant(input="ua"), law, sat, sigma, reference=paper_reference,
+                           blocks=[fault])
+
+    return {f"ubar 5->{level_after:g}": level_drop,
+            f"{100 * (1 - effectiveness_after):.0f}% loss": effectiveness_loss}
