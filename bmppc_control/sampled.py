@@ -255,10 +255,14 @@ def sampled_loop(
     >>> from bmppc_control import paper_example
     >>> from bmppc_control.sampled import sampled_loop, simulate_sampled
     >>> sc = paper_example()
-    >>> loop = sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=1e-3)
-    >>> resp = simulate_sampled(loop, np.linspace(0, 1, 11), sc.X0)
+    >>> loop = sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=2e-4)
+    >>> resp = simulate_sampled(loop, np.linspace(0, 0.5, 6), sc.X0)
     >>> resp.success, resp.funnel_exit is None
     (True, True)
+    >>> slow = sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=1e-3)
+    >>> ex = simulate_sampled(slow, np.linspace(0, 0.5, 6), sc.X0, on_exit="quiet").funnel_exit
+    >>> ex.step, round(ex.time, 2)
+    (2, 0.33)
     """
     return SampledLoop(plant, sampled_controller(law, sat, sigma, reference, dt=dt))
 
