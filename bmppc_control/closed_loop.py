@@ -174,6 +174,16 @@ def closed_loop(
         if missing:
             raise ValueError(f"blocks[{k}] ({blk.name!r}) reads {missing}, which no block "
                              "outputs")
+    readers = set(plant.input_labels) | set(law.input_labels) | set(sat.input_labels) \
+        | {s for blk in extras for s in blk.input_labels} \
+        | (set() if sigma is None else set(sigma.input_labels))
+    for k, blk in enumerate(extras):
+        if blk.noutputs and not set(blk.output_labels) & readers:
+            raise ValueError(
+                f"blocks[{k}] ({blk.name!r}) outputs {blk.output_labels}, which no block reads. "
+                "Build the plant to read them (e.g. strict_feedback_plant(..., "
+                "disturbance=True) for d{i}[j], input='ua' behind an actuator block, "
+                "output='xp' in front of sensor noise)")
     syslist = [plant, sat] + extras
     if sigma is not None:
         _require(sigma, "sigma", inputs=u + usat)

@@ -259,6 +259,9 @@ def plot_response(resp: TimeResponseData, law: NonlinearIOSystem,
         law: NonlinearIOSystem
         sigma: NonlinearIOSystem | None
 
+    if not isinstance(resp, TimeResponseData):
+        raise TypeError(f"resp must be a control.TimeResponseData (from simulate), "
+                        f"got {type(resp).__name__}")
     name = title or resp.sysname or "response"
     return plot_comparison({name: resp}, {name: _Blocks(law, sigma)}, fig=fig)
 
@@ -280,3 +283,46 @@ def _named(results) -> dict[str, TimeResponseData]:
     if not named:
         raise ValueError("results is empty: pass at least one response")
     return named
+
+
+def plot_monte_carlo(table, fig=None, title: str | None = None):
+    """Bar chart of the fraction of runs holding every funnel, per group and design.
+
+    Parameters
+    ----------
+    table : MonteCarloTable
+        From :func:`bmppc_control.studies.monte_carlo`.
+    fig : matplotlib.figure.Figure, optional
+    title : str, optional
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    rows = getattr(table, "rows", None)
+    if not rows:
+        raise TypeError("table must be a MonteCarloTable with rows (see studies.monte_carlo)")
+    designs = list(dict.fromkeys(r["design"] for r in rows))
+    groups = list(dict.fromkeys(r["group"] for r in rows))
+    fig = fig or plt.figure(figsize=(7.5, 3.6))
+    ax = fig.add_subplot(1, 1, 1)
+    width = 0.8 / len(designs)
+    x = np.arange(len(groups))
+    for d, design in enumerate(designs):
+        vals = [next(r for r in rows if r["design"] == design and r["group"] == g)
+                for g in groups]
+        frac = [v["fraction"] for v in vals]
+        bars = ax.bar(x + (d - (len(designs) - 1) / 2) * width, frac, width, label=design)
+        for b, v in zip(bars, vals, strict=True):
+            ax.annotate(f"{v['held']}/{v['runs']}", (b.get_x() + b.get_width() / 2,
+                        b.get_height()), ha="center", va="bottom", fontsize="small")
+    ax.set_xticks(x, groups)
+    ax.set_ylim(0, 1.15)
+    ax.set_ylabel("fraction holding every funnel")
+    ax.legend(loc="upper right", fontsize="small")
+    ax.grid(True, axis="y", alpha=0.3)
+    ax.set_title(title or "Monte Carlo robustness on Section V (20 s runs)")
+    fig.tight_layout()
+    return fig
