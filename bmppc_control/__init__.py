@@ -30,8 +30,8 @@ from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, sigma_generator
 from .performance import ExponentialPerformance, PerformanceFunction
 from .plants import StrictFeedbackPlant, strict_feedback_plant
-from .plotting import plot_comparison, plot_response
-from .sampled import (
+from .plotting import plot_comparison, plot_monte_carlo, plot_response
+from .sampled_data import (
     PeriodSearch,
     SampledLoop,
     largest_safe_period,
@@ -80,6 +80,7 @@ __all__ = [
     "PeriodSearch",
     "pid_controller",
     "plot_comparison",
+    "plot_monte_carlo",
     "plot_response",
     "ppc_law",
     "ppc_signals",

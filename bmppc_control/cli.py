@@ -1,4 +1,8 @@
-"""Command line: ``bmppc paper --out DIR`` (also ``python -m bmppc_control``)."""
+"""Command line: ``bmppc paper --out DIR`` (also ``python -m bmppc_control``).
+
+``bmppc compare`` runs the baselines side by side; ``bmppc study NAME`` reruns
+one of the reliability studies published in ``docs/scenarios.md``.
+"""
 
 from __future__ import annotations
 
@@ -97,6 +101,57 @@ def run_compare(out: Path, final_time: float, points: int) -> int:
     return 0
 
 
+#: Studies of ``bmppc study`` (docs/scenarios.md).
+STUDIES = ("faults", "tune", "sampling", "montecarlo")
+
+
+def run_study(which: str, out: Path, runs: int, jobs: int | None) -> int:
+    """Rerun one study of docs/scenarios.md; print its table and write it to `out`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    from . import studies
+
+    out.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    if which == "faults":
+        lines = []
+        for design in studies.DESIGNS:
+            for r in studies.fault_study(design):
+                what = "holds" if r["held"] else \
+                    f"exit at t = {r['exit_time']:.3f} s, step {r['exit_step']}"
+                lines.append(f"{design:<6} {r['scenario']:<10} {what:<28} band on (4, 5) s: "
+                             f"{r['band_4_5']:.4f}")
+        text = "\n".join(lines)
+    elif which == "tune":
+        from .examples import PAPER_X0, paper_fault_checks, paper_plant, paper_reference
+        from .saturation import saturation
+        from .tuning import tune
+
+        res = tune(paper_plant(), PAPER_X0, paper_reference, saturation(5.0, m=2), 0.01,
+                   checks=paper_fault_checks())
+        text = str(res) + "\nchosen: " + str({k: v for k, v in res.params.items()})
+    elif which == "sampling":
+        text = "\n".join(f"design {d!r}: {studies.sampling_study(d)}" for d in studies.DESIGNS)
+    else:
+        from .plotting import plot_monte_carlo
+
+        res, table = studies.monte_carlo(runs, n_jobs=jobs)
+        text = str(table)
+        import csv
+
+        with open(out / "montecarlo.csv", "w", newline="") as fh:
+            writer = csv.DictWriter(fh, fieldnames=list(res.rows[0]))
+            writer.writeheader()
+            writer.writerows(res.rows)
+        plot_monte_carlo(table).savefig(out / "montecarlo.png", dpi=100)
+    text += f"\n({which}: {time.perf_counter() - start:.0f} s wall)"
+    print(text)
+    (out / f"{which}.txt").write_text(text + "\n")
+    print(f"wrote {out / (which + '.txt')}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``bmppc`` console script."""
     parser = argparse.ArgumentParser(prog="bmppc", description=__doc__)
@@ -109,7 +164,17 @@ def main(argv: list[str] | None = None) -> int:
         q.add_argument("--T", type=float, default=20.0, help="final time in s (default 20)")
         q.add_argument("--points", type=int, default=2001,
                        help="output time points (default 2001)")
+    st = sub.add_parser("study", help="rerun a reliability study of docs/scenarios.md")
+    st.add_argument("name", choices=STUDIES, help="which study")
+    st.add_argument("--out", type=Path, default=Path("out"), help="output folder (default out/)")
+    st.add_argument("--runs", type=int, default=50,
+                    help="Monte Carlo draws per group (default 50)")
+    st.add_argument("--jobs", type=int, default=None, help="sweep workers (default: all CPUs)")
     args = parser.parse_args(argv)
+    if args.command == "study":
+        if args.runs < 1:
+            parser.error("--runs must be >= 1")
+        return run_study(args.name, args.out, args.runs, args.jobs)
     if args.T <= 0 or args.points < 2:
         parser.error("--T must be > 0 and --points >= 2")
     run = run_paper if args.command == "paper" else run_compare

@@ -8,7 +8,7 @@ import pytest
 
 import bmppc_control as bm
 from bmppc_control.examples import PAPER_X0, paper_plant, paper_reference
-from bmppc_control.sampled import SampledLoop, sampled, sampled_controller, simulate_sampled
+from bmppc_control.sampled_data import SampledLoop, sampled, sampled_controller, simulate_sampled
 from bmppc_control.scenarios import actuator_effectiveness, disturbance, sensor_noise, step_change
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "bad_inputs.md"

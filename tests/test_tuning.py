@@ -94,3 +94,11 @@ def test_bad_inputs():
         bm.tune(paper_plant(), PAPER_X0, paper_reference, sat, 0.01, checks={"x": 3})
     with pytest.raises(ValueError, match="c_n_values"):
         bm.tune(paper_plant(), PAPER_X0, paper_reference, sat, 0.01, c_n_values=())
+
+
+def test_the_published_tuned_design_is_what_tune_returns(tuned):
+    from bmppc_control.studies import TUNED_PAPER
+
+    assert set(tuned.params) == set(TUNED_PAPER)
+    for key, want in TUNED_PAPER.items():
+        assert np.allclose(tuned.params[key], want, rtol=1e-12), key

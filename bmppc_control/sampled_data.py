@@ -77,7 +77,7 @@ def sampled(block: NonlinearIOSystem, dt: float) -> NonlinearIOSystem:
     Examples
     --------
     >>> from bmppc_control import sigma_generator
-    >>> from bmppc_control.sampled import sampled
+    >>> from bmppc_control.sampled_data import sampled
     >>> gen = sampled(sigma_generator(2, beta=10, mu=4.1, gamma=0.02, uhat=20), 0.01)
     >>> gen.dt, gen.state_labels
     (0.01, ['sigma'])
@@ -147,7 +147,7 @@ def sampled_controller(
     Examples
     --------
     >>> from bmppc_control import paper_example
-    >>> from bmppc_control.sampled import sampled_controller
+    >>> from bmppc_control.sampled_data import sampled_controller
     >>> sc = paper_example()
     >>> ctrl = sampled_controller(sc.law, sc.saturation, sc.sigma, sc.reference, dt=0.001)
     >>> ctrl.dt, ctrl.input_labels, ctrl.output_labels[:2]
@@ -253,7 +253,7 @@ def sampled_loop(
     --------
     >>> import numpy as np
     >>> from bmppc_control import paper_example
-    >>> from bmppc_control.sampled import sampled_loop, simulate_sampled
+    >>> from bmppc_control.sampled_data import sampled_loop, simulate_sampled
     >>> sc = paper_example()
     >>> loop = sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=2e-4)
     >>> resp = simulate_sampled(loop, np.linspace(0, 0.5, 6), sc.X0)

@@ -14,7 +14,7 @@ import pytest
 
 import bmppc_control as bm
 from bmppc_control.examples import PAPER_X0, paper_reference
-from bmppc_control.sampled import (
+from bmppc_control.sampled_data import (
     SampledLoop,
     sampled,
     sampled_controller,
