@@ -63,7 +63,11 @@ def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
     def value(t):
         return b if t < t_step else a
 
+    def breakpoints(t0, t1):
+        return np.array([t_step]) if t0 < t_step < t1 else np.zeros(0)
+
     value.t_step, value.before, value.after = t_step, b, a
+    value.breakpoints = breakpoints   # where simulate restarts its solver
     return value
 
 
@@ -91,6 +95,8 @@ def _schedule(value, name: str, shape: tuple, low: float | None = None) -> Sched
             raise ValueError(f"{name} must give a scalar or shape {shape}, got "
                              f"{np.shape(fun(0.0))}") from None
         raise
+    if hasattr(fun, "breakpoints"):
+        checked.breakpoints = fun.breakpoints
     return checked
 
 
@@ -130,6 +136,8 @@ def actuator_effectiveness(
     sys = NonlinearIOSystem(None, lambda t, x, u, params: lam(t) * u,
                             inputs=vector(inputs, m), outputs=vector(outputs, m), name=name)
     sys.feedthrough = True
+    if hasattr(lam, "breakpoints"):
+        sys.breakpoints = lam.breakpoints
     return sys
 
 
@@ -168,6 +176,8 @@ def disturbance(d: ArrayLike | Schedule, n: int, m: int, *, name: str = "disturb
     sys = NonlinearIOSystem(None, lambda t, x, u, params: dd(t).reshape(-1), inputs=0,
                             outputs=state_names(n, m, "d"), name=name)
     sys.feedthrough = False
+    if hasattr(dd, "breakpoints"):
+        sys.breakpoints = dd.breakpoints
     return sys
 
 
@@ -179,8 +189,21 @@ class _HeldNoise:
         self._rng = np.random.default_rng(seed)
         self._table = np.zeros((0, std.size))
 
+    def index(self, t: float) -> int:
+        """The sample k held at time t."""
+        return int(np.floor(max(t, 0.0) / self.dt))
+
+    def jump(self, k: int) -> float:
+        """The first instant (to the last bit) at which sample k is held."""
+        t = k * self.dt
+        while self.index(t) < k:
+            t = np.nextafter(t, np.inf)
+        while self.index(np.nextafter(t, -np.inf)) >= k:
+            t = np.nextafter(t, -np.inf)
+        return float(t)
+
     def __call__(self, t: float) -> np.ndarray:
-        k = int(max(t, 0.0) // self.dt)
+        k = self.index(t)
         while k >= self._table.shape[0]:  # extend in order: the same seed gives the same noise
             self._table = np.vstack([self._table, self._rng.standard_normal((256, self.std.size))])
         return self.std * self._table[k]
@@ -237,4 +260,11 @@ def sensor_noise(std: float | ArrayLike, n: int, m: int, *, dt: float, seed: int
                             inputs=state_names(n, m, inputs), outputs=state_names(n, m, outputs),
                             name=name)
     sys.feedthrough = True
+    def breakpoints(t0, t1):   # the noise jumps at every k dt: simulate restarts there
+        if not np.any(s):
+            return np.zeros(0)
+        tk = np.array([noise.jump(k) for k in range(noise.index(t0) + 1, noise.index(t1) + 1)])
+        return tk[(tk > t0) & (tk < t1)] if tk.size else tk
+
+    sys.breakpoints = breakpoints
     return sys

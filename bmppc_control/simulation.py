@@ -215,28 +215,116 @@ def _solver_class(method) -> tuple[type[OdeSolver], str]:
 
 def _recording(cls: type[OdeSolver], record: list, max_steps: int | None = None,
                max_wall_time: float | None = None) -> type[OdeSolver]:
+    clock = {"start": _time.perf_counter(), "steps": 0}   # shared by a run's segments
+
     class Recorded(cls):  # keeps a handle on the solver instance for its counters
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.nsteps_accepted = 0
-            self._start = _time.perf_counter()
             record.append(self)
 
         def _step_impl(self):
             # a budget ends the run like a solver failure: solve_ivp stops cleanly and
             # the response up to here is returned with success=False
-            if max_steps is not None and self.nsteps_accepted >= max_steps:
+            if max_steps is not None and clock["steps"] >= max_steps:
                 return False, f"step budget max_steps={max_steps} used up at t = {self.t:.6g} s"
             if max_wall_time is not None and \
-                    _time.perf_counter() - self._start > max_wall_time:
+                    _time.perf_counter() - clock["start"] > max_wall_time:
                 return False, (f"wall-time budget max_wall_time={max_wall_time:g} s used up "
                                f"at t = {self.t:.6g} s")
             out = super()._step_impl()
             self.nsteps_accepted += int(out[0])
+            clock["steps"] += int(out[0])
             return out
 
     Recorded.__name__ = cls.__name__
     return Recorded
+
+
+def _breakpoints(blocks, eff: dict, t0: float, t1: float, user) -> np.ndarray:
+    """Instants in (t0, t1) where a block's output jumps (its ``breakpoints(t0, t1)``)."""
+    found = [np.zeros(0)]
+    sources = [b.sys for b in blocks] + [v for v in eff.values() if callable(v)]
+    for src in sources:
+        bp = getattr(src, "breakpoints", None)
+        if callable(bp):
+            found.append(np.asarray(bp(t0, t1), dtype=float).reshape(-1))
+    if user is not None:
+        arr = np.asarray(user, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("breakpoints must be finite times (s)")
+        found.append(arr)
+    cuts = np.unique(np.concatenate(found))
+    return cuts[(cuts > t0) & (cuts < t1)]
+
+
+def _clipped(event, top):
+    def clipped(tt, xx):
+        return event(min(tt, top), xx)
+
+    clipped.terminal = getattr(event, "terminal", False)
+    clipped.direction = getattr(event, "direction", 0)
+    return clipped
+
+
+def _run_segments(sys, run_sys, t, x0, options, cuts, ufun, funnel_event=None):
+    """solve_ivp restarted at every breakpoint; a response like python-control's.
+
+    A solver stepping across a jump of the right-hand side (held noise, a
+    fault instant) crawls or fails; restarting at the jump is exact. A jump
+    can also move a measured xi out of its funnel at once, where no event
+    sees a sign change: the funnels are checked at every restart.
+    """
+    edges = np.concatenate([[t[0]], cuts, [t[-1]]])
+    events = options.pop("events", None) or []
+    options = dict(options)
+    times, states = [], []
+    x, success, message, t_exit = np.asarray(x0, dtype=float), True, "", None
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        if funnel_event is not None and a > t[0] and funnel_event(a, x) <= 0:
+            t_exit, message = (float(a), x.copy()), "funnel left at a breakpoint"
+            break
+        last = b == t[-1]
+        grid = t[(t >= a) & ((t < b) | (last & (t <= b)))]
+        ev = np.union1d(grid, [b])
+        # inside [a, b) every block holds its pre-jump value: a solver stage at t = b
+        # (Radau's last node) reads the block one bit before the jump
+        top = np.nextafter(b, -np.inf) if not last else b
+
+        def rhs(tt, xx, top=top):
+            tt = min(tt, top)
+            return run_sys._rhs(tt, xx, ufun(tt))
+
+        seg_events = [_clipped(e, top) for e in events]
+        sol = solve_ivp(rhs, (a, b), x, t_eval=ev, events=seg_events or None, **options)
+        st, sy = np.asarray(sol.t, dtype=float), np.asarray(sol.y, dtype=float)
+        if sy.ndim != 2:                   # no output time reached (a first-step failure)
+            st, sy = np.zeros(0), np.zeros((x.size, 0))
+        keep = np.isin(st, grid)
+        times.append(st[keep])
+        states.append(sy[:, keep])
+        if sol.status == 1 and sol.t_events and sol.t_events[0].size:
+            t_exit = (float(sol.t_events[0][0]), np.array(sol.y_events[0][0]))
+            message = sol.message
+            break
+        if sol.status != 0:
+            success, message = False, sol.message
+            break
+        x = sol.y[:, -1]
+        message = sol.message
+    times = np.concatenate(times)
+    xs = np.hstack(states) if states else np.zeros((x0.size, 0))
+    u = np.column_stack([ufun(tt) for tt in times]) if times.size else \
+        np.zeros((sys.ninputs, 0))
+    y = np.column_stack([run_sys._out(tt, xs[:, k], u[:, k]) for k, tt in enumerate(times)])
+    resp = TimeResponseData(
+        times, y, xs, u, issiso=sys.issiso(), output_labels=sys.output_labels,
+        state_labels=sys.state_labels, input_labels=sys.input_labels,
+        title="Input/output response for " + sys.name, sysname=sys.name,
+        success=success, message=message)
+    if t_exit is not None:
+        resp.t_exit = t_exit
+    return resp
 
 
 def _worst(law_blocks, t, ulist, evaluators):
@@ -278,7 +366,8 @@ def simulate(
     inputs: ArrayLike | None = None, params: dict | None = None,
     on_exit: str = "warn", method: str | type[OdeSolver] = DEFAULT_METHOD,
     rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int | None = None,
-    max_wall_time: float | None = None, compiled: bool | None = None, **solver_options,
+    max_wall_time: float | None = None, compiled: bool | None = None,
+    breakpoints: ArrayLike | None = None, **solver_options,
 ) -> TimeResponseData:
     """Simulate a closed loop with `control.input_output_response`, watching every funnel.
 
@@ -323,6 +412,12 @@ def simulate(
         (default) when numba is installed and the loop has a compiled form,
         True to require it (ValueError saying why not), False never. The
         first run of a loop structure in a process compiles it (seconds).
+    breakpoints : array_like, optional
+        Instants where the loop's right-hand side jumps, added to those the
+        blocks declare (a ``breakpoints(t0, t1)`` method or attribute, as
+        :func:`~bmppc_control.scenarios.sensor_noise`, ``step_change``
+        schedules and the fault blocks have). The numpy path restarts the
+        solver at each, instead of stepping across a discontinuity.
     **solver_options
         Further keywords of `scipy.integrate.solve_ivp` (e.g. ``max_step``).
 
@@ -447,10 +542,16 @@ def simulate(
     if events:
         options["events"] = events
 
+    cuts = _breakpoints(blocks, eff, t[0], t[-1], breakpoints)
     start = _time.perf_counter()
     if fast is not None:
         resp, margins = _run_compiled(sys, fast, diagram, t, x0, options)
         path = "compiled"
+    elif cuts.size:
+        resp = _run_segments(sys, run_sys, t, x0, options, cuts, ufun,
+                             funnel_event if laws else None)
+        margins = None
+        path = "ordered" if diagram is not None else "python-control"
     else:
         # without inputs, interpolating U on the full grid at every call is wasted work:
         # give python-control the end points and ask for the grid as evaluation times
@@ -461,10 +562,10 @@ def simulate(
         margins = None
         path = "ordered" if diagram is not None else "python-control"
     wall = _time.perf_counter() - start
-    solver = record[-1]
-    stats = SolverStats(method_name, int(solver.nfev), int(getattr(solver, "njev", 0)),
-                        int(getattr(solver, "nlu", 0)), int(solver.nsteps_accepted), wall,
-                        path, note)
+    stats = SolverStats(method_name, sum(int(r.nfev) for r in record),
+                        sum(int(getattr(r, "njev", 0)) for r in record),
+                        sum(int(getattr(r, "nlu", 0)) for r in record),
+                        sum(int(r.nsteps_accepted) for r in record), wall, path, note)
 
     times, y, x, u = resp.t, resp.y, resp.x, resp.u
     exit_ = None

@@ -34,7 +34,8 @@ class SweepResult:
         The responses (None where the case failed before simulating).
     rows : list of dict
         Per case: its parameters (``case.*`` for a dict case, else ``case``),
-        ``success``, ``exit_time``, ``message``, ``held``, ``max_abs_xi``,
+        ``success``, ``exit_time``, ``message``, ``held`` (True only for a run
+        that reached the final time with every funnel held), ``max_abs_xi``,
         ``steady_bound``, ``steady_max_abs_e`` and ``wall_time`` (s).
     """
 
@@ -80,7 +81,9 @@ def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
         law, gen = _blocks(loop)
         if law is not None:
             rep = constraint_report(resp, law, gen)
-            row.update(held=rep.held and resp.funnel_exit is None,
+            # held: the run reached the final time and every funnel held; a run cut short
+            # by a solver failure or a budget has not shown that, whatever it held so far
+            row.update(held=bool(rep.held and resp.funnel_exit is None and resp.success),
                        max_abs_xi=float(np.max(rep.max_abs_xi)),
                        steady_bound=float(np.nanmax(rep.steady_bound))
                        if np.any(np.isfinite(rep.steady_bound)) else None,

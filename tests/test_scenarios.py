@@ -161,3 +161,46 @@ def test_wiring_errors_name_the_missing_signal():
         sensor_noise(0.1, 2, 2, dt=0.1, seed=None)
     with pytest.raises(ValueError, match="dt must be"):
         sensor_noise(0.1, 2, 2, dt=0.0, seed=1)
+
+
+def test_a_fault_run_equals_two_runs_joined_at_the_fault():
+    """The solver restarts at step_change's jump: the same as stopping and restarting by hand."""
+    law, sat, gen = bmppc_parts()
+
+    def loop(factor):
+        return bm.closed_loop(paper_plant(input="ua"), law, sat, gen, reference=paper_reference,
+                              blocks=[actuator_effectiveness(factor, 2)])
+
+    t = np.linspace(0.0, 8.0, 801)
+    whole = bm.simulate(loop(step_change(5.0, 1.0, 0.8)), t, PAPER_X0)
+    before = bm.simulate(loop(1.0), t[t <= 5.0], PAPER_X0)
+    after = bm.simulate(loop(0.8), t[t >= 5.0], before.states[:, -1])
+    joined = np.hstack([before.states, after.states[:, 1:]])
+    assert whole.success and after.success
+    assert np.max(np.abs(whole.states - joined)) < 1e-5
+
+
+def test_noise_jumps_are_exact_breakpoints():
+    noise = sensor_noise(0.01, 1, 1, dt=0.01, seed=3)
+    cuts = noise.breakpoints(0.0, 5.0)
+    assert cuts.size == 499 and np.allclose(cuts, np.arange(1, 500) * 0.01, rtol=0, atol=1e-12)
+    x = np.zeros(1)
+    for tk in cuts[::37]:
+        left = noise.output(np.nextafter(tk, -np.inf), [], x)
+        assert not np.array_equal(left, noise.output(tk, [], x))       # it jumps at tk ...
+        assert np.array_equal(noise.output(tk, [], x), noise.output(tk + 0.009, [], x))  # holds
+    assert sensor_noise(0.0, 1, 1, dt=0.01, seed=3).breakpoints(0.0, 5.0).size == 0
+
+
+def test_noise_that_throws_a_measured_xi_out_is_an_exit_not_a_solver_failure():
+    """Noise jumps can move the measured xi_2 past 1 at once; that is reported as the exit."""
+    from bmppc_control.studies import build_case, monte_carlo_cases
+
+    case = next(c for c in monte_carlo_cases(50, seed=0)
+                if c["design"] == "paper" and c["group"] == "+ noise 1e-4")
+    loop, x0 = build_case(case)
+    resp = bm.simulate(loop, np.linspace(0.0, 6.0, 601), x0, on_exit="quiet")
+    ex = resp.funnel_exit
+    assert ex is not None and not resp.success and "funnel exit" in resp.message
+    assert abs(ex.time * 100 - round(ex.time * 100)) < 1e-9          # at a noise jump
+    assert abs(ex.xi) >= 1.0 and np.all(np.isfinite(resp.outputs))

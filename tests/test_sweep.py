@@ -81,3 +81,17 @@ def test_progress_bar_runs(capsys):
     res = sweep(build, CASES[:2], T, n_jobs=1, progress=True)
     assert res.column("success") == [True, True]
     assert "sweep" in capsys.readouterr().err
+
+
+def _paper(case):
+    sc = paper_example()
+    return sc.closed_loop, sc.X0
+
+
+def test_a_run_cut_short_is_not_held():
+    """A budget stops the run before T with every funnel held so far: not 'held'."""
+    res = sweep(_paper, [0], [0.0, 5.0, 10.0], n_jobs=1, progress=False, max_steps=20)
+    row = res.rows[0]
+    assert row["success"] is False and "max_steps" in row["message"]
+    assert row["max_abs_xi"] < 1.0                  # nothing left a funnel ...
+    assert row["held"] is False                     # ... but the run did not reach T
