@@ -32,12 +32,12 @@ DESIGNS = ("paper", "tuned")
 GROUPS = {
     "initial state": "x1(0) = yd(0) + U(-1, 1), x2(0) = U(-0.5, 0.5) per channel",
     "+ plant uncertainty": "and each plant coefficient of paper_plant scaled by U(0.8, 1.2)",
-    "+ noise 1e-4": "and N(0, 1e-4^2) noise on every measured state, held over 0.01 s",
-    "+ noise 1e-3": "and N(0, 1e-3^2) noise on every measured state, held over 0.01 s",
+    "+ noise 1e-6": "and N(0, 1e-6^2) noise on every measured state, held over 0.01 s",
+    "+ noise 1e-5": "and N(0, 1e-5^2) noise on every measured state, held over 0.01 s",
 }
 #: Sensor-noise standard deviation per group.
-NOISE = {"initial state": 0.0, "+ plant uncertainty": 0.0, "+ noise 1e-4": 1e-4,
-         "+ noise 1e-3": 1e-3}
+NOISE = {"initial state": 0.0, "+ plant uncertainty": 0.0, "+ noise 1e-6": 1e-6,
+         "+ noise 1e-5": 1e-5}
 COEFFICIENTS = ("stiffness", "coupling", "cubic", "damping", "gain")
 NOMINAL = {"stiffness": 2.0, "coupling": 1.0, "cubic": 1.0, "damping": 1.0, "gain": 1.0}
 

@@ -196,9 +196,9 @@ def test_noise_that_throws_a_measured_xi_out_is_an_exit_not_a_solver_failure():
     """Noise jumps can move the measured xi_2 past 1 at once; that is reported as the exit."""
     from bmppc_control.studies import build_case, monte_carlo_cases
 
-    case = next(c for c in monte_carlo_cases(50, seed=0)
-                if c["design"] == "paper" and c["group"] == "+ noise 1e-4")
-    loop, x0 = build_case(case)
+    case = next(c for c in monte_carlo_cases(1, seed=0)
+                if c["design"] == "paper" and c["noise"] > 0)
+    loop, x0 = build_case({**case, "noise": 1e-4})
     resp = bm.simulate(loop, np.linspace(0.0, 6.0, 601), x0, on_exit="quiet")
     ex = resp.funnel_exit
     assert ex is not None and not resp.success and "funnel exit" in resp.message
