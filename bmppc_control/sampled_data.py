@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import copy
 import time as _time
-import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -25,18 +24,12 @@ from numpy.typing import ArrayLike
 from scipy.integrate import solve_ivp
 
 from ._signals import vector
+from .analysis import check_conditions
 from .closed_loop import ReferenceSignal, _require, reference_signal
 from .diagram import OrderedDiagram
 from .law import FunnelLaw, PPCLaw, funnel_margin
 from .modification import SigmaGenerator
-from .simulation import (
-    FunnelExit,
-    FunnelExitError,
-    FunnelExitWarning,
-    SolverWarning,
-    _exit_at,
-    _time_grid,
-)
+from .simulation import FunnelExit, _exit_at, _time_grid, check_run_options, finish
 
 
 def _check_dt(dt) -> float:
@@ -153,8 +146,6 @@ def sampled_controller(
     >>> ctrl.dt, ctrl.input_labels, ctrl.output_labels[:2]
     (0.001, ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]'], ['usat[0]', 'usat[1]'])
     """
-    from .analysis import check_conditions
-
     dt = _check_dt(dt)
     if reference is None or not callable(reference):
         raise TypeError("reference must be a callable yd(t) -> (m,) (the sampled controller "
@@ -352,20 +343,11 @@ def simulate_sampled(
     if not isinstance(loop, SampledLoop):
         raise TypeError(f"loop must be a SampledLoop (see sampled_loop), got "
                         f"{type(loop).__name__}")
-    if on_exit not in ("warn", "raise", "quiet"):
-        raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
-    if params is not None and not isinstance(params, dict):
-        raise TypeError("params must be a dict of parameter overrides")
+    check_run_options(on_exit, params, rtol, atol, max_wall_time)
     if method not in SAMPLED_METHODS:
         raise ValueError(f"method must be one of {list(SAMPLED_METHODS)}, got {method!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ValueError(f"substeps must be a positive int, got {substeps!r}")
-    for tol, label in ((rtol, "rtol"), (atol, "atol")):
-        if not (np.isscalar(tol) and np.isfinite(tol) and tol > 0):
-            raise ValueError(f"{label} must be a finite number > 0, got {tol!r}")
-    if max_wall_time is not None and not (np.isscalar(max_wall_time)
-                                          and np.isfinite(max_wall_time) and max_wall_time > 0):
-        raise ValueError(f"max_wall_time must be a number of seconds > 0, got {max_wall_time!r}")
     plant, ctrl, dt = loop.plant, loop.controller, loop.dt
     t = _time_grid(T)
     xp = _state(X0, plant, "X0")
@@ -374,9 +356,12 @@ def simulate_sampled(
     eff = {**plant.params, **ctrl.params, **(params or {})}
     plant._update_params(eff)
     ctrl._update_params(eff)
+    gens = [s for s in getattr(ctrl, "syslist", [ctrl]) if isinstance(s, SigmaGenerator)]
     for law in loop.laws:
         if isinstance(law, PPCLaw):
             law.gains(eff)
+            if len(gens) == 1:
+                check_conditions(law, gens[0], eff)      # (c1) under the overrides
     step = _controller_step(ctrl)
     c_in = [plant.output_labels.index(s) for s in ctrl.input_labels]
     p_in = [ctrl.output_labels.index(s) for s in plant.input_labels]
@@ -463,15 +448,7 @@ def simulate_sampled(
     )
     out.funnel_exit, out.dt = exit_, dt
     out.solver_stats = SampledStats(nsamples, nfev, wall, method)
-    if on_exit == "quiet":
-        return out
-    if exit_ is not None:
-        if on_exit == "raise":
-            raise FunnelExitError(exit_, out)
-        warnings.warn(message, FunnelExitWarning, stacklevel=2)
-    elif not success:
-        warnings.warn(message, SolverWarning, stacklevel=2)
-    return out
+    return finish(out, on_exit, None if success else message)
 
 
 def _state(X0, sys, label) -> np.ndarray:

@@ -276,8 +276,8 @@ def _run_segments(sys, run_sys, t, x0, options, cuts, ufun, funnel_event=None):
     sees a sign change: the funnels are checked at every restart.
     """
     edges = np.concatenate([[t[0]], cuts, [t[-1]]])
-    events = options.pop("events", None) or []
     options = dict(options)
+    events = options.pop("events", None) or []
     times, states = [], []
     x, success, message, t_exit = np.asarray(x0, dtype=float), True, "", None
     for a, b in zip(edges[:-1], edges[1:], strict=True):
@@ -446,19 +446,10 @@ def simulate(
     """
     if not isinstance(sys, NonlinearIOSystem):
         raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
-    if on_exit not in ("warn", "raise", "quiet"):
-        raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
-    if params is not None and not isinstance(params, dict):
-        raise TypeError("params must be a dict of parameter overrides")
-    for tol, label in ((rtol, "rtol"), (atol, "atol")):
-        if not (np.isscalar(tol) and np.isfinite(tol) and tol > 0):
-            raise ValueError(f"{label} must be a finite number > 0, got {tol!r}")
+    check_run_options(on_exit, params, rtol, atol, max_wall_time)
     if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int)
                                   or max_steps < 1):
         raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
-    if max_wall_time is not None and not (np.isscalar(max_wall_time)
-                                          and np.isfinite(max_wall_time) and max_wall_time > 0):
-        raise ValueError(f"max_wall_time must be a number of seconds > 0, got {max_wall_time!r}")
     t = _time_grid(T)
     cls, method_name = _solver_class(method)
     blocks = _blocks(sys)
@@ -604,12 +595,34 @@ def simulate(
         sysname=resp.sysname, params=eff, success=success, message=message,
     )
     out.funnel_exit, out.solver_stats = exit_, stats
+    return finish(out, on_exit, None if resp.success else
+                  f"{resp.message} (at t = {times[-1]:.6g} s)")
+
+
+def check_run_options(on_exit, params, rtol, atol, max_wall_time) -> None:
+    """The checks of the options :func:`simulate` and ``simulate_sampled`` share."""
+    if on_exit not in ("warn", "raise", "quiet"):
+        raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
+    if params is not None and not isinstance(params, dict):
+        raise TypeError("params must be a dict of parameter overrides")
+    for tol, label in ((rtol, "rtol"), (atol, "atol")):
+        if not (np.isscalar(tol) and np.isfinite(tol) and tol > 0):
+            raise ValueError(f"{label} must be a finite number > 0, got {tol!r}")
+    if max_wall_time is not None and not (np.isscalar(max_wall_time)
+                                          and np.isfinite(max_wall_time) and max_wall_time > 0):
+        raise ValueError(f"max_wall_time must be a number of seconds > 0, got {max_wall_time!r}")
+
+
+def finish(out: TimeResponseData, on_exit: str, failure: str | None) -> TimeResponseData:
+    """Return `out`, warn or raise per `on_exit` (its ``funnel_exit`` set; `failure`: a
+    solver or budget message when the run stopped early without an exit)."""
+    exit_ = out.funnel_exit
     if on_exit == "quiet":
         return out
     if exit_ is not None:
         if on_exit == "raise":
             raise FunnelExitError(exit_, out)
-        warnings.warn(message, FunnelExitWarning, stacklevel=2)
-    elif not resp.success:
-        warnings.warn(f"{resp.message} (at t = {times[-1]:.6g} s)", SolverWarning, stacklevel=2)
+        warnings.warn(out.message, FunnelExitWarning, stacklevel=3)
+    elif failure:
+        warnings.warn(failure, SolverWarning, stacklevel=3)
     return out

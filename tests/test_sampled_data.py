@@ -175,3 +175,9 @@ def test_wall_time_budget_stops_the_run():
         resp = simulate_sampled(loop, T1, sc.X0, max_wall_time=0.2)
     assert not resp.success and "max_wall_time" in resp.message
     assert resp.t[-1] < 1.0
+
+
+def test_condition_c1_is_checked_under_parameter_overrides():
+    _, loop = paper_sampled(1e-3)
+    with pytest.raises(ValueError, match=r"condition \(c1\)"):
+        simulate_sampled(loop, T1, PAPER_X0, params={"sigma.uhat": 30.0})
