@@ -369,6 +369,12 @@ def simulate_sampled(
     integrate = _rk4 if method == "rk4" else _solve_ivp
 
     times, ys, xs = [], [], []
+
+    def record(tt, xx, yy):   # one output row: plant outputs and state, held controller
+        times.append(tt)
+        ys.append(np.concatenate([yy, yc]))
+        xs.append(np.concatenate([xx, xc]))
+
     exit_: FunnelExit | None = None
     success, message = True, "sampled-data simulation completed"
     nfev, nsamples = 0, 0
@@ -391,9 +397,7 @@ def simulate_sampled(
                                  f"law {law.name!r}; increase rho_{{i,j}}(0) (see "
                                  "feasible_rho0) or start closer to the reference")
             exit_ = _exit_at(tk, law, sig)
-            times.append(tk)
-            ys.append(np.concatenate([yp, yc]))
-            xs.append(np.concatenate([xp, xc]))
+            record(tk, xp, yp)
             break
         nsamples += 1
         grid = t[(t >= tk) & (t < tn)] if k < n_samples - 1 else t[t >= tk]
@@ -408,9 +412,7 @@ def simulate_sampled(
                         substeps=substeps, method=method, rtol=rtol, atol=atol)
         nfev += res.nfev
         for tt, xx in zip(res.t, res.x, strict=True):
-            times.append(tt)
-            ys.append(np.concatenate([plant._out(tt, xx, up), yc]))
-            xs.append(np.concatenate([xx, xc]))
+            record(tt, xx, plant._out(tt, xx, up))
         if res.failure:
             success, message = False, f"plant integration failed after t = {tk:.6g}: " \
                                       f"{res.failure}"
@@ -419,9 +421,7 @@ def simulate_sampled(
             te, xe = res.exit
             _, law, sig = watch.worst(te, plant._out(te, xe, up))
             exit_ = _exit_at(te, law, sig)
-            times.append(te)
-            ys.append(np.concatenate([plant._out(te, xe, up), yc]))
-            xs.append(np.concatenate([xe, xc]))
+            record(te, xe, plant._out(te, xe, up))
             break
         xp, xc = res.x_end, xc_next
         if not (np.all(np.isfinite(xp)) and np.all(np.isfinite(xc))):
