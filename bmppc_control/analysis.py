@@ -9,7 +9,7 @@ from control import NonlinearIOSystem, TimeResponseData
 from numpy.typing import ArrayLike
 
 from ._validation import finite_array, step_channel_array
-from .law import FunnelLaw, PPCLaw, ppc_signals
+from .law import FunnelExit, FunnelLaw, PPCLaw, exit_at, ppc_signals
 from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, input_norm, saturation_deficiency
 from .performance import steady_state_time
@@ -221,6 +221,157 @@ def theorem2_bounds(law: PPCLaw, sigma: SigmaGenerator, resp: TimeResponseData |
     return Theorem2Bounds(lower, upper, np.asarray(resp.time))
 
 
+#: The statuses of :class:`ResponseCheck`, with their meaning.
+STATUS = {
+    "held": "reached its final time with every funnel kept",
+    "exit": "left a funnel; the run is invalid from the exit on",
+    "stopped": "ended before its final time (solver failure or budget); every funnel "
+               "held up to there, which says nothing about the rest of the horizon",
+}
+
+
+@dataclass(frozen=True)
+class ResponseCheck:
+    """Whether a response kept every funnel of a law, over which span, and why not.
+
+    Attributes
+    ----------
+    status : {"held", "exit", "stopped"}
+        See :data:`STATUS`.
+    t_start, t_end : float
+        The span of the response (s).
+    exit : FunnelExit or None
+        The first violation: from :func:`~bmppc_control.simulate`'s event
+        (the exit instant itself), or the first point of the output grid with
+        ``|xi_{i,j}|`` >= 1, a non-positive funnel or a non-finite xi.
+    valid_until : float
+        The last instant the run is known valid: `t_end` without an exit,
+        the exit instant from an event, else the grid point before the first
+        violation (the crossing lies between it and ``exit.time``).
+    message : str
+        One line saying all of the above.
+    """
+
+    status: str
+    t_start: float
+    t_end: float
+    exit: FunnelExit | None
+    valid_until: float
+    message: str
+
+    @property
+    def held(self) -> bool:
+        """True only for a run that reached its final time with every funnel kept."""
+        return self.status == "held"
+
+    def __str__(self) -> str:
+        return self.message
+
+
+def _grid_signals(resp: TimeResponseData, law: FunnelLaw, params: dict | None):
+    t = np.asarray(resp.time, dtype=float)
+    U = law_inputs(resp, law)
+    evaluate = law.prepare(params)  # parameters checked once, not at every point
+    return t, [evaluate(t[kk], U[:, kk]) for kk in range(t.size)]
+
+
+def _check(resp, law, t, sig, final_time) -> ResponseCheck:
+    t0, t1 = float(t[0]), float(t[-1])
+    span = f"run on [{t0:.6g}, {t1:.6g}] s"
+    exit_ = getattr(resp, "funnel_exit", None)   # simulate's event: the exit instant itself
+    if exit_ is not None:
+        return ResponseCheck("exit", t0, t1, exit_, exit_.time,
+                             f"{span}: {exit_}; the run is invalid from there")
+    bad = [kk for kk, s in enumerate(sig)
+           if not (np.all(np.abs(s.xi) < 1) and np.all(s.funnel > 0))]
+    if bad:
+        kk = bad[0]
+        ex = exit_at(t[kk], law, sig[kk])
+        before = float(t[kk - 1]) if kk else t0
+        return ResponseCheck(
+            "exit", t0, t1, ex, before,
+            f"{span}: funnel of law {law.name!r} left between t = {before:.6g} s and "
+            f"t = {ex.time:.6g} s (first violation on the output grid: step i={ex.step}, "
+            f"channel j={ex.channel}, |xi| = {abs(ex.xi):.6g}); the run is invalid from "
+            f"t = {before:.6g} s on")
+    reached = bool(resp.success) and (final_time is None or t1 >= final_time - 1e-9 *
+                                      max(1.0, abs(final_time)))
+    if not reached:
+        why = resp.message or ("the response ends before the final time "
+                               f"{final_time:.6g} s" if final_time is not None else "")
+        return ResponseCheck("stopped", t0, t1, None, t1,
+                             f"{span}: stopped before its final time ({why}); every funnel "
+                             "held up to there")
+    return ResponseCheck("held", t0, t1, None, t1, f"{span}: every funnel held to the end")
+
+
+def check_response(resp: TimeResponseData, law: FunnelLaw, *, params: dict | None = None,
+                   final_time: float | None = None) -> ResponseCheck:
+    """Find the first funnel violation of any response, e.g. from `control.input_output_response`.
+
+    The law's blocks evaluate a guarded mapping that continues T past
+    ``|xi|`` = 1 (solvers probe there), so a plain python-control run carries
+    on through an exit and may still report ``success=True``. This check
+    recomputes every xi_{i,j} of (xi1jt)/(xiijt) on the response's grid and
+    says where the run stopped being valid. A response from
+    :func:`~bmppc_control.simulate` is judged by its exit event instead.
+
+    Parameters
+    ----------
+    resp : TimeResponseData
+        A closed-loop response whose outputs include the law's inputs
+        (``x{i}[j]``, ``sigma``, and ``yd[j]`` or ``e[j]``).
+    law : FunnelLaw
+        The loop's funnel law.
+    params : dict, optional
+        Parameter overrides of the run (default ``resp.params``).
+    final_time : float, optional
+        The horizon the run was meant to reach; a run that ends earlier is
+        "stopped". Without it, a successful response counts as complete.
+
+    Returns
+    -------
+    ResponseCheck
+
+    Raises
+    ------
+    TypeError
+        For a `resp` that is not a TimeResponseData or a `law` that is not a FunnelLaw.
+    ValueError
+        For a response lacking the law's inputs.
+
+    Examples
+    --------
+    >>> import control as ct, numpy as np
+    >>> from bmppc_control import paper_example, check_response
+    >>> sc = paper_example("standard_ppc")      # sigma = 0: leaves its funnel at 0.33 s
+    >>> resp = ct.input_output_response(sc.closed_loop, np.linspace(0, 0.5, 51), 0,
+    ...                                 np.r_[sc.X0])
+    >>> resp.success
+    True
+    >>> chk = check_response(resp, sc.law)
+    >>> chk.status, chk.exit.step, chk.exit.channel, round(chk.valid_until, 2)
+    ('exit', 2, 1, 0.32)
+    """
+    t, sig = _grid_signals(_response(resp), _funnel_law(law),
+                           resp.params if params is None else params)
+    return _check(resp, law, t, sig, final_time)
+
+
+def _response(resp) -> TimeResponseData:
+    if not isinstance(resp, TimeResponseData):
+        raise TypeError(f"resp must be a control.TimeResponseData (from simulate or "
+                        f"control.input_output_response), got {type(resp).__name__}")
+    return resp
+
+
+def _funnel_law(law) -> FunnelLaw:
+    if not isinstance(law, FunnelLaw):
+        raise TypeError(f"law must be a funnel law (ppc_law, standard_ppc_law, refmod_ppc_law), "
+                        f"got {type(law).__name__}")
+    return law
+
+
 @dataclass
 class ConstraintReport:
     """What :func:`constraint_report` measured on a response.
@@ -228,7 +379,10 @@ class ConstraintReport:
     Attributes
     ----------
     held : bool
-        All ``|xi_{i,j}|`` < 1 and all funnels positive on the response grid.
+        True only for a run that reached its final time with every
+        ``|xi_{i,j}|`` < 1 and every funnel positive (``check.status == "held"``).
+    check : ResponseCheck
+        Status, span, first violation and the instant the run is valid up to.
     margin : ndarray, shape (m,)
         min_t (rho_{1,j} + eta_{1,j} sigma - ``|e_j|``), the margin of (PC)
         (for a shifted funnel, half width minus the distance to its center).
@@ -237,7 +391,8 @@ class ConstraintReport:
     t_star : ndarray, shape (m,)
         Start of the steady-state phase, rho_{1,j} <= 1.02 rho_{1,j,inf} (Remark 2).
     steady_max_abs_e : ndarray, shape (m,)
-        max ``|e_j|`` on [t_star, end].
+        max ``|e_j|`` on [t_star, check.valid_until]; NaN where the valid run
+        ends before t_star (the steady-state figures cover the valid run only).
     steady_eta_sigma : ndarray, shape (m, 2)
         [min, max] of eta_{1,j} sigma on [t_star, end].
     steady_bound : ndarray, shape (m,)
@@ -254,6 +409,7 @@ class ConstraintReport:
     """
 
     held: bool
+    check: ResponseCheck
     margin: np.ndarray
     max_abs_xi: np.ndarray
     t_star: np.ndarray
@@ -273,21 +429,44 @@ class ConstraintReport:
         def fmt(a):
             return "[" + ", ".join(f"{v:.4g}" for v in np.ravel(a)) + "]"
 
+        chk = self.check
         lines = [
+            ("HELD: " if chk.status == "held" else "FUNNEL EXIT: " if chk.status == "exit"
+             else "STOPPED EARLY: ") + chk.message,
             f"modified constraints (PC) held: {self.held}",
             f"  margin min_t(rho1 + eta1*sigma - |e|) per channel: {fmt(self.margin)}",
         ]
         for i, row in enumerate(self.max_abs_xi, start=1):
             lines.append(f"  max |xi_{i},j| per channel: {fmt(row)}")
-        lines += [
-            f"steady state from t* = {fmt(self.t_star)} s:",
-            f"  max |e_j|: {fmt(self.steady_max_abs_e)}",
-            "  eta1*sigma range: " + ", ".join(fmt(r) for r in self.steady_eta_sigma),
-            f"  modified bound max(rho1 + eta1*sigma): {fmt(self.steady_bound)}",
-        ]
+        if np.all(np.isnan(self.steady_max_abs_e)):
+            lines.append(f"steady state from t* = {fmt(self.t_star)} s: not reached (the valid "
+                         f"run ends at t = {chk.valid_until:.6g} s)")
+        else:
+            lines += [
+                f"steady state from t* = {fmt(self.t_star)} s to "
+                f"{chk.valid_until:.6g} s:",
+                f"  max |e_j|: {fmt(self.steady_max_abs_e)}",
+                "  eta1*sigma range: " + ", ".join(fmt(r) for r in self.steady_eta_sigma),
+                f"  modified bound max(rho1 + eta1*sigma): {fmt(self.steady_bound)}",
+            ]
         if self.theorem2_held is not None:
             lines.append(f"Theorem 2 bounds held: {self.theorem2_held}")
         return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return f"<ConstraintReport {self.check.status}: {self.check.message}>"
+
+    def _repr_html_(self) -> str:
+        return _html_lines(str(self))
+
+
+def _html_lines(text: str) -> str:
+    """Plain report lines as HTML, the first one (the verdict) in bold."""
+    import html
+
+    first, *rest = text.split("\n")
+    return (f"<div><b>{html.escape(first)}</b><pre style='margin:0'>"
+            + html.escape("\n".join(rest)) + "</pre></div>")
 
 
 def law_inputs(resp: TimeResponseData, law: NonlinearIOSystem) -> np.ndarray:
@@ -317,7 +496,8 @@ def law_inputs(resp: TimeResponseData, law: NonlinearIOSystem) -> np.ndarray:
 
 
 def constraint_report(resp: TimeResponseData, law: FunnelLaw,
-                      sigma: SigmaGenerator | None = None, band: float = 1.02) -> ConstraintReport:
+                      sigma: SigmaGenerator | None = None, band: float = 1.02, *,
+                      final_time: float | None = None) -> ConstraintReport:
     """Margins of the modified constraints (PC) and the steady-state figures of a run.
 
     Parameters
@@ -331,10 +511,15 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
         Its sigma-generator; enables the Theorem 2 check.
     band : float, optional
         Steady-state band of Remark 2 (default 1.02).
+    final_time : float, optional
+        The horizon the run was meant to reach (see :func:`check_response`).
 
     Returns
     -------
     ConstraintReport
+        ``held`` only for a run that reached its final time with every
+        funnel kept; its first printed line says which of :data:`STATUS`
+        applies, over which span.
 
     Examples
     --------
@@ -344,17 +529,13 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     >>> constraint_report(resp, sc.law).held
     True
     """
-    t = np.asarray(resp.time, dtype=float)
-    params = resp.params
-    U = law_inputs(resp, law)
-    evaluate = law.prepare(params)  # parameters checked once, not at every point
-    sig = [evaluate(t[kk], U[:, kk]) for kk in range(t.size)]
+    t, sig = _grid_signals(_response(resp), _funnel_law(law), resp.params)
+    chk = _check(resp, law, t, sig, final_time)
     xi = np.stack([s.xi for s in sig], axis=-1)          # (n, m, N)
     funnel = np.stack([s.funnel for s in sig], axis=-1)  # (n, m, N)
     center = np.stack([np.zeros_like(s.funnel) if s.center is None else s.center
                        for s in sig], axis=-1)
     e = vector_signal(resp, "e", law.m)
-    held = bool(np.all(np.abs(xi) < 1) and np.all(funnel > 0))
     margin = np.min(funnel[0] - np.abs(e - center[0]), axis=1)
     rho1 = law.rho[0]
     t_star = np.broadcast_to(steady_state_time(rho1, t, band), (law.m,))
@@ -362,7 +543,7 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     ss_e, ss_es, ss_b = (np.full(law.m, np.nan), np.full((law.m, 2), np.nan),
                          np.full(law.m, np.nan))
     for j in range(law.m):
-        ss = t >= t_star[j]
+        ss = (t >= t_star[j]) & (t <= chk.valid_until)
         if np.any(ss):
             ss_e[j] = np.max(np.abs(e[j, ss]))
             ss_es[j] = [np.min(eta1_sigma[j, ss]), np.max(eta1_sigma[j, ss])]
@@ -374,7 +555,8 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
         thm2 = bool(np.all(eta1_sigma >= b.lower[:, None] - tol)
                     and np.all(eta1_sigma <= b.upper + tol))
     return ConstraintReport(
-        held=held, margin=margin, max_abs_xi=np.max(np.abs(xi), axis=-1), t_star=t_star,
+        held=chk.held, check=chk, margin=margin, max_abs_xi=np.max(np.abs(xi), axis=-1),
+        t_star=t_star,
         steady_max_abs_e=ss_e, steady_eta_sigma=ss_es, steady_bound=ss_b,
         theorem2_held=thm2, time=t, e=e, funnel=funnel[0], xi=xi, funnels=funnel,
         centers=center, eta_sigma=eta1_sigma,
@@ -382,6 +564,7 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
 
 
 __all__ = [
-    "ConstraintReport", "Theorem2Bounds", "check_conditions", "constraint_report",
+    "STATUS", "ConstraintReport", "ResponseCheck", "Theorem2Bounds", "check_conditions",
+    "check_response", "constraint_report",
     "feasible_rho0", "initial_violations", "law_inputs", "theorem2_bounds",
 ]

@@ -8,6 +8,7 @@ reports of :mod:`bmppc_control.analysis` all call it.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numpy as np
@@ -106,6 +107,45 @@ def funnel_margin(xi, funnel) -> float:
     return val
 
 
+@dataclass(frozen=True)
+class FunnelExit:
+    """Where and when a trajectory left its funnel.
+
+    Attributes
+    ----------
+    time : float
+        Exit instant (s); for a response checked on its output grid, the
+        first grid instant with a violation.
+    step : int
+        Step i (from 1, as in the paper).
+    channel : int
+        Channel j (from 0, as python-control's signal names).
+    xi : float
+        xi_{i,j} at the exit (+-1 up to the event tolerance; beyond 1 on a grid).
+    law : str
+        Name of the law block whose funnel was left.
+    """
+
+    time: float
+    step: int
+    channel: int
+    xi: float
+    law: str
+
+    def __str__(self) -> str:
+        return (f"funnel exit of law {self.law!r} at t = {self.time:.6g} s: step i={self.step}, "
+                f"channel j={self.channel} reached |xi| = {abs(self.xi):.6g}")
+
+
+def exit_at(t: float, law: NonlinearIOSystem, sig: PPCSignals) -> FunnelExit:
+    """The :class:`FunnelExit` of `law` at time t: the (i, j) with the largest ``|xi|``
+    (a non-positive funnel counts first)."""
+    bad = np.abs(sig.xi) + np.where(sig.funnel <= 0, np.inf, 0.0)
+    bad = np.where(np.isnan(bad), np.inf, bad)
+    i, j = np.unravel_index(int(np.argmax(bad)), bad.shape)
+    return FunnelExit(float(t), int(i) + 1, int(j), float(sig.xi[i, j]), law.name)
+
+
 def split_law_input(u_in, n: int, m: int):
     """``[x1[..], ..., xn[..], yd[..], sigma]`` -> x (n, m), yd (m,), sigma."""
     nm = n * m
@@ -122,6 +162,17 @@ class FunnelLaw(NonlinearIOSystem):
     n: int
     m: int
     rho: list
+
+    def __str__(self) -> str:
+        gains = self.gains() if hasattr(self, "gains") else {}
+        lines = [super().__str__(),
+                 f"Funnel law: n = {self.n} steps, m = {self.m} channels, mapping "
+                 f"{getattr(getattr(self, 'mapping', None), 'name', '?')!r}"]
+        for key, val in gains.items():
+            text = np.array2string(np.asarray(val), precision=4).replace("\n", "")
+            lines.append(f"  {key} = {text}")
+        lines += [f"  rho_{i}: {r!r}" for i, r in enumerate(self.rho, start=1)]
+        return "\n".join(lines)
 
     def rho_inf(self) -> np.ndarray:
         """rho_{i,j,inf} as an (n, m) array."""
