@@ -29,7 +29,14 @@ from .closed_loop import ReferenceSignal, _require, reference_signal
 from .diagram import OrderedDiagram
 from .law import FunnelLaw, PPCLaw, funnel_margin
 from .modification import SigmaGenerator
-from .simulation import FunnelExit, _exit_at, _time_grid, check_run_options, finish
+from .simulation import (
+    SUCCESS_MESSAGE,
+    FunnelExit,
+    _exit_at,
+    _time_grid,
+    check_run_options,
+    finish,
+)
 
 
 def _check_dt(dt) -> float:
@@ -444,7 +451,7 @@ def simulate_sampled(
         output_labels=list(plant.output_labels) + list(ctrl.output_labels),
         state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
-        params=eff, success=success, message=message,
+        params=eff, success=success, message=message or SUCCESS_MESSAGE, plot_inputs=False,
     )
     out.funnel_exit, out.dt = exit_, dt
     out.solver_stats = SampledStats(nsamples, nfev, wall, method)

@@ -21,7 +21,8 @@ from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau, so
 from . import compiled as _compiled
 from .analysis import check_conditions, initial_violations
 from .diagram import OrderedDiagram
-from .law import FunnelLaw, PPCLaw, funnel_margin
+from .law import FunnelExit, FunnelLaw, PPCLaw, funnel_margin
+from .law import exit_at as _exit_at
 from .modification import SigmaGenerator
 from .plants import StrictFeedbackPlant
 
@@ -47,33 +48,15 @@ class SolverWarning(BMPPCWarning):
     """The ODE solver failed before the final time."""
 
 
-@dataclass(frozen=True)
-class FunnelExit:
-    """Where and when a trajectory left its funnel.
+class SampledReferenceWarning(BMPPCWarning):
+    """A loop input (e.g. ``yd[j]``) is given as samples and interpolated linearly.
 
-    Attributes
-    ----------
-    time : float
-        Exit instant (s).
-    step : int
-        Step i (from 1, as in the paper).
-    channel : int
-        Channel j (from 0, as python-control's signal names).
-    xi : float
-        xi_{i,j} at the exit (+-1 up to the event tolerance).
-    law : str
-        Name of the law block whose funnel was left.
+    PPC funnels end narrow (rho_inf = 0.01 in Section V), so the error of a
+    first-order hold between samples can use up the margin: with yd sampled
+    every 10 ms the Section V design leaves its funnel, although its nominal
+    max ``|xi_{2,j}|`` is 0.9993. Give the reference as a function
+    (``closed_loop(..., reference=yd)``) or sample it finely.
     """
-
-    time: float
-    step: int
-    channel: int
-    xi: float
-    law: str
-
-    def __str__(self) -> str:
-        return (f"funnel exit of law {self.law!r} at t = {self.time:.6g} s: step i={self.step}, "
-                f"channel j={self.channel} reached |xi| = {abs(self.xi):.6g}")
 
 
 class FunnelExitError(RuntimeError):
@@ -355,19 +338,15 @@ def _run_compiled(sys, fast, diagram, t, x0, options):
     return resp, margins
 
 
-def _exit_at(t, law, sig) -> FunnelExit:
-    bad = np.abs(sig.xi) + np.where(sig.funnel <= 0, np.inf, 0.0)
-    i, j = np.unravel_index(int(np.argmax(bad)), bad.shape)
-    return FunnelExit(float(t), int(i) + 1, int(j), float(sig.xi[i, j]), law.name)
-
-
 def simulate(
     sys: NonlinearIOSystem, T: ArrayLike, X0: ArrayLike = 0.0, *,
     inputs: ArrayLike | None = None, params: dict | None = None,
-    on_exit: str = "warn", method: str | type[OdeSolver] = DEFAULT_METHOD,
-    rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL, max_steps: int | None = None,
+    on_exit: str = "warn", method: str | type[OdeSolver] | None = None,
+    rtol: float | None = None, atol: float | None = None, max_steps: int | None = None,
     max_wall_time: float | None = None, compiled: bool | None = None,
-    breakpoints: ArrayLike | None = None, **solver_options,
+    breakpoints: ArrayLike | None = None, max_step: float | None = None,
+    first_step: float | None = None, return_x: bool | None = None,
+    squeeze: bool | None = None, solve_ivp_kwargs: dict | None = None, **kwargs,
 ) -> TimeResponseData:
     """Simulate a closed loop with `control.input_output_response`, watching every funnel.
 
@@ -383,10 +362,12 @@ def simulate(
     X0 : array_like, optional
         Initial state: all states of `sys`, or the plant's states only, in
         which case sigma(0) = 0 and any other block starts at rest.
-    inputs : array_like, optional
+    inputs (or U) : array_like, optional
         Loop inputs (e.g. ``yd[j]`` when the loop has no reference block):
-        scalar, one value per input, or an (ninputs, len(T)) array; zero
-        by default. A loop without inputs takes none.
+        scalar, one value per input, or an (ninputs, len(T)) array,
+        interpolated linearly between the points of T; zero by default. A
+        loop without inputs takes none. Inputs that vary over T get a
+        :class:`SampledReferenceWarning`: a reference block is exact.
     params : dict, optional
         Parameter overrides, keyed as the blocks' ``params`` (e.g.
         ``{"sigma.gamma": 0.0}``); checked as at construction.
@@ -397,7 +378,7 @@ def simulate(
         without a warning ("quiet": the exit and any solver failure are
         only in ``success``, ``message`` and ``funnel_exit``, as
         :func:`~bmppc_control.sweep` records them).
-    method : str or scipy.integrate.OdeSolver subclass, optional
+    method (or solve_ivp_method) : str or scipy.integrate.OdeSolver subclass, optional
         ODE method (default "Radau": about 10x fewer rhs calls than RK45 at
         equal accuracy on the stiff paper example).
     rtol, atol : float, optional
@@ -418,8 +399,18 @@ def simulate(
         :func:`~bmppc_control.scenarios.sensor_noise`, ``step_change``
         schedules and the fault blocks have). The numpy path restarts the
         solver at each, instead of stepping across a discontinuity.
-    **solver_options
-        Further keywords of `scipy.integrate.solve_ivp` (e.g. ``max_step``).
+    max_step, first_step : float, optional
+        Largest and first step of the solver (s), as in `scipy.integrate.solve_ivp`.
+    return_x (or return_states), squeeze : bool, optional
+        As in `control.input_output_response`: what unpacking the response
+        gives (``t, y, x = resp`` with `return_x`) and whether
+        single-signal arrays are squeezed.
+    solve_ivp_kwargs : dict, optional
+        python-control's way to pass solver options: the keys ``method``,
+        ``rtol``, ``atol``, ``max_step`` and ``first_step`` are honoured
+        (each given once, here or as a keyword); any other key raises
+        TypeError, since T is the evaluation grid and the funnel event is
+        simulate's own.
 
     Returns
     -------
@@ -431,8 +422,9 @@ def simulate(
     Raises
     ------
     ValueError, TypeError
-        For bad T, X0, inputs or parameters, a violated (c1), or an initial
-        state outside a funnel (``|xi_{i,j}(0)|`` >= 1; see :func:`feasible_rho0`).
+        For bad T, X0, inputs or parameters, a violated (c1), an initial
+        state outside a funnel (``|xi_{i,j}(0)|`` >= 1; see :func:`feasible_rho0`),
+        or a keyword simulate does not honour (TypeError naming it).
     FunnelExitError
         With ``on_exit="raise"``, at a funnel exit.
 
@@ -446,6 +438,10 @@ def simulate(
     """
     if not isinstance(sys, NonlinearIOSystem):
         raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
+    opts = run_options(dict(inputs=inputs, method=method, rtol=rtol, atol=atol,
+                            max_step=max_step, first_step=first_step, return_x=return_x),
+                       kwargs, solve_ivp_kwargs)
+    inputs, method, rtol, atol = opts["inputs"], opts["method"], opts["rtol"], opts["atol"]
     check_run_options(on_exit, params, rtol, atol, max_wall_time)
     if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int)
                                   or max_steps < 1):
@@ -463,6 +459,14 @@ def simulate(
                 check_conditions(b.sys, gens[0], eff)
     x0 = _initial_state(sys, blocks, X0)
     U = _input_array(sys, inputs, t)
+    if U.size and np.any(np.ptp(U, axis=1) > 0):
+        warnings.warn(
+            f"the inputs {sys.input_labels} vary over T and are interpolated linearly between "
+            f"its points (spacing up to {np.max(np.diff(t)):.3g} s). PPC funnels end narrow, "
+            "so the hold error can cause a funnel exit the continuous reference would not "
+            "(Section V's design leaves its funnel with yd sampled every 10 ms). Give the "
+            "reference as a function, closed_loop(..., reference=yd), or sample it finely",
+            SampledReferenceWarning, stacklevel=2)
 
     def ufun(tt):
         if U.shape[0] == 0:
@@ -522,16 +526,12 @@ def simulate(
 
     funnel_event.terminal = True
     funnel_event.direction = -1
-    options = dict(solver_options)
-    user_events = options.pop("events", None)
-    events = [funnel_event] if laws else []
-    if user_events is not None:
-        events += list(user_events) if isinstance(user_events, (list, tuple)) else [user_events]
     record: list = []
+    options = {key: opts[key] for key in ("max_step", "first_step") if opts[key] is not None}
     options.update(method=_recording(cls, record, max_steps, max_wall_time), rtol=rtol,
                    atol=atol)
-    if events:
-        options["events"] = events
+    if laws:
+        options["events"] = [funnel_event]
 
     cuts = _breakpoints(blocks, eff, t[0], t[-1], breakpoints)
     start = _time.perf_counter()
@@ -584,7 +584,7 @@ def simulate(
             x = np.column_stack([x, xe])
             u = np.column_stack([u, ufun(te)])
             y = np.column_stack([y, run_sys.output(te, xe, ufun(te), params=eff)])
-    success, message = resp.success, resp.message
+    success, message = resp.success, resp.message or SUCCESS_MESSAGE
     if exit_ is not None:
         # keep the solver's own reason too (a budget, a failure) when it also stopped
         success = False
@@ -593,10 +593,63 @@ def simulate(
         times, y, x, u, issiso=resp.issiso, output_labels=resp.output_labels,
         state_labels=resp.state_labels, input_labels=resp.input_labels, title=resp.title,
         sysname=resp.sysname, params=eff, success=success, message=message,
+        plot_inputs=sys.ninputs > 0, return_x=bool(opts["return_x"]), squeeze=squeeze,
     )
     out.funnel_exit, out.solver_stats = exit_, stats
     return finish(out, on_exit, None if resp.success else
                   f"{resp.message} (at t = {times[-1]:.6g} s)")
+
+
+#: The message of a run that reached its final time (scipy's, on every path).
+SUCCESS_MESSAGE = "The solver successfully reached the end of the integration interval."
+
+#: python-control's names (`control.input_output_response`) for simulate's keywords.
+ALIASES = {"U": "inputs", "solve_ivp_method": "method", "return_states": "return_x"}
+#: The `solve_ivp_kwargs` keys simulate honours.
+SOLVE_IVP_KEYS = ("method", "rtol", "atol", "max_step", "first_step")
+
+
+def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None) -> dict:
+    """simulate's options with python-control's aliases and `solve_ivp_kwargs` folded in.
+
+    `given` holds the keywords simulate names (None where not given). Every
+    other keyword must be an alias in :data:`ALIASES`, and every key of
+    `solve_ivp_kwargs` one of :data:`SOLVE_IVP_KEYS`: anything else is a
+    TypeError naming it, so that no option reaches the solver unchecked or is
+    dropped. Returns the options with the defaults filled in.
+    """
+    opts = dict(given)
+
+    def put(name, value, source):
+        if opts.get(name) is not None:
+            raise TypeError(f"{source} and {name}= both set {name!r}; give it once")
+        opts[name] = value
+
+    for key, value in kwargs.items():
+        if key not in ALIASES:
+            raise TypeError(
+                f"simulate() got the keyword {key!r}, which it does not honour. It takes "
+                "inputs (or U), params, on_exit, method (or solve_ivp_method), rtol, atol, "
+                "max_step, first_step, max_steps, max_wall_time, compiled, breakpoints, "
+                "return_x (or return_states), squeeze and solve_ivp_kwargs; T is the "
+                "evaluation grid")
+        put(ALIASES[key], value, f"{key}=")
+    if solve_ivp_kwargs is not None:
+        if not isinstance(solve_ivp_kwargs, dict):
+            raise TypeError("solve_ivp_kwargs must be a dict of solver options")
+        for key, value in solve_ivp_kwargs.items():
+            if key not in SOLVE_IVP_KEYS:
+                raise TypeError(
+                    f"solve_ivp_kwargs[{key!r}] is not honoured by simulate; it takes the keys "
+                    f"{list(SOLVE_IVP_KEYS)} (T is the evaluation grid and the funnel event "
+                    "is simulate's own)")
+            put(key, value, f"solve_ivp_kwargs[{key!r}]")
+    for key in ("max_step", "first_step"):
+        val = opts.get(key)
+        if val is not None and not (np.isscalar(val) and np.isfinite(val) and val > 0):
+            raise ValueError(f"{key} must be a finite number of seconds > 0, got {val!r}")
+    defaults = {"method": DEFAULT_METHOD, "rtol": DEFAULT_RTOL, "atol": DEFAULT_ATOL}
+    return {**opts, **{k: v for k, v in defaults.items() if opts.get(k) is None}}
 
 
 def check_run_options(on_exit, params, rtol, atol, max_wall_time) -> None:

@@ -8,6 +8,7 @@ failure) is recorded in its row and never aborts the sweep.
 
 from __future__ import annotations
 
+import inspect
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -21,7 +22,11 @@ from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
 from .analysis import constraint_report
 from .law import FunnelLaw
 from .modification import SigmaGenerator
-from .simulation import simulate
+from .simulation import ALIASES, simulate
+
+#: The keywords sweep may pass on to simulate (checked before any worker starts).
+_SIMULATE_KEYWORDS = (set(inspect.signature(simulate).parameters) - {"sys", "T", "X0", "kwargs"}
+                      | set(ALIASES))
 
 
 @dataclass
@@ -31,11 +36,15 @@ class SweepResult:
     Attributes
     ----------
     runs : list of TimeResponseData or None
-        The responses (None where the case failed before simulating).
+        The responses (None where the case failed before simulating);
+        iterating over the result gives them.
     rows : list of dict
         Per case: its parameters (``case.*`` for a dict case, else ``case``),
-        ``success``, ``exit_time``, ``message``, ``held`` (True only for a run
-        that reached the final time with every funnel held), ``max_abs_xi``,
+        ``status`` ("held", "exit", "stopped" as
+        :data:`~bmppc_control.analysis.STATUS`, or "failed" for a case that
+        raised), ``success``, ``t_end`` (the last time the run covers),
+        ``exit_time``, ``message``, ``held`` (True only for a run that reached
+        the final time with every funnel held), ``max_abs_xi``,
         ``steady_bound``, ``steady_max_abs_e`` and ``wall_time`` (s).
     """
 
@@ -44,6 +53,53 @@ class SweepResult:
 
     def __len__(self) -> int:
         return len(self.rows)
+
+    def __iter__(self):
+        """The runs, in case order (None where a case failed before simulating)."""
+        return iter(self.runs)
+
+    def _table(self) -> tuple[list[str], list[list[str]]]:
+        cols = [c for c in self.rows[0] if c != "message"] if self.rows else []
+
+        def fmt(v):
+            if v is None:
+                return "-"
+            if isinstance(v, (bool, np.bool_)):
+                return "yes" if v else "no"
+            if isinstance(v, (float, np.floating)):
+                return f"{v:.4g}"
+            return str(v)
+
+        return cols, [[fmt(r.get(c)) for c in cols] for r in self.rows]
+
+    def summary(self) -> str:
+        """One line: how many runs held, left a funnel, stopped early or failed."""
+        status = self.column("status")
+        counts = {k: status.count(k) for k in ("held", "exit", "stopped", "failed")}
+        return (f"{len(self)} runs: {counts['held']} held to the final time, {counts['exit']} "
+                f"left a funnel, {counts['stopped']} stopped early, {counts['failed']} failed "
+                "before or while simulating")
+
+    def __str__(self) -> str:
+        cols, cells = self._table()
+        widths = [max([len(c)] + [len(row[k]) for row in cells]) for k, c in enumerate(cols)]
+        lines = [self.summary(), "  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))]
+        lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True))
+                  for row in cells]
+        return "\n".join(lines)
+
+    def __repr__(self) -> str:
+        return f"<SweepResult: {self.summary()}>"
+
+    def _repr_html_(self) -> str:
+        import html
+
+        cols, cells = self._table()
+        head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
+        body = "".join("<tr>" + "".join(f"<td>{html.escape(v)}</td>" for v in row) + "</tr>"
+                       for row in cells)
+        return (f"<div><b>{html.escape(self.summary())}</b><table><thead><tr>{head}</tr>"
+                f"</thead><tbody>{body}</tbody></table></div>")
 
     def column(self, name: str) -> list:
         """One column of the summary, in case order."""
@@ -66,8 +122,8 @@ def _blocks(loop: NonlinearIOSystem):
 def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
     row: dict[str, Any] = ({f"case.{k}": v for k, v in case.items()} if isinstance(case, dict)
                            else {"case": case})
-    row.update(success=False, exit_time=None, message=None, held=None, max_abs_xi=None,
-               steady_bound=None, steady_max_abs_e=None)
+    row.update(status="failed", success=False, t_end=None, exit_time=None, message=None,
+               held=None, max_abs_xi=None, steady_bound=None, steady_max_abs_e=None)
     start = time.perf_counter()
     resp = None
     try:
@@ -75,15 +131,17 @@ def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
         # exits and solver failures are recorded in the row ("quiet": no warnings, whose
         # filters are not thread-safe on a threaded Dask worker)
         resp = simulate(loop, T, x0, **{"on_exit": "quiet", **options})
-        row.update(success=bool(resp.success), message=resp.message)
+        row.update(success=bool(resp.success), message=resp.message,
+                   t_end=float(resp.time[-1]),
+                   status="held" if resp.success else "stopped")
         if resp.funnel_exit is not None:
-            row["exit_time"] = resp.funnel_exit.time
+            row.update(exit_time=resp.funnel_exit.time, status="exit")
         law, gen = _blocks(loop)
         if law is not None:
             rep = constraint_report(resp, law, gen)
             # held: the run reached the final time and every funnel held; a run cut short
             # by a solver failure or a budget has not shown that, whatever it held so far
-            row.update(held=bool(rep.held and resp.funnel_exit is None and resp.success),
+            row.update(held=rep.held, status=rep.check.status,
                        max_abs_xi=float(np.max(rep.max_abs_xi)),
                        steady_bound=float(np.nanmax(rep.steady_bound))
                        if np.any(np.isfinite(rep.steady_bound)) else None,
@@ -153,6 +211,10 @@ def sweep(
         n_jobs = os.cpu_count() or 1
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
         raise ValueError(f"n_jobs must be a nonzero int (-1 for all CPUs), got {n_jobs!r}")
+    unknown = sorted(set(simulate_options) - _SIMULATE_KEYWORDS)
+    if unknown:
+        raise TypeError(f"sweep passes its keywords to simulate, which does not honour "
+                        f"{unknown}; it takes {sorted(_SIMULATE_KEYWORDS)}")
     cases = list(cases)
     runs: list = [None] * len(cases)
     rows: list = [None] * len(cases)

@@ -12,6 +12,7 @@ from bmppc_control import (
     FunnelExitWarning,
     FunnelLaw,
     PPCSignals,
+    SampledReferenceWarning,
     paper_example,
     paper_reference,
     reference_signal,
@@ -137,7 +138,8 @@ def test_full_state_x0_and_loop_inputs():
     assert loop.input_labels == ["yd[0]", "yd[1]"]
     t = np.linspace(0, 2, 201)
     yd = np.array([np.sin(t), np.cos(t)])
-    r1 = simulate(loop, t, np.append(sc.X0, 0.0), inputs=yd)
+    with pytest.warns(SampledReferenceWarning, match="interpolated linearly"):
+        r1 = simulate(loop, t, np.append(sc.X0, 0.0), inputs=yd)
     r2 = simulate(sc.closed_loop, t, sc.X0)
     assert np.max(np.abs(r1.x - r2.x)) < 1e-4
 
