@@ -7,10 +7,13 @@ A Bidirectional Modification Scheme". Each block is a
 :func:`closed_loop` or `control.interconnect` and run :func:`simulate`.
 """
 
+from .adapters import error_feedback, state_feedback
 from .analysis import (
     ConstraintReport,
+    ResponseCheck,
     Theorem2Bounds,
     check_conditions,
+    check_response,
     constraint_report,
     feasible_rho0,
     theorem2_bounds,
@@ -46,6 +49,7 @@ from .simulation import (
     FunnelExit,
     FunnelExitError,
     FunnelExitWarning,
+    SampledReferenceWarning,
     SolverStats,
     SolverWarning,
     simulate,
@@ -58,11 +62,13 @@ __version__ = "0.1.0"
 __all__ = [
     "BMPPCWarning",
     "check_conditions",
+    "check_response",
     "closed_loop",
     "compare",
     "ComparisonTable",
     "constraint_report",
     "ConstraintReport",
+    "error_feedback",
     "ExponentialPerformance",
     "feasible_rho0",
     "FunnelExit",
@@ -90,10 +96,12 @@ __all__ = [
     "reference_signal",
     "ReferenceSignal",
     "refmod_ppc_law",
+    "ResponseCheck",
     "sampled",
     "sampled_controller",
     "sampled_loop",
     "SampledLoop",
+    "SampledReferenceWarning",
     "Saturation",
     "saturation",
     "Scenario",
@@ -104,6 +112,7 @@ __all__ = [
     "SolverStats",
     "SolverWarning",
     "standard_ppc_law",
+    "state_feedback",
     "strict_feedback_plant",
     "StrictFeedbackPlant",
     "sweep",

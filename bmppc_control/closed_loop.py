@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable, Sequence
 
 import control as ct
@@ -65,10 +66,42 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
     return sys
 
 
+#: python-control's default signal names (``u[i]``, ``y[i]``, ``x[i]``), which a block
+#: built without names (``ct.tf2ss(ct.tf(1, [0.02, 1]))``) carries.
+_DEFAULT_NAME = re.compile(r"^[uyx]\[\d+\]$")
+
+
+def as_iosystem(sys, role: str) -> NonlinearIOSystem:
+    """`sys` as a `control.NonlinearIOSystem`: a transfer function is converted to state
+    space with its signal names, as `control.interconnect` converts it."""
+    if isinstance(sys, ct.TransferFunction):
+        return ct.tf2ss(sys, inputs=sys.input_labels, outputs=sys.output_labels,
+                        name=sys.name)
+    if not isinstance(sys, NonlinearIOSystem):
+        raise TypeError(f"{role} must be a python-control system (NonlinearIOSystem, "
+                        f"StateSpace or TransferFunction), got {type(sys).__name__}")
+    return sys
+
+
+def _default_name_captures(blk, role: str, owners: dict[str, str]) -> None:
+    """Refuse an extra block whose default-named signal is also a loop signal: plain
+    `control.interconnect` would connect it there without a word."""
+    hits = [(kind, s) for kind, labels in (("input", blk.input_labels),
+                                           ("output", blk.output_labels))
+            for s in labels if _DEFAULT_NAME.match(s) and s in owners]
+    if hits:
+        what = "; ".join(f"its {kind} {s!r} is {owners[s]}" for kind, s in hits)
+        raise ValueError(
+            f"{role} ({blk.name!r}) carries python-control's default signal names, and they "
+            f"collide with the loop's: {what}, so interconnect would wire it there. Name its "
+            "signals for where it belongs, e.g. ct.tf2ss(G, inputs=['usat[0]'], "
+            "outputs=['ua[0]']) or blk.update_names(inputs=[...], outputs=[...])")
+
+
 def _require(sys, role: str, inputs=(), outputs=()) -> None:
     if not isinstance(sys, NonlinearIOSystem):
-        raise TypeError(f"{role} must be a control.NonlinearIOSystem (or a python-control "
-                        f"LTI system), got {type(sys).__name__}")
+        raise TypeError(f"{role} must be a python-control system (NonlinearIOSystem, "
+                        f"StateSpace or TransferFunction), got {type(sys).__name__}")
     for kind, want, have in (("inputs", inputs, sys.input_labels),
                              ("outputs", outputs, sys.output_labels)):
         missing = [s for s in want if s not in have]
@@ -90,6 +123,9 @@ def closed_loop(
     ----------
     plant : NonlinearIOSystem
         Inputs ``usat[j]``, outputs ``x{i}[j]`` (e.g. :func:`strict_feedback_plant`).
+        Every block may also be a python-control LTI system: a transfer
+        function is converted to state space with its signal names, as
+        `control.interconnect` does.
     law : NonlinearIOSystem
         Inputs ``x{i}[j]``, ``yd[j]`` (and ``sigma``), outputs ``u[j]``
         (e.g. :func:`ppc_law`, or any python-control controller with these names).
@@ -122,8 +158,9 @@ def closed_loop(
     Raises
     ------
     TypeError, ValueError
-        For a missing or misnamed signal, a dimension mismatch between
-        blocks, a law and generator with different ``mu``, or a violation of
+        For a missing or misnamed signal, a default-named extra block that
+        would capture a loop signal, a dimension mismatch between blocks, a
+        law and generator with different ``mu``, or a violation of
         condition (c1).
 
     Examples
@@ -138,12 +175,22 @@ def closed_loop(
     from .modification import SigmaGenerator
     from .plants import StrictFeedbackPlant
 
-    _require(plant, "plant")
-    extras = list(blocks)
-    for k, blk in enumerate(extras):
-        _require(blk, f"blocks[{k}]")
+    plant, law, sat = (as_iosystem(plant, "plant"), as_iosystem(law, "law"),
+                       as_iosystem(sat, "sat"))
+    sigma = None if sigma is None else as_iosystem(sigma, "sigma")
+    if isinstance(blocks, NonlinearIOSystem) or not isinstance(blocks, Sequence):
+        raise TypeError("blocks must be a list of python-control systems")
+    extras = [as_iosystem(blk, f"blocks[{k}]") for k, blk in enumerate(blocks)]
     m = plant.m if isinstance(plant, StrictFeedbackPlant) else plant.ninputs
     usat, u, yd = vector("usat", m), vector("u", m), vector("yd", m)
+    owners = {s: f"a state output of the plant {plant.name!r}" for s in plant.output_labels}
+    owners.update({s: f"the output of the law {law.name!r} (the command before saturation)"
+                   for s in law.output_labels})
+    owners.update({s: f"the saturation {sat.name!r}'s output" for s in sat.output_labels})
+    owners.update({s: "the reference" for s in yd})
+    owners.update({s: "a loop signal read by the plant" for s in plant.input_labels})
+    for k, blk in enumerate(extras):
+        _default_name_captures(blk, f"blocks[{k}]", owners)
     extra_outputs = [s for blk in extras for s in blk.output_labels]
     if not extras:
         _require(plant, "plant", inputs=usat, outputs=vector("x1", m))

@@ -47,6 +47,29 @@ class Scenario:
     X0: np.ndarray
     controller: str
 
+    def __str__(self) -> str:
+        loop = self.closed_loop
+        blocks = ", ".join(f"{role} {b.name!r} ({type(b).__name__})" for role, b in (
+            ("plant", self.plant), ("saturation", self.saturation), ("sigma", self.sigma),
+            ("law", self.law)) if b is not None)
+        return "\n".join([
+            f"Scenario {self.controller!r}: {blocks}",
+            f"  closed loop {loop.name!r}: {loop.nstates} states {loop.state_labels}, "
+            f"{loop.ninputs} inputs, outputs {loop.output_labels}",
+            f"  X0 = {np.asarray(self.X0).tolist()}, yd(0) = "
+            f"{np.asarray(self.reference(0.0)).tolist()}",
+        ])
+
+    def __repr__(self) -> str:
+        return f"<Scenario {self.controller!r}: loop {self.closed_loop.name!r}>"
+
+    def _repr_html_(self) -> str:
+        import html
+
+        first, *rest = str(self).split("\n")
+        return (f"<div><b>{html.escape(first)}</b><pre style='margin:0'>"
+                + html.escape("\n".join(rest)) + "</pre></div>")
+
 
 def paper_reference(t: float) -> np.ndarray:
     """y_d(t) = [sin t, cos t] (Section V)."""

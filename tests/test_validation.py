@@ -141,7 +141,7 @@ def test_closed_loop_dimension_mismatches():
     law3 = ppc_law(1.0, 0.8, 4.1, [RHO, RHO, RHO], m=2)
     with pytest.raises(ValueError, match="x3"):
         closed_loop(sc.plant, law3, sc.saturation, sc.sigma)
-    with pytest.raises(TypeError, match="plant must be a control.NonlinearIOSystem"):
+    with pytest.raises(TypeError, match="plant must be a python-control system"):
         closed_loop("plant", sc.law, sc.saturation, sc.sigma)
     with pytest.raises(ValueError, match=r"law reads \['sigma'\]: pass its modification block"):
         closed_loop(sc.plant, sc.law, sc.saturation, None)
