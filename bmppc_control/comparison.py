@@ -15,7 +15,7 @@ from .analysis import constraint_report, law_inputs, vector_signal
 from .law import FunnelLaw
 from .modification import SigmaGenerator
 from .performance import PerformanceFunction, steady_state_time
-from .plotting import _named
+from .plotting import _named, controller_blocks, first_funnel_rho
 
 #: Columns of :func:`compare`, with their meaning.
 COLUMNS = {
@@ -28,6 +28,7 @@ COLUMNS = {
     "own funnel held": "the controller's own (modified) constraints held (all |xi| < 1)",
     "own steady width": "max half width of the controller's step-1 funnel for t >= t*",
     "exit time": "time of a funnel exit, if any",
+    "end time": "last time point of the run (the span every figure covers)",
     "int|u|": "integral of sum_j |u_j| dt",
     "saturated fraction": "fraction of the run with some |u_j| > ubar_j",
     "controller states": "states of the law plus its modification block",
@@ -151,9 +152,11 @@ def compare(
     results : mapping of name to TimeResponseData, or a sequence
         Closed-loop responses with outputs ``x{i}[j]``, ``u[j]``, ``usat[j]``,
         ``e[j]``; runs that ended early at a funnel exit are fine.
-    scenarios : mapping of name to Scenario, optional
-        The blocks of each run (``law``, ``sigma``): needed for the
-        controller's own funnel, its state count and its cost per call.
+    scenarios : mapping of name to Scenario, law or (law, sigma), optional
+        The blocks of each run: a :class:`~bmppc_control.Scenario` (or any
+        object with ``law`` and ``sigma``), the law block alone, or a
+        ``(law, sigma)`` pair. Needed for the controller's own funnel, its
+        state count and its cost per call.
     nominal_rho : PerformanceFunction, optional
         Nominal rho_1 of the task (default: the first funnel law's rho_1);
         defines t* and the nominal-funnel column.
@@ -166,6 +169,15 @@ def compare(
     -------
     ComparisonTable
         Always the same dependency-free type (``.to_pandas()`` converts).
+        "own funnel held" is True only for a run that reached its final time
+        with every funnel kept (see :func:`~bmppc_control.check_response`).
+
+    Raises
+    ------
+    ValueError
+        For a run without the outputs ``e[j]``, ``u[j]`` or ``usat[j]``.
+    TypeError
+        For a `scenarios` entry that is none of the above.
 
     Examples
     --------
@@ -182,15 +194,19 @@ def compare(
     unknown = set(scenarios) - set(named)
     if unknown:
         raise ValueError(f"scenarios {sorted(unknown)} have no matching run in results")
+    blocks_of = {name: controller_blocks(entry, name) for name, entry in scenarios.items()}
     if nominal_rho is None:
-        for sc in scenarios.values():
-            if isinstance(getattr(sc, "law", None), FunnelLaw):
-                nominal_rho = sc.law.rho[0]
-                break
+        nominal_rho = first_funnel_rho(scenarios)
     table = ComparisonTable()
     for name, resp in named.items():
         t = np.asarray(resp.time, dtype=float)
         m = sum(1 for s in resp.output_labels if s.startswith("e["))
+        if m == 0:
+            raise ValueError(
+                f"results[{name!r}] has no outputs e[j] (the tracking errors x1[j] - yd[j]) "
+                f"among {list(resp.output_labels)}. Build the loop with closed_loop, which "
+                "adds them, or add ct.summing_junction(inputs=['x1', '-yd'], output='e', "
+                "dimension=m) to the interconnect and list e[j] in its outputs")
         e, u = vector_signal(resp, "e", m), vector_signal(resp, "u", m)
         usat = vector_signal(resp, "usat", m)
         row = dict.fromkeys(COLUMNS)
@@ -207,18 +223,21 @@ def compare(
         row["max|e| steady"] = float(np.max(np.abs(e[:, ss]))) if ss.any() else None
         ex = getattr(resp, "funnel_exit", None)
         row["exit time"] = None if ex is None else ex.time
+        row["end time"] = float(t[-1])
         row["int|u|"] = _integral(t, np.sum(np.abs(u), axis=0))
         sat_on = np.any(np.abs(u - usat) > 1e-12, axis=0).astype(float)
         row["saturated fraction"] = _integral(t, sat_on) / max(t[-1] - t[0], 1e-300)
-        sc = scenarios.get(name)
-        if sc is not None:
-            law, mod = sc.law, getattr(sc, "sigma", None)
+        law, mod = blocks_of.get(name, (None, None))
+        if law is not None:
             blocks = [law] + ([mod] if mod is not None else [])
             row["controller states"] = int(sum(b.nstates for b in blocks))
             if isinstance(law, FunnelLaw):
                 rep = constraint_report(resp, law, mod if isinstance(mod, SigmaGenerator)
                                         else None, band)
-                row["own funnel held"] = bool(rep.held and ex is None)
+                # held only to the final time; a grid violation of a plain run counts too
+                row["own funnel held"] = rep.held
+                if rep.check.exit is not None:
+                    row["exit time"] = rep.check.exit.time
                 row["own steady width"] = (float(np.nanmax(rep.steady_bound))
                                            if np.any(np.isfinite(rep.steady_bound)) else None)
             if measure_cost:

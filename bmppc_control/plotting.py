@@ -167,9 +167,10 @@ def plot_comparison(
 ):
     """Side-by-side panels of several runs, as in the paper's comparative figure.
 
-    One column per run; rows share their axes, so the steady-state bands
-    (about 0.01 for the reference modification, about 0.005 for BM-PPC on
-    the paper example) compare at a glance. Rows: output errors inside each
+    One column per run. Each panel is scaled to its own data, so that a
+    steady-state band of about 0.005 (BM-PPC on the paper example) stays
+    readable beside a baseline whose steady error is 0.3; compare the bands
+    by their tick labels. Rows: output errors inside each
     controller's own constraint (solid, center +- width) and the nominal
     funnel +-rho_1 (dashed); the same in the steady-state phase; the
     intermediate errors x_i - alpha_{i-1} with their funnels; the
@@ -200,28 +201,21 @@ def plot_comparison(
     named = _named(results)
     scenarios = dict(scenarios or {})
     if nominal_rho is None:
-        for sc in scenarios.values():
-            law = getattr(sc, "law", None)
-            if isinstance(law, FunnelLaw):
-                nominal_rho = law.rho[0]
-                break
+        nominal_rho = first_funnel_rho(scenarios)
     cols = []
     for name, resp in named.items():
-        sc = scenarios.get(name)
-        cols.append(_column(name, resp, getattr(sc, "law", None), getattr(sc, "sigma", None),
+        cols.append(_column(name, resp, *controller_blocks(scenarios.get(name), name),
                             nominal_rho))
     steps = max([0] + [c.xi.shape[0] - 1 for c in cols if c.xi is not None])
     rows = 5 + steps
     if fig is None:
         fig = plt.figure(figsize=(5.5 * len(cols) + 1.5, 2.3 * rows), layout="constrained")
     axes = fig.subplots(rows, len(cols), squeeze=False)
+    # every panel keeps the range of its own data: a shared row range would let a
+    # baseline's large steady error, or a run that ended before the steady state,
+    # flatten BM-PPC's 0.005-wide band and its eta1*sigma trace
     for c, col in enumerate(cols):
         _draw_column(axes[:, c], col, steps)
-    for r in range(rows):  # one y range per row: the union over the columns
-        lims = np.array([ax.get_ylim() for ax in axes[r]])
-        lo, hi = lims[:, 0].min(), lims[:, 1].max()
-        for ax in axes[r]:
-            ax.set_ylim(lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
     labels = _ROW_LABELS[:2] + [f"step {i + 1} errors" for i in range(1, steps + 1)] \
         + _ROW_LABELS[2:]
     for r, label in enumerate(labels):
@@ -254,16 +248,45 @@ def plot_response(resp: TimeResponseData, law: NonlinearIOSystem,
     -------
     matplotlib.figure.Figure
     """
-    @dataclass
-    class _Blocks:
-        law: NonlinearIOSystem
-        sigma: NonlinearIOSystem | None
-
     if not isinstance(resp, TimeResponseData):
         raise TypeError(f"resp must be a control.TimeResponseData (from simulate), "
                         f"got {type(resp).__name__}")
     name = title or resp.sysname or "response"
-    return plot_comparison({name: resp}, {name: _Blocks(law, sigma)}, fig=fig)
+    return plot_comparison({name: resp}, {name: (law, sigma)}, fig=fig)
+
+
+def controller_blocks(entry, name: str) -> tuple[NonlinearIOSystem | None,
+                                                 NonlinearIOSystem | None]:
+    """``(law, modification block)`` of one `scenarios` entry of :func:`plot_comparison`
+    and :func:`~bmppc_control.compare`.
+
+    An entry is an object with ``law`` (and optionally ``sigma``) attributes,
+    such as a :class:`~bmppc_control.Scenario`; a law block alone; or a
+    ``(law, sigma)`` pair (sigma may be None).
+    """
+    if entry is None:
+        return None, None
+    if isinstance(entry, NonlinearIOSystem):
+        return entry, None
+    if isinstance(entry, tuple) and len(entry) == 2 and \
+            all(b is None or isinstance(b, NonlinearIOSystem) for b in entry):
+        return entry
+    law = getattr(entry, "law", None)
+    if isinstance(law, NonlinearIOSystem):
+        sigma = getattr(entry, "sigma", None)
+        return law, sigma if isinstance(sigma, NonlinearIOSystem) else None
+    raise TypeError(
+        f"scenarios[{name!r}] must be a Scenario (or any object with .law and .sigma), a law "
+        f"block, or a (law, sigma) pair of python-control systems; got {type(entry).__name__}")
+
+
+def first_funnel_rho(scenarios: dict):
+    """rho_1 of the first funnel law among `scenarios` (the default nominal funnel), or None."""
+    for name, entry in scenarios.items():
+        law, _ = controller_blocks(entry, name)
+        if isinstance(law, FunnelLaw):
+            return law.rho[0]
+    return None
 
 
 def _named(results) -> dict[str, TimeResponseData]:

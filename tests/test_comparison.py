@@ -79,10 +79,68 @@ def test_plot_comparison_any_set_including_an_exit(runs):
     fig = plot_comparison(res, sc, title="all")
     assert len(fig.axes) == 6 * len(CONTROLLERS)  # 6 rows for n = 2
     assert "funnel exit at t = 0.328 s" in fig.axes[1].get_title()
-    # shared rows: the steady-state row has one y range across columns
-    lims = {tuple(np.round(ax.get_ylim(), 12)) for ax in fig.axes[len(CONTROLLERS):
-                                                                   2 * len(CONTROLLERS)]}
-    assert len(lims) == 1
+    # each panel keeps its own range: in the steady-state row the two PPC bands sit
+    # inside the nominal funnel (+-1.15 rho_1 for both), the linear controllers' wider
+    lims = {name: fig.axes[len(CONTROLLERS) + c].get_ylim() for c, name in
+            enumerate(CONTROLLERS)}
+    assert lims["bmppc"] == pytest.approx(lims["refmod_ppc"])
+    assert lims["bmppc"][1] < 0.02 < lims["lqr"][1] < lims["pid"][1]
     fig2 = plot_comparison([res["lqr"]])
     assert len(fig2.axes) == 5
     matplotlib.pyplot.close("all")
+
+
+def test_compare_without_e_is_a_clear_error(runs):
+    import control as ct
+
+    _, res = runs
+    r = res["bmppc"]
+    keep = [k for k, s in enumerate(r.output_labels) if not s.startswith("e[")]
+    bare = ct.TimeResponseData(r.t, r.y[keep], output_labels=[r.output_labels[k] for k in keep],
+                               issiso=False)
+    with pytest.raises(ValueError, match=r"results\['bare'\] has no outputs e\[j\]"):
+        compare({"bare": bare})
+
+
+def test_compare_takes_a_law_or_a_law_sigma_pair(runs):
+    sc, res = runs
+    by_scenario = compare({"bmppc": res["bmppc"]}, {"bmppc": sc["bmppc"]}, measure_cost=False)
+    for entry in ((sc["bmppc"].law, sc["bmppc"].sigma), sc["bmppc"].law):
+        row = compare({"bmppc": res["bmppc"]}, {"bmppc": entry}, measure_cost=False)["bmppc"]
+        for col in ("own funnel held", "own steady width", "max|e| steady"):
+            assert row[col] == by_scenario["bmppc"][col]
+    assert row["controller states"] == 0         # the law alone: the generator not counted
+    with pytest.raises(TypeError, match=r"scenarios\['bmppc'\] must be a Scenario"):
+        compare({"bmppc": res["bmppc"]}, {"bmppc": "ppc"})
+
+
+def test_compare_counts_a_plain_run_past_its_exit_as_not_held(runs):
+    import control as ct
+
+    sc, _ = runs
+    std = sc["standard_ppc"]
+    plain = ct.input_output_response(std.closed_loop, np.linspace(0, 1, 101), 0, np.r_[std.X0])
+    assert plain.success
+    row = compare({"plain": plain}, {"plain": std}, measure_cost=False)["plain"]
+    assert row["own funnel held"] is False and 0.32 < row["exit time"] <= 0.33
+    assert row["end time"] == 1.0
+
+
+def test_each_panel_is_scaled_to_its_own_data(runs):
+    """BM-PPC's steady-state band (< 0.005) and eta1*sigma stay readable beside LQR's 0.15."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    sc, res = runs
+    names = ("bmppc", "lqr", "standard_ppc")
+    fig = plot_comparison({k: res[k] for k in names}, sc)
+    axes = np.array(fig.axes).reshape(6, 3)
+    lo, hi = axes[1, 0].get_ylim()                       # BM-PPC, steady-state errors
+    assert hi - lo < 0.05 and lo < 0 < hi       # +-1.15 rho_1: the band fills the panel
+    lo, hi = axes[4, 0].get_ylim()                       # BM-PPC, eta1*sigma in steady state
+    assert -0.02 < lo < -0.005 and hi < 0.005
+    lo, hi = axes[1, 1].get_ylim()                       # LQR's own, wider steady errors
+    assert hi - lo > 0.2
+    import matplotlib.pyplot as plt
+
+    plt.close(fig)
