@@ -3,6 +3,7 @@
 import re
 from pathlib import Path
 
+import control as ct
 import numpy as np
 import pytest
 
@@ -21,7 +22,7 @@ def catalog():
 
 
 def namespace():
-    return {"np": np, "bm": bm, "PAPER_X0": PAPER_X0, "paper_plant": paper_plant,
+    return {"ct": ct, "np": np, "bm": bm, "PAPER_X0": PAPER_X0, "paper_plant": paper_plant,
             "paper_reference": paper_reference, "actuator_effectiveness": actuator_effectiveness,
             "disturbance": disturbance, "sensor_noise": sensor_noise, "step_change": step_change,
             "SampledLoop": SampledLoop, "sampled": sampled,
