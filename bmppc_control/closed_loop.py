@@ -183,12 +183,13 @@ def closed_loop(
     extras = [as_iosystem(blk, f"blocks[{k}]") for k, blk in enumerate(blocks)]
     m = plant.m if isinstance(plant, StrictFeedbackPlant) else plant.ninputs
     usat, u, yd = vector("usat", m), vector("u", m), vector("yd", m)
-    owners = {s: f"a state output of the plant {plant.name!r}" for s in plant.output_labels}
+    # what each loop signal is, for the message (the more precise owner written last)
+    owners = {s: f"an input of the plant {plant.name!r}" for s in plant.input_labels}
+    owners.update({s: f"a state output of the plant {plant.name!r}" for s in plant.output_labels})
+    owners.update({s: f"the output of the saturation {sat.name!r}" for s in sat.output_labels})
     owners.update({s: f"the output of the law {law.name!r} (the command before saturation)"
                    for s in law.output_labels})
-    owners.update({s: f"the saturation {sat.name!r}'s output" for s in sat.output_labels})
     owners.update({s: "the reference" for s in yd})
-    owners.update({s: "a loop signal read by the plant" for s in plant.input_labels})
     for k, blk in enumerate(extras):
         _default_name_captures(blk, f"blocks[{k}]", owners)
     extra_outputs = [s for blk in extras for s in blk.output_labels]
