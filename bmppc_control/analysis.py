@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -50,6 +51,55 @@ def check_conditions(law: PPCLaw, sigma: SigmaGenerator, params: dict | None = N
             f"{pairs}: gamma*uhat = {s['gamma'] * s['uhat']:g} must be < {limit:g} "
             "(lower gamma or uhat, or raise mu, beta or rho_inf)"
         )
+
+
+def merge_params(systems: Sequence[NonlinearIOSystem], base: dict,
+                 overrides: dict | None = None) -> dict:
+    """The effective parameters of a run, checked as the blocks' constructors check them.
+
+    `overrides` replace entries of `base` (the loop's merged ``params``); every
+    block with a ``checked_params`` method then checks its own entries (shape,
+    sign, finiteness) and puts them in canonical form, so that an override may
+    take any value its constructor takes. A PPC law and its sigma-generator are
+    checked against (c1) under the result (:func:`check_conditions`).
+
+    Parameters
+    ----------
+    systems : sequence of NonlinearIOSystem
+        The blocks of the loop.
+    base : dict
+        The loop's parameters (``sys.params``).
+    overrides : dict, optional
+        Per-run overrides, keyed as `base`.
+
+    Returns
+    -------
+    dict
+
+    Raises
+    ------
+    KeyError
+        For an override key that no block has, listing the valid keys.
+    TypeError, ValueError
+        For a value the block's constructor would refuse, or a violated (c1).
+    """
+    if overrides is not None and not isinstance(overrides, dict):
+        raise TypeError("params must be a dict of parameter overrides")
+    unknown = sorted(set(overrides or {}) - set(base))
+    if unknown:
+        raise KeyError(f"unknown parameter key(s) {unknown}; this loop's keys are "
+                       f"{sorted(base)}")
+    eff = {**base, **(overrides or {})}
+    for sub in systems:
+        checked = getattr(sub, "checked_params", None)
+        if callable(checked):
+            eff.update(checked(eff))
+    gens = [s for s in systems if isinstance(s, SigmaGenerator)]
+    if len(gens) == 1:
+        for law in systems:
+            if isinstance(law, PPCLaw):
+                check_conditions(law, gens[0], eff)
+    return eff
 
 
 def feasible_rho0(
@@ -565,6 +615,6 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
 
 __all__ = [
     "STATUS", "ConstraintReport", "ResponseCheck", "Theorem2Bounds", "check_conditions",
-    "check_response", "constraint_report",
+    "check_response", "constraint_report", "merge_params",
     "feasible_rho0", "initial_violations", "law_inputs", "theorem2_bounds",
 ]

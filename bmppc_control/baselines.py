@@ -43,6 +43,10 @@ class StandardPPCLaw(FunnelLaw):
         p = self.params if params is None else {**self.params, **params}
         return {"k": _gain_k(p[self.keys["k"]], self.n)}
 
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as at construction."""
+        return {self.keys["k"]: self.gains(params)["k"]}
+
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """The recursion's x (n, m), yd (m,) and funnel centers (None: unshifted)."""
         nm = self.n * self.m
@@ -139,8 +143,14 @@ class ReferenceModification(NonlinearIOSystem):
 
     n: int
     m: int
+    beta_key: str
     #: Outputs are the filter states: no direct feedthrough.
     feedthrough = False
+
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as at construction."""
+        p = self.params if params is None else {**self.params, **params}
+        return {self.beta_key: positive_scalar(p[self.beta_key], "beta")}
 
 
 def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
@@ -194,7 +204,7 @@ def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
     names = modification_names(n, m)
     sys = ReferenceModification(updfcn, None, inputs=vector("u", m) + vector("usat", m),
                                 states=names, outputs=names, params={key: beta}, name=name)
-    sys.n, sys.m = n, m
+    sys.n, sys.m, sys.beta_key = n, m, key
     return sys
 
 
@@ -322,6 +332,36 @@ class PIDController(NonlinearIOSystem):
     """Decentralized PID; created by :func:`pid_controller`."""
 
     m: int
+    keys: dict[str, str]
+    use_d: bool
+
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as at construction (kd keeps
+        its zero pattern: the derivative input x2 is part of the block's structure)."""
+        p = self.params if params is None else {**self.params, **params}
+        k = self.keys
+        out = {k["kp"]: _pid_gain(p[k["kp"]], "kp", self.m),
+               k["ki"]: _pid_gain(p[k["ki"]], "ki", self.m),
+               k["kd"]: _pid_gain(p[k["kd"]], "kd", self.m, allow_zero=True),
+               k["tt"]: _pid_gain(p[k["tt"]], "tt", self.m)}
+        if bool(np.any(out[k["kd"]] > 0)) != self.use_d:
+            raise ValueError(f"{k['kd']} = {out[k['kd']].tolist()} changes whether the PID "
+                             "has a derivative term, which is fixed when the block is built "
+                             "(its x2 inputs); build another pid_controller instead")
+        return out
+
+
+def _pid_gain(v, label: str, m: int, allow_zero: bool = False) -> np.ndarray:
+    try:
+        arr = np.broadcast_to(finite_array(v, label), (m,)).astype(float)
+    except ValueError as exc:
+        if "finite" in str(exc):
+            raise
+        raise ValueError(f"{label} must be a scalar or shape ({m},), got {v!r}") from None
+    if np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
+        raise ValueError(f"{label} must be {'>= 0' if allow_zero else '> 0'}, "
+                         f"got {arr.tolist()}")
+    return arr
 
 
 def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
@@ -361,16 +401,10 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
     """
     m = check_int(m, "m")
 
-    def gain(v, label, allow_zero=False):
-        arr = np.broadcast_to(finite_array(v, label), (m,)).astype(float)
-        if np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
-            raise ValueError(f"{label} must be {'>= 0' if allow_zero else '> 0'}, "
-                             f"got {arr.tolist()}")
-        return arr
-
-    kp, ki, kd = gain(kp, "kp"), gain(ki, "ki"), gain(kd, "kd", allow_zero=True)
+    kp, ki = _pid_gain(kp, "kp", m), _pid_gain(ki, "ki", m)
+    kd = _pid_gain(kd, "kd", m, allow_zero=True)
     ti = kp / ki
-    tt = np.where(kd > 0, np.sqrt(ti * kd / kp), ti) if tt is None else gain(tt, "tt")
+    tt = np.where(kd > 0, np.sqrt(ti * kd / kp), ti) if tt is None else _pid_gain(tt, "tt", m)
     use_d = bool(np.any(kd > 0))
     keys = {k: param_key(name, k) for k in ("kp", "ki", "kd", "tt")}
     x2 = vector("x2", m) if use_d else []
@@ -392,6 +426,6 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
                         + vector("usat", m), states=vector("z", m), outputs=vector("u", m),
                         params={keys["kp"]: kp, keys["ki"]: ki, keys["kd"]: kd, keys["tt"]: tt},
                         name=name)
-    sys.m = m
+    sys.m, sys.keys, sys.use_d = m, keys, use_d
     sys.feedthrough = frozenset(vector("x1", m) + x2 + vector("yd", m))  # usat enters z' only
     return sys

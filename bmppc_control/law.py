@@ -225,6 +225,12 @@ class PPCLaw(FunnelLaw):
         mu = positive_scalar(p[self.keys["mu"]], "mu")
         return {"k": k, "c": c, "mu": mu, "eta": c / mu}
 
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` entries under `params`, checked as :func:`ppc_law`
+        checks them and in their canonical shapes (k (n,), c (n, m), mu float)."""
+        g = self.gains(params)
+        return {self.keys["k"]: g["k"], self.keys["c"]: g["c"], self.keys["mu"]: g["mu"]}
+
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Split the input vector into x (n, m), yd (m,), sigma."""
         x, yd, sigma = split_law_input(np.asarray(u_in, dtype=float), self.n, self.m)

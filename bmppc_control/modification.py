@@ -58,6 +58,12 @@ class SigmaGenerator(NonlinearIOSystem):
         _check(out)
         return out
 
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as :func:`sigma_generator`
+        checks them (as floats)."""
+        vals = self.values(params)
+        return {key: float(vals[k]) for k, key in self.keys.items()}
+
 
 def _check(vals: dict) -> None:
     positive_scalar(vals["beta"], "beta")

@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 from scipy.integrate import solve_ivp
 
 from ._signals import vector
-from .analysis import check_conditions
+from .analysis import check_conditions, merge_params
 from .closed_loop import ReferenceSignal, _require, reference_signal
 from .diagram import OrderedDiagram
 from .law import FunnelLaw, PPCLaw, funnel_margin
@@ -360,15 +360,10 @@ def simulate_sampled(
     xp = _state(X0, plant, "X0")
     xc = np.zeros(ctrl.nstates) if controller_X0 is None else \
         _state(controller_X0, ctrl, "controller_X0")
-    eff = {**plant.params, **ctrl.params, **(params or {})}
+    eff = merge_params([plant, *getattr(ctrl, "syslist", [ctrl])],
+                       {**plant.params, **ctrl.params}, params)   # (c1) under the overrides
     plant._update_params(eff)
     ctrl._update_params(eff)
-    gens = [s for s in getattr(ctrl, "syslist", [ctrl]) if isinstance(s, SigmaGenerator)]
-    for law in loop.laws:
-        if isinstance(law, PPCLaw):
-            law.gains(eff)
-            if len(gens) == 1:
-                check_conditions(law, gens[0], eff)      # (c1) under the overrides
     step = _controller_step(ctrl)
     c_in = [plant.output_labels.index(s) for s in ctrl.input_labels]
     p_in = [ctrl.output_labels.index(s) for s in plant.input_labels]

@@ -24,6 +24,16 @@ class Saturation(NonlinearIOSystem):
     m: int
     level_key: str
 
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as :func:`saturation` checks
+        them: a callable level at t = 0, a value as a length-m vector of levels > 0."""
+        p = self.params if params is None else {**self.params, **params}
+        ubar = p[self.level_key]
+        if callable(ubar):
+            _level(ubar, 0.0, self.m)
+            return {self.level_key: ubar}
+        return {self.level_key: positive_vector(ubar, self.level_key, self.m)}
+
     def level(self, t: float, params: dict | None = None) -> np.ndarray:
         """Saturation levels ubar_j(t) (length m) under `params`."""
         p = self.params if params is None else {**self.params, **params}

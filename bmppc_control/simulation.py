@@ -19,11 +19,10 @@ from numpy.typing import ArrayLike
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau, solve_ivp
 
 from . import compiled as _compiled
-from .analysis import check_conditions, initial_violations
+from .analysis import initial_violations, merge_params
 from .diagram import OrderedDiagram
-from .law import FunnelExit, FunnelLaw, PPCLaw, funnel_margin
+from .law import FunnelExit, FunnelLaw, funnel_margin
 from .law import exit_at as _exit_at
-from .modification import SigmaGenerator
 from .plants import StrictFeedbackPlant
 
 _METHODS: dict[str, type[OdeSolver]] = {
@@ -449,14 +448,8 @@ def simulate(
     t = _time_grid(T)
     cls, method_name = _solver_class(method)
     blocks = _blocks(sys)
-    eff = {**sys.params, **(params or {})}
+    eff = merge_params([b.sys for b in blocks], sys.params, params)
     laws = [b for b in blocks if isinstance(b.sys, FunnelLaw)]
-    gens = [b.sys for b in blocks if isinstance(b.sys, SigmaGenerator)]
-    for b in laws:
-        if isinstance(b.sys, PPCLaw):
-            b.sys.gains(eff)
-            if len(gens) == 1:
-                check_conditions(b.sys, gens[0], eff)
     x0 = _initial_state(sys, blocks, X0)
     U = _input_array(sys, inputs, t)
     if U.size and np.any(np.ptp(U, axis=1) > 0):

@@ -13,7 +13,8 @@ from bmppc_control.sampled_data import SampledLoop, sampled, sampled_controller,
 from bmppc_control.scenarios import actuator_effectiveness, disturbance, sensor_noise, step_change
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "bad_inputs.md"
-ROW = re.compile(r"^\| `(?P<call>.+)` \| (?P<exc>ValueError|TypeError) \| (?P<text>.+) \|$")
+ROW = re.compile(r"^\| `(?P<call>.+)` \| (?P<exc>ValueError|TypeError|KeyError) "
+                 r"\| (?P<text>.+) \|$")
 
 
 def catalog():
@@ -38,6 +39,7 @@ def test_the_catalog_is_complete_enough():
 
 @pytest.mark.parametrize(("call", "exc", "text"), catalog(), ids=lambda v: str(v)[:60])
 def test_catalog_row(call, exc, text):
-    with pytest.raises({"ValueError": ValueError, "TypeError": TypeError}[exc]) as info:
+    with pytest.raises({"ValueError": ValueError, "TypeError": TypeError,
+                        "KeyError": KeyError}[exc]) as info:
         eval(call, namespace())  # noqa: S307 - the calls are this repository's own docs
     assert text in str(info.value)
