@@ -46,6 +46,7 @@ from .sampled_data import (
 from .saturation import Saturation, saturation
 from .simulation import (
     BMPPCWarning,
+    CacheWarning,
     FunnelExit,
     FunnelExitError,
     FunnelExitWarning,
@@ -61,6 +62,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "BMPPCWarning",
+    "CacheWarning",
     "check_conditions",
     "check_response",
     "closed_loop",

@@ -7,6 +7,7 @@ one of the reliability studies published in ``docs/scenarios.md``.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from pathlib import Path
@@ -152,8 +153,32 @@ def run_study(which: str, out: Path, runs: int, jobs: int | None) -> int:
     return 0
 
 
+def _output_dir(parser: argparse.ArgumentParser, out: Path) -> Path:
+    """Create `out` (or check it) before any simulation runs, so a bad path costs nothing."""
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if probe.exists() and not probe.is_dir():
+        parser.error(f"--out {out}: {probe} is a file, not a folder; give a folder path")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        parser.error(f"--out {out}: cannot create the folder ({exc.strerror or exc})")
+    if not os.access(out, os.W_OK):
+        parser.error(f"--out {out}: the folder is not writable")
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``bmppc`` console script."""
+    """Entry point of the ``bmppc`` console script; Ctrl-C ends it with one line."""
+    try:
+        return _main(argv)
+    except KeyboardInterrupt:
+        print("bmppc: interrupted", file=sys.stderr)
+        return 130
+
+
+def _main(argv: list[str] | None) -> int:
     parser = argparse.ArgumentParser(prog="bmppc", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("paper", help="simulate the paper's Section V example and plot it")
@@ -174,11 +199,15 @@ def main(argv: list[str] | None = None) -> int:
     if args.command == "study":
         if args.runs < 1:
             parser.error("--runs must be >= 1")
-        return run_study(args.name, args.out, args.runs, args.jobs)
-    if args.T <= 0 or args.points < 2:
-        parser.error("--T must be > 0 and --points >= 2")
+        if args.jobs is not None and args.jobs == 0:
+            parser.error("--jobs must be a nonzero number of workers (-1 for all CPUs)")
+        return run_study(args.name, _output_dir(parser, args.out), args.runs, args.jobs)
+    if not (np.isfinite(args.T) and 0 < args.T <= 10_000):
+        parser.error(f"--T must be a final time in (0, 10000] s, got {args.T}")
+    if args.points < 2 or args.points > 1_000_001:
+        parser.error(f"--points must be between 2 and 1000001, got {args.points}")
     run = run_paper if args.command == "paper" else run_compare
-    return run(args.out, args.T, args.points)
+    return run(_output_dir(parser, args.out), args.T, args.points)
 
 
 if __name__ == "__main__":

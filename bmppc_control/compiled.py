@@ -23,18 +23,23 @@ Install with ``pip install "bmppc_control[compiled]"`` (numba).
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
+import stat
 import sys
+import tempfile
 import threading
 import types
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from control import InterconnectedSystem, StateSpace
 
+from ._warnings import CacheWarning
 from .closed_loop import ReferenceSignal
 from .diagram import OrderedDiagram, feedthrough_inputs
 from .law import PPCLaw, funnel_margin, recursion, split_law_input
@@ -140,9 +145,8 @@ def _numba_locked():
     if not _registered:
         for fn in _KERNELS + (_law_parts, _map_log, _map_tan):
             register_jitable(fn)
-        jit = numba.njit(cache=True)
         for fn in (_law_log, _law_tan, _sigma, _sat, _matvec):
-            _BLOCK_KERNELS[fn.__name__] = jit(fn)
+            _BLOCK_KERNELS[fn.__name__] = _jit_cached(numba, fn)
         _registered = True
     return numba
 
@@ -394,38 +398,76 @@ def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
     body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
                            + b.rhs + ["mg = np.inf"] + b.margin)
     src = f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n"
-    try:
+    P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
+    for attempt in (0, 1):
         module = _cached_module(src, b.names, numba.__version__)
-        if module is None:
-            exec(src, ns)  # noqa: S102 - generated wiring only
-            core = numba.njit(ns["core"])
-        else:
-            vars(module).update(ns)
-            core = numba.njit(cache=True)(module.core)
-        # compile (or load) now, so that a function numba cannot type is reported here
-        core(0.0, np.zeros(nx), np.concatenate(b.chunks) if b.chunks else np.zeros(0))
-    except NotCompilable:
-        raise
-    except Exception as exc:  # noqa: BLE001 - numba's typing errors, reported as the reason
-        if os.environ.get("BMPPC_DEBUG"):
+        try:
+            if module is None:
+                exec(src, ns)  # noqa: S102 - generated wiring only
+                core = numba.njit(ns["core"])
+            else:
+                vars(module).update(ns)
+                core = _jit_cached(numba, module.core)
+            # compile (or load) now, so that a function numba cannot type is reported here
+            core(0.0, np.zeros(nx), P)
+            return core
+        except NotCompilable:
             raise
-        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
-        return NotCompilable(f"numba could not compile the loop: {first}")
-    return core
+        except Exception as exc:  # noqa: BLE001 - reported as the reason, or healed
+            if os.environ.get("BMPPC_DEBUG"):
+                raise
+            if module is not None and attempt == 0 and not _is_typing_error(numba, exc):
+                # numba's cached files for this entry are damaged (a cut index, say):
+                # remove the entry and build it once more
+                _remove_entry(*module.__bmppc_cache__)
+                warnings.warn(f"the cached compiled loop {module.__bmppc_cache__[1]} could not "
+                              f"be loaded ({type(exc).__name__}); it was removed and is built "
+                              "again", CacheWarning, stacklevel=5)
+                continue
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            return NotCompilable(f"numba could not compile the loop: {first}")
+    raise AssertionError("unreachable")  # pragma: no cover
+
+
+def _is_typing_error(numba, exc: Exception) -> bool:
+    """numba's own compile errors (a function it cannot type), as opposed to a cache fault."""
+    return isinstance(exc, numba.core.errors.NumbaError)
+
+
+def _jit_cached(numba, fn):
+    """``numba.njit(cache=True)(fn)``, or without numba's cache where it finds no writable
+    place for it (an installed package with no writable home directory)."""
+    try:
+        return numba.njit(cache=True)(fn)
+    except RuntimeError as exc:
+        if "cannot cache" not in str(exc):
+            raise
+        return numba.njit(fn)
 
 
 # --- numba's disk cache for the generated wiring ---------------------------------------
 #
 # numba caches a function by its source file. The wiring is written to a file
 # named by a digest of everything compiled into it: the generated source, the
-# source files of the block functions, numba's version and a stable description
-# of each user function (its bytecode, constants, closure values and the
-# globals it reads). A loop whose user functions cannot be described stably
-# (objects other than numbers, arrays, modules and functions) is compiled in
-# memory instead.
+# source files of the block functions, the versions of Python, numpy and numba,
+# and a stable description of each user function (its bytecode, constants,
+# defaults, closure values, and the globals and module attributes it reads, in
+# sorted order so that the digest is the same in every process). A loop whose
+# user functions cannot be described stably (objects other than numbers,
+# arrays, modules and functions) is compiled in memory instead.
+#
+# What the cache trusts: only a directory that belongs to this user and that
+# no one else can write to (it is created 0700). Every file is compared with
+# the source it must hold before it is imported, so an edited, cut or replaced
+# file (a symlink included) is removed and written again; new files are created
+# exclusively under a random name and renamed into place. numba's own index
+# files live in that private directory's __pycache__.
 
 _SOURCES = ("law.py", "mappings.py", "performance.py", "saturation.py", "modification.py",
             "plants.py", "compiled.py")
+
+_HEADER = ("# ruff: noqa\n# generated by bmppc_control.compiled; safe to delete\n"
+           "# (the wiring of one closed loop; its names are bound at load)\n")
 
 
 def cache_dir() -> Path:
@@ -434,37 +476,93 @@ def cache_dir() -> Path:
     return Path(env) if env else Path.home() / ".cache" / "bmppc_control"
 
 
+_DATA = (bool, int, float, complex, str, bytes, type(None))
+
+
 def _stable(v, depth: int = 0) -> str | None:
+    """A description of `v` that changes whenever compiled code reading it would, or None."""
     if depth > 6:
         return None
-    if v is None or isinstance(v, (bool, int, float, complex, str)):
-        return repr(v)
+    if isinstance(v, _DATA):
+        return f"{type(v).__name__}({v!r})"
+    if isinstance(v, np.generic):
+        return f"{v.dtype.str}({v!r})"
     if isinstance(v, np.ndarray):
         return f"array({v.dtype.str},{v.shape},{hashlib.sha256(v.tobytes()).hexdigest()})"
     if isinstance(v, types.ModuleType):
         return f"module({v.__name__})"
     if isinstance(v, tuple):
-        parts = [_stable(e, depth + 1) for e in v]
-        return None if None in parts else "(" + ",".join(parts) + ")"
+        return _joined("tuple", [_stable(e, depth + 1) for e in v])
     if isinstance(v, types.CodeType):
-        parts = [_stable(c, depth + 1) for c in v.co_consts]
-        if None in parts:
-            return None
-        return "code(" + "|".join([v.co_code.hex(), repr(v.co_names), repr(v.co_varnames),
-                                    repr(v.co_freevars)] + parts) + ")"
+        return _joined("code", [v.co_code.hex(), repr(v.co_names), repr(v.co_varnames),
+                                repr(v.co_freevars)]
+                       + [_stable(c, depth + 1) for c in v.co_consts])
     if type(v).__name__ == "CPUDispatcher":
         return _stable(v.py_func, depth + 1)
     if isinstance(v, types.FunctionType):
-        parts = [_stable(v.__code__, depth + 1)]
-        parts += [_stable(c.cell_contents, depth + 1) for c in v.__closure__ or ()]
-        for name in _names(v.__code__):
-            if name in v.__globals__:
-                parts.append(name + "=" + str(_stable(v.__globals__[name], depth + 1)))
-        return None if None in parts or any(p.endswith("=None") for p in parts[1:]) \
-            else "function(" + "|".join(parts) + ")"
+        return _function(v, depth)
     if isinstance(v, (np.ufunc, types.BuiltinFunctionType)):
         return f"builtin({getattr(v, '__module__', '')}.{v.__name__})"
     return None
+
+
+def _joined(kind: str, parts: list) -> str | None:
+    return None if any(p is None for p in parts) else f"{kind}(" + "|".join(parts) + ")"
+
+
+def _function(fn: types.FunctionType, depth: int) -> str | None:
+    """Code, defaults, keyword defaults, closure values and every global and module
+    attribute the code names, in sorted order (independent of the hash seed)."""
+    names = sorted(_names(fn.__code__))
+    cells = [c.cell_contents for c in fn.__closure__ or ()]
+    kwdefaults = tuple(sorted((fn.__kwdefaults__ or {}).items()))
+    parts = [_stable(fn.__code__, depth + 1), _stable(fn.__defaults__, depth + 1),
+             _stable(kwdefaults, depth + 1)]
+    parts += [_stable(c, depth + 1) for c in cells]
+    read = [fn.__globals__[name] for name in names if name in fn.__globals__]
+    for name in names:
+        if name in fn.__globals__:
+            parts.append(_named(name, _stable(fn.__globals__[name], depth + 1)))
+    for mod in (v for v in read + cells if isinstance(v, types.ModuleType)):
+        parts += _module_reads(mod, names, depth)
+    return _joined("function", parts)
+
+
+def _named(name: str, desc: str | None) -> str | None:
+    return None if desc is None else f"{name}={desc}"
+
+
+def _module_reads(mod: types.ModuleType, names: list, depth: int) -> list:
+    """What a function may read as attributes of `mod` (``cfg.c``): the values of the
+    data attributes its code names; functions and classes by name, a function of the
+    same module by its code. Looked up in the module's dict (no lazy imports)."""
+    out = []
+    space = vars(mod)
+    own = not _installed(mod)
+    for name in names:
+        if name not in space:
+            continue
+        v = space[name]
+        if own and isinstance(v, types.FunctionType) and v.__module__ == mod.__name__ \
+                and depth < 3:
+            desc = _stable(v, depth + 2)
+        elif isinstance(v, (types.ModuleType, type)) or callable(v):
+            desc = f"{type(v).__name__}({getattr(v, '__qualname__', name)})"
+        else:
+            desc = _stable(v, depth + 1)
+        out.append(_named(f"{mod.__name__}.{name}", desc))
+    return out
+
+
+def _installed(mod: types.ModuleType) -> bool:
+    """A built-in module or one under the interpreter's prefixes (stdlib, site-packages):
+    its functions are described by name, since the versions in the key cover them."""
+    path = getattr(mod, "__file__", None)
+    if path is None:
+        return True
+    path = os.path.realpath(path)
+    roots = {os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix)}
+    return any(path.startswith(root + os.sep) for root in roots)
 
 
 def _names(code: types.CodeType) -> set:
@@ -475,30 +573,115 @@ def _names(code: types.CodeType) -> set:
     return out
 
 
-def _cached_module(src: str, names: dict, numba_version: str):
+def _refuse(directory: Path, why: str) -> None:
+    warnings.warn(f"the compile cache {directory} is not used: {why}. The loop is compiled "
+                  "in memory (set BMPPC_CACHE_DIR to a private directory)", CacheWarning,
+                  stacklevel=4)
+    return None
+
+
+def _private(path: Path, what: str) -> str | None:
+    """Why `path` (an existing directory) may not be trusted, or None."""
+    st = os.lstat(path)
+    if stat.S_ISLNK(st.st_mode):
+        st = os.stat(path)
+    if not stat.S_ISDIR(st.st_mode):
+        return f"{what} is not a directory"
+    if hasattr(os, "getuid") and st.st_uid != os.getuid():
+        return f"{what} belongs to uid {st.st_uid}, not to this user (uid {os.getuid()})"
+    if st.st_mode & 0o022:
+        return (f"others can write to {what} (mode {st.st_mode & 0o777:o}); "
+                f"chmod 700 {path}")
+    return None
+
+
+def _private_dir() -> Path | None:
+    """The cache directory if it is private to this user (created 0700), else None."""
+    directory = cache_dir()
+    try:
+        directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+        why = _private(directory, "it")
+        pyc = directory / "__pycache__"
+        if why is None and os.path.lexists(pyc):
+            why = _private(pyc, "its __pycache__")
+    except OSError as exc:
+        why = f"it cannot be created or read ({exc.strerror or exc})"
+    return _refuse(directory, why) if why else directory
+
+
+def _read_exact(path: Path, text: bytes) -> bool | None:
+    """True when `path` is a regular file holding exactly `text`, False when it is
+    anything else (edited, cut, a link), None when it does not exist."""
+    try:
+        fd = os.open(path, os.O_RDONLY | getattr(os, "O_NOFOLLOW", 0))
+    except FileNotFoundError:
+        return None if not os.path.islink(path) else False
+    except OSError:
+        return False
+    with os.fdopen(fd, "rb") as fh:
+        return stat.S_ISREG(os.fstat(fh.fileno()).st_mode) and fh.read() == text
+
+
+def _remove_entry(directory: Path, name: str) -> None:
+    """Delete a cached module and numba's files for it (links are removed, not followed)."""
+    for victim in [directory / f"{name}.py", *(directory / "__pycache__").glob(f"{name}.*")]:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(victim)
+
+
+def _write_exclusive(directory: Path, path: Path, text: bytes) -> None:
+    """Write `text` to `path` through a new file of a random name, created exclusively."""
+    fd, tmp = tempfile.mkstemp(prefix=path.stem + ".", suffix=".tmp", dir=directory)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(text)
+        os.replace(tmp, path)       # replaces a link at `path` itself, never its target
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def _digest(src: str, names: dict, numba_version: str) -> str | None:
     here = Path(__file__).parent
-    parts = [src, numba_version, sys.version]
+    parts = [src, numba_version, np.__version__, sys.version]
     parts += [hashlib.sha256((here / f).read_bytes()).hexdigest() for f in _SOURCES]
     for label in sorted(names):
         desc = _stable(names[label])
         if desc is None:
             return None
         parts.append(f"{label}={desc}")
-    digest = hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
+    return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
+
+
+def _cached_module(src: str, names: dict, numba_version: str):
+    """The module of the generated source from the disk cache (written first when
+    missing; verified before import, rebuilt once when damaged), or None."""
+    digest = _digest(src, names, numba_version)
+    if digest is None:
+        return None
+    directory = _private_dir()
+    if directory is None:
+        return None
     name = f"bmppc_core_{digest}"
-    path = cache_dir() / f"{name}.py"
+    path = directory / f"{name}.py"
+    text = (_HEADER + src).encode()
     try:
-        if not path.exists():
-            path.parent.mkdir(parents=True, exist_ok=True)
-            tmp = path.with_suffix(f".{os.getpid()}.tmp")
-            tmp.write_text("# ruff: noqa\n# generated by bmppc_control.compiled; safe to delete\n"
-                           "# (the wiring of one closed loop; its names are bound at load)\n"
-                           + src)
-            os.replace(tmp, path)
+        state = _read_exact(path, text)
+        if state is False:
+            warnings.warn(f"the cached wiring {path} did not hold what it must (edited, cut "
+                          "or replaced); it was removed and is written again", CacheWarning,
+                          stacklevel=4)
+            _remove_entry(directory, name)
+        if state is not True:
+            _write_exclusive(directory, path, text)
+        if _read_exact(path, text) is not True:
+            return None
         spec = importlib.util.spec_from_file_location(name, path)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module
         spec.loader.exec_module(module)
     except OSError:
         return None
+    module.__bmppc_cache__ = (directory, name)
     return module

@@ -19,6 +19,13 @@ from numpy.typing import ArrayLike
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau, solve_ivp
 
 from . import compiled as _compiled
+from ._warnings import (
+    BMPPCWarning,
+    CacheWarning,
+    FunnelExitWarning,
+    SampledReferenceWarning,
+    SolverWarning,
+)
 from .analysis import initial_violations, merge_params
 from .diagram import OrderedDiagram
 from .law import FunnelExit, FunnelLaw, funnel_margin
@@ -29,33 +36,15 @@ _METHODS: dict[str, type[OdeSolver]] = {
     "Radau": Radau, "BDF": BDF, "LSODA": LSODA, "RK45": RK45, "RK23": RK23, "DOP853": DOP853,
 }
 
+#: Most points a scalar T (a final time) may turn into: 100 per second up to 10,000 s.
+#: Beyond it the grid alone would take over 8 MB of times and a loop's outputs ten
+#: times that; give T as the array of times you need instead.
+MAX_GRID_POINTS = 1_000_001
+
 #: Default solver, chosen by measurement on the paper example (see docs/solvers.md).
 DEFAULT_METHOD = "Radau"
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-8
-
-
-class BMPPCWarning(UserWarning):
-    """Base class of the warnings of bmppc_control."""
-
-
-class FunnelExitWarning(BMPPCWarning):
-    """A trajectory reached ``|xi_{i,j}|`` = 1; the run stopped there."""
-
-
-class SolverWarning(BMPPCWarning):
-    """The ODE solver failed before the final time."""
-
-
-class SampledReferenceWarning(BMPPCWarning):
-    """A loop input (e.g. ``yd[j]``) is given as samples and interpolated linearly.
-
-    PPC funnels end narrow (rho_inf = 0.01 in Section V), so the error of a
-    first-order hold between samples can use up the margin: with yd sampled
-    every 10 ms the Section V design leaves its funnel, although its nominal
-    max ``|xi_{2,j}|`` is 0.9993. Give the reference as a function
-    (``closed_loop(..., reference=yd)``) or sample it finely.
-    """
 
 
 class FunnelExitError(RuntimeError):
@@ -127,7 +116,14 @@ def _time_grid(T) -> np.ndarray:
     if t.ndim == 0:
         if not np.isfinite(t) or t <= 0:
             raise ValueError(f"a scalar T is the final time and must be finite and > 0, got {T}")
-        t = np.linspace(0.0, float(t), int(max(101, 100 * float(t) + 1)))
+        points = int(max(101, 100 * float(t) + 1))
+        if points > MAX_GRID_POINTS:
+            raise ValueError(
+                f"a scalar T = {float(t):g} s would make a grid of {points:,} points (100 per "
+                f"second; {points * 8 / 2**20:,.0f} MiB of times alone, and as much again per "
+                f"signal); the limit is {MAX_GRID_POINTS:,} points (T <= 10,000 s). Give T "
+                "as an array of the times you need, e.g. np.linspace(0, T, 1001)")
+        t = np.linspace(0.0, float(t), points)
     if t.ndim != 1 or t.size < 2:
         raise ValueError("T must be a 1-D array of at least 2 time points (or a final time)")
     if not np.all(np.isfinite(t)):
@@ -138,7 +134,16 @@ def _time_grid(T) -> np.ndarray:
 
 
 def _initial_state(sys, blocks, X0) -> np.ndarray:
-    x0 = np.asarray(X0, dtype=float).reshape(-1)
+    bad = TypeError(f"X0 must be real numbers (a scalar 0 or one value per state), got {X0!r}")
+    if X0 is None or isinstance(X0, (str, bytes)):
+        raise bad
+    try:
+        raw = np.asarray(X0)
+        if np.iscomplexobj(raw):
+            raise bad
+        x0 = raw.astype(float).reshape(-1)
+    except (TypeError, ValueError):
+        raise bad from None
     if not np.all(np.isfinite(x0)):
         raise ValueError(f"X0 must be finite (no NaN or inf), got {x0.tolist()}")
     if x0.size == sys.nstates:
@@ -672,3 +677,11 @@ def finish(out: TimeResponseData, on_exit: str, failure: str | None) -> TimeResp
     elif failure:
         warnings.warn(failure, SolverWarning, stacklevel=3)
     return out
+
+
+__all__ = [
+    "ALIASES", "BMPPCWarning", "CacheWarning", "DEFAULT_ATOL", "DEFAULT_METHOD", "DEFAULT_RTOL",
+    "FunnelExit", "FunnelExitError", "FunnelExitWarning", "SOLVE_IVP_KEYS", "SUCCESS_MESSAGE",
+    "SampledReferenceWarning", "SolverStats", "SolverWarning", "check_run_options", "finish",
+    "run_options", "simulate",
+]

@@ -20,3 +20,38 @@ def test_module_entry_point_help():
     res = subprocess.run([sys.executable, "-m", "bmppc_control", "--help"],
                          capture_output=True, text=True, check=True)
     assert "paper" in res.stdout
+
+
+def test_bad_arguments_are_refused_before_any_simulation(tmp_path, capsys, monkeypatch):
+    import pytest
+
+    from bmppc_control import cli
+
+    def must_not_run(*args):
+        raise AssertionError("the simulation ran")
+
+    monkeypatch.setattr(cli, "run_paper", must_not_run)
+    monkeypatch.setattr(cli, "run_study", must_not_run)
+    afile = tmp_path / "a_file"
+    afile.write_text("")
+    for argv, text in ((["paper", "--out", str(afile)], "is a file, not a folder"),
+                       (["paper", "--out", str(afile / "sub")], "is a file, not a folder"),
+                       (["paper", "--T", "nan"], "--T must be a final time"),
+                       (["paper", "--T", "inf"], "--T must be a final time"),
+                       (["paper", "--points", "1"], "--points must be between"),
+                       (["study", "montecarlo", "--jobs", "0"], "--jobs must be a nonzero")):
+        with pytest.raises(SystemExit) as info:
+            main(argv)
+        assert info.value.code == 2
+        assert text in capsys.readouterr().err, argv
+
+
+def test_ctrl_c_exits_with_one_line(tmp_path, capsys, monkeypatch):
+    from bmppc_control import cli
+
+    def interrupted(*args):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cli, "run_paper", interrupted)
+    assert main(["paper", "--out", str(tmp_path)]) == 130
+    assert capsys.readouterr().err == "bmppc: interrupted\n"

@@ -1,0 +1,269 @@
+"""The compile cache cannot be fooled or hijacked (see the security section of docs/solvers.md).
+
+Each compiled run is checked against the numpy path of the same loop, which
+shares no code with the generated wiring. New processes are real subprocesses,
+so that the disk cache, not the in-process one, is what is tested.
+"""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import types
+import warnings
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import bmppc_control as bm
+from bmppc_control import CacheWarning, compiled
+
+pytest.importorskip("numba")
+
+ROOT = Path(__file__).resolve().parents[1]
+T = np.linspace(0.0, 1.0, 11)
+
+# A one-channel, one-step loop: the cheapest thing to compile. Its g reads a
+# module global `gain`; `make_loop(src)` builds it from the given plant source.
+LOOP = """
+import numpy as np
+import bmppc_control as bm
+
+gain = {gain}
+
+def f(t, x):
+    return -x[:1] + 0.1 * np.sin(t) * np.ones(1)
+
+def g(t, x):
+    return gain * np.eye(1)
+
+def yd(t):
+    return np.array([0.5 * np.sin(t)])
+
+def loop():
+    rho = bm.ExponentialPerformance(1.0, 0.05, 1.0)
+    return bm.closed_loop(bm.strict_feedback_plant([f], [g], 1),
+                          bm.ppc_law(1.0, 0.5, 2.0, [rho], m=1),
+                          bm.saturation(2.0, m=1), bm.sigma_generator(1, 5.0, 2.0, 0.0, 1.0),
+                          reference=yd)
+"""
+
+
+def run_in_new_process(cache: Path, gain: float = 1.0, extra_env: dict | None = None) -> dict:
+    """Simulate the small loop in a fresh interpreter; returns its path, warnings and states."""
+    code = LOOP.format(gain=gain) + textwrap.dedent("""
+        import json, warnings
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            resp = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
+        print(json.dumps({"path": resp.solver_stats.path, "note": resp.solver_stats.note,
+                          "x": resp.x.tolist(),
+                          "warnings": [f"{w.category.__name__}: {w.message}" for w in caught]}))
+    """)
+    env = {**os.environ, "BMPPC_CACHE_DIR": str(cache), **(extra_env or {})}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def numpy_reference(gain: float) -> np.ndarray:
+    ns: dict = {}
+    exec(LOOP.format(gain=gain), ns)  # noqa: S102 - this file's own test loop
+    return bm.simulate(ns["loop"](), T, [0.2], compiled=False).x
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """A private cache directory holding the small loop, compiled once."""
+    directory = tmp_path_factory.mktemp("cache") / "bmppc"
+    first = run_in_new_process(directory)
+    assert first["path"] == "compiled", first
+    return directory
+
+
+def entry(directory: Path) -> Path:
+    (path,) = directory.glob("bmppc_core_*.py")
+    return path
+
+
+# --- 1. the key covers everything compiled code depends on --------------------------------
+
+def test_defaults_and_module_attributes_are_part_of_the_key():
+    def plant_loop(g):
+        rho = bm.ExponentialPerformance(1.0, 0.05, 1.0)
+        return bm.closed_loop(
+            bm.strict_feedback_plant([lambda t, x: -x[:1]], [g], 1),
+            bm.ppc_law(1.0, 0.5, 2.0, [rho], m=1), bm.saturation(2.0, m=1),
+            bm.sigma_generator(1, 5.0, 2.0, 0.0, 1.0), reference=lambda t: np.array([0.5]))
+
+    def with_default(c):
+        def g(t, x, c=c):
+            return c * np.eye(1)
+        return g
+
+    cfg = types.ModuleType("cfg")
+    cfg.c = 1.0
+
+    def from_module(t, x):
+        return cfg.c * np.eye(1)
+
+    keys = {compiled._stable(with_default(1.0)), compiled._stable(with_default(0.3))}
+    assert len(keys) == 2 and None not in keys
+    before = compiled._stable(from_module)
+    cfg.c = 0.3
+    assert compiled._stable(from_module) not in (before, None)
+    # and the runs differ as the numpy path says they must
+    for g in (with_default(1.0), with_default(0.3)):
+        fast = bm.simulate(plant_loop(g), T, [0.2], compiled=True)
+        slow = bm.simulate(plant_loop(g), T, [0.2], compiled=False)
+        np.testing.assert_allclose(fast.x, slow.x, atol=1e-5)
+
+
+def test_key_is_the_same_under_every_hash_seed():
+    code = textwrap.dedent("""
+        import numpy as np
+        from bmppc_control import compiled
+        a, b, c = 1.0, 2.0, 3.0
+        def f(t, x):
+            return np.array([a * x[0], b * x[1], c * x[0]])
+        print(compiled._stable(f))
+    """)
+    keys = set()
+    for seed in ("1", "2"):
+        out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                             env={**os.environ, "PYTHONHASHSEED": seed}, cwd=ROOT, timeout=300)
+        assert out.returncode == 0, out.stderr
+        keys.add(out.stdout.strip())
+    assert len(keys) == 1 and "None" != keys.pop()
+
+
+def test_a_new_process_reuses_the_entry_and_a_changed_global_does_not(cache):
+    again = run_in_new_process(cache)
+    assert again["path"] == "compiled" and not again["warnings"]
+    np.testing.assert_allclose(again["x"], numpy_reference(1.0), atol=1e-5)
+    other = run_in_new_process(cache, gain=0.3)
+    np.testing.assert_allclose(other["x"], numpy_reference(0.3), atol=1e-5)
+    assert len(list(cache.glob("bmppc_core_*.py"))) == 2
+
+
+# --- 2, 4, 5. the content is verified before it is imported; damage heals ---------------
+
+def test_an_appended_line_never_runs(cache, tmp_path):
+    marker = tmp_path / "ran"
+    for path in cache.glob("bmppc_core_*.py"):
+        with open(path, "a") as fh:
+            fh.write(f"\nopen({str(marker)!r}, 'w').write('pwned')\n")
+    out = run_in_new_process(cache)
+    assert not marker.exists()
+    assert any("CacheWarning" in w and "did not hold what it must" in w for w in out["warnings"])
+    np.testing.assert_allclose(out["x"], numpy_reference(1.0), atol=1e-5)
+
+
+@pytest.mark.parametrize("damage", ["edit", "cut"])
+def test_an_edited_or_cut_file_is_rebuilt(cache, damage):
+    for path in cache.glob("bmppc_core_*.py"):
+        text = path.read_text()
+        if damage == "edit":       # scale the saturated command by 1.05
+            assert " = _sat(" in text
+            text = text.replace(" = _sat(", " = 1.05 * _sat(")
+        else:                      # cut at a line boundary
+            lines = text.splitlines(keepends=True)
+            text = "".join(lines[: len(lines) // 2])
+        path.write_text(text)
+    out = run_in_new_process(cache)
+    assert out["path"] == "compiled"
+    assert any("CacheWarning" in w for w in out["warnings"]), out
+    np.testing.assert_allclose(out["x"], numpy_reference(1.0), atol=1e-5)
+    healed = run_in_new_process(cache)
+    assert healed["path"] == "compiled" and not healed["warnings"]
+
+
+def test_a_cut_numba_index_is_rebuilt(cache):
+    index = sorted((cache / "__pycache__").glob("bmppc_core_*.nbi"))
+    assert index
+    for path in index:
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 3])
+    out = run_in_new_process(cache)
+    assert out["path"] == "compiled", out
+    np.testing.assert_allclose(out["x"], numpy_reference(1.0), atol=1e-5)
+    again = run_in_new_process(cache)
+    assert again["path"] == "compiled" and not again["warnings"]
+
+
+# --- 3. no followed links; 2. a private directory ----------------------------------------
+
+def test_a_link_at_the_entry_is_replaced_not_followed(tmp_path, monkeypatch):
+    directory = tmp_path / "cache"
+    monkeypatch.setenv("BMPPC_CACHE_DIR", str(directory))
+    src = "def core(t, z, P):\n    return z, z, 1.0\n"
+    digest = compiled._digest(src, {}, "x")
+    directory.mkdir(mode=0o700)
+    victim = tmp_path / "victim.txt"
+    victim.write_text("precious")
+    (directory / f"bmppc_core_{digest}.py").symlink_to(victim)
+    (directory / f"bmppc_core_{digest}.{os.getpid()}.tmp").symlink_to(victim)  # old tmp name
+    with pytest.warns(CacheWarning, match="did not hold what it must"):
+        module = compiled._cached_module(src, {}, "x")
+    assert module is not None and callable(module.core)
+    assert victim.read_text() == "precious"
+    path = directory / f"bmppc_core_{digest}.py"
+    assert path.is_file() and not path.is_symlink()
+
+
+@pytest.mark.parametrize("setup", ["world-writable", "a file", "foreign owner"])
+def test_an_untrusted_directory_is_refused(tmp_path, monkeypatch, setup):
+    directory = tmp_path / "cache"
+    if setup == "world-writable":
+        directory.mkdir()
+        directory.chmod(0o777)
+        text = "others can write"
+    elif setup == "a file":
+        directory.write_text("")
+        text = "cannot be created or read"
+    else:
+        if os.geteuid() != 0:
+            pytest.skip("needs root to hand a directory to another user")
+        directory.mkdir()
+        os.chown(directory, 65534, 65534)
+        text = "belongs to uid 65534"
+    monkeypatch.setenv("BMPPC_CACHE_DIR", str(directory))
+    with pytest.warns(CacheWarning, match=text):
+        assert compiled._private_dir() is None
+
+
+def test_the_directory_is_created_private(tmp_path, monkeypatch):
+    directory = tmp_path / "new" / "cache"
+    monkeypatch.setenv("BMPPC_CACHE_DIR", str(directory))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert compiled._private_dir() == directory
+    assert directory.stat().st_mode & 0o777 == 0o700
+
+
+# --- 6. a user with no writable home -----------------------------------------------------
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() != 0,
+                    reason="needs root to run a process as the nobody user")
+def test_nobody_without_a_home_runs_compiled(tmp_path):
+    cache = tmp_path / "nobody-cache"
+    cache.mkdir()
+    os.chown(cache, 65534, 65534)
+    tmp_path.chmod(0o755)
+    env = {k: v for k, v in os.environ.items() if k not in ("HOME", "NUMBA_CACHE_DIR")}
+    env["BMPPC_CACHE_DIR"] = str(cache)
+    code = LOOP.format(gain=1.0) + textwrap.dedent("""
+        import json
+        resp = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
+        print(json.dumps({"path": resp.solver_stats.path, "x": resp.x.tolist()}))
+    """)
+    out = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups",
+                          sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd="/", timeout=600)
+    assert out.returncode == 0, out.stderr
+    res = json.loads(out.stdout.strip().splitlines()[-1])
+    assert res["path"] == "compiled"
+    np.testing.assert_allclose(res["x"], numpy_reference(1.0), atol=1e-5)
