@@ -7,6 +7,7 @@ A Bidirectional Modification Scheme". Each block is a
 :func:`closed_loop` or `control.interconnect` and run :func:`simulate`.
 """
 
+from ._errors import UserFunctionError
 from .adapters import error_feedback, state_feedback
 from .analysis import (
     ConstraintReport,
@@ -124,4 +125,5 @@ __all__ = [
     "Trial",
     "tune",
     "TuneResult",
+    "UserFunctionError",
 ]

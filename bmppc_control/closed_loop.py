@@ -9,6 +9,7 @@ import control as ct
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem
 
+from ._errors import checked_call
 from ._signals import vector
 from ._validation import check_int
 
@@ -58,8 +59,10 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
     if not np.all(np.isfinite(val)):
         raise ValueError(f"reference yd(0) is not finite: {val.tolist()}")
 
+    block = f"reference {name!r}"
+
     def outfcn(t, x, u, params):
-        return np.asarray(yd(t), dtype=float)
+        return checked_call(yd, block, "yd", t, None, (m,))
 
     sys = ReferenceSignal(None, outfcn, inputs=0, outputs=vector("yd", m), name=name)
     sys.yd, sys.m = yd, m

@@ -39,6 +39,7 @@ from pathlib import Path
 import numpy as np
 from control import InterconnectedSystem, StateSpace
 
+from ._errors import UserFunctionError, checked_call
 from ._warnings import CacheWarning
 from .closed_loop import ReferenceSignal
 from .diagram import OrderedDiagram, feedthrough_inputs
@@ -54,6 +55,9 @@ from .modification import (
 from .performance import ExponentialPerformance, exponential_rho
 from .plants import StrictFeedbackPlant, strict_feedback_step
 from .saturation import Saturation, saturate
+
+#: Prefix of the error the generated wiring raises for a bad value of a user function.
+USER_FAULT = "bmppc-user-function:"
 
 
 class NotCompilable(Exception):
@@ -184,7 +188,20 @@ class _Builder:
     keys: list = field(default_factory=list)
     chunks: list = field(default_factory=list)
     ints: list = field(default_factory=list)
+    #: (block, function label, python function, state slice or None, shape) per checked call
+    calls: list = field(default_factory=list)
     size: int = 0
+
+    def checked(self, target: str, call: str, nrows: int, square: bool, origin) -> list[str]:
+        """Lines that evaluate a user function into `target` and raise the code of
+        ``origin`` (see :data:`USER_FAULT`) when it is of the wrong shape or not finite."""
+        self.calls.append(origin)
+        bad = f"{target}.shape[0] != {nrows}"
+        if square:
+            bad += f" or {target}.shape[1] != {nrows}"
+        return [f"{target} = {call}",
+                f"if {bad} or not np.all(np.isfinite({target})): "
+                f"raise ValueError('{USER_FAULT}{len(self.calls) - 1}')"]
 
     def name(self, prefix: str, value) -> str:
         label = f"{prefix}{len(self.names)}"
@@ -240,13 +257,19 @@ def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, par
         b.keys.append(("plant", n, m, tuple(f[0] for f in fs), tuple(g[0] for g in gs)))
         b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
         x0 = xs.start
+        block = f"plant {sub.name!r}"
         for i in range(n):
             fi, gi = b.name("F", fs[i][1]), b.name("G", gs[i][1])
             drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
                      if i < n - 1 else u)
             xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
+            cut = slice(x0, x0 + m * (i + 1))
+            b.rhs += b.checked(f"f{k}_{i}", f"{fi}(t, {xbar})", m, False,
+                               (block, f"f[{i}]", sub.f[i], cut, (m,)))
+            b.rhs += b.checked(f"g{k}_{i}", f"{gi}(t, {xbar})", m, True,
+                               (block, f"g[{i}]", sub.g[i], cut, (m, m)))
             b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = strict_feedback_step("
-                         f"{fi}(t, {xbar}), {gi}(t, {xbar}), {drive})")
+                         f"f{k}_{i}, g{k}_{i}, {drive})")
     elif isinstance(sub, SigmaGenerator):
         v = sub.values(params)
         o = b.size
@@ -268,7 +291,9 @@ def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, par
     elif isinstance(sub, ReferenceSignal):
         key, fn = _user(sub.yd, f"reference {sub.name!r}")
         b.keys.append(("reference", sub.m, key))
-        b.out.append(f"y[{_sl(ys)}] = {b.name('R', fn)}(t)")
+        b.out += b.checked(f"r{k}", f"{b.name('R', fn)}(t)", sub.m, False,
+                           (f"reference {sub.name!r}", "yd", sub.yd, None, (sub.m,)))
+        b.out.append(f"y[{_sl(ys)}] = r{k}")
     elif isinstance(sub, StateSpace) and sub.isctime():
         A, B, C, D = (_const(M) for M in (sub.A, sub.B, sub.C, sub.D))
         b.keys.append(("ss",) + tuple((M.shape, M.tobytes()) for M in (A, B, C, D)))
@@ -299,25 +324,41 @@ class CompiledLoop:
     :func:`~bmppc_control.law.funnel_margin`); <= 0 at an exit.
     """
 
-    def __init__(self, core, P: np.ndarray) -> None:
-        self._core, self.P = core, P
+    def __init__(self, core, P: np.ndarray, calls: list | None = None) -> None:
+        self._core, self.P, self._calls = core, P, list(calls or [])
+
+    def _eval(self, t: float, z: np.ndarray):
+        # one signature only (C-contiguous float64), so the disk cache always applies
+        z = np.ascontiguousarray(z, dtype=float)
+        try:
+            return self._core(float(t), z, self.P)
+        except ValueError as exc:
+            text = str(exc)
+            if not text.startswith(USER_FAULT):
+                raise
+            block, label, fun, cut, shape = self._calls[int(text[len(USER_FAULT):])]
+        # the user's own function, called again as the numpy path calls it, says exactly
+        # what it returned (and raises UserFunctionError with the block, time and state)
+        state = None if cut is None else z[cut]
+        checked_call(fun, block, label, t, state, shape)
+        raise UserFunctionError(block, label, t, () if state is None else state,
+                                f"returned a value of the wrong shape (not {shape}) or not "
+                                "finite in the compiled loop")
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         """dz/dt at (t, z)."""
-        # one signature only (C-contiguous float64), so the disk cache always applies
-        return self._core(float(t), np.ascontiguousarray(z, dtype=float), self.P)[0]
+        return self._eval(t, z)[0]
 
     def margin(self, t: float, z: np.ndarray) -> float:
         """Funnel margin at (t, z)."""
-        return self._core(float(t), np.ascontiguousarray(z, dtype=float), self.P)[2]
+        return self._eval(t, z)[2]
 
     def grid(self, ts: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Block outputs (rows) and margins at the columns of Z."""
         Y = np.empty((0, ts.size))
         M = np.empty(ts.size)
         for j in range(ts.size):
-            _, y, M[j] = self._core(float(ts[j]), np.ascontiguousarray(Z[:, j], dtype=float),
-                                    self.P)
+            _, y, M[j] = self._eval(ts[j], Z[:, j])
             if j == 0:
                 Y = np.empty((y.size, ts.size))
             Y[:, j] = y
@@ -388,7 +429,7 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None) -> Compi
         compiled = _CACHE[key]
     if isinstance(compiled, NotCompilable):
         raise compiled
-    return CompiledLoop(compiled, P)
+    return CompiledLoop(compiled, P, b.calls)
 
 
 def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
@@ -550,6 +591,8 @@ def _module_reads(mod: types.ModuleType, names: list, depth: int) -> list:
             desc = f"{type(v).__name__}({getattr(v, '__qualname__', name)})"
         else:
             desc = _stable(v, depth + 1)
+            if desc is None and not own:       # np.r_ and the like: the version covers it
+                desc = f"object({type(v).__qualname__})"
         out.append(_named(f"{mod.__name__}.{name}", desc))
     return out
 

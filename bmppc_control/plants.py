@@ -7,6 +7,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 from control import NonlinearIOSystem
 
+from ._errors import checked_call
 from ._signals import state_names, vector
 from ._validation import check_int
 
@@ -124,12 +125,16 @@ def strict_feedback_plant(
         if not isinstance(val, str) or not val.isidentifier():
             raise ValueError(f"{label} must be a signal name such as 'usat' or 'x', got {val!r}")
 
+    block = f"plant {name!r}"
+
     def updfcn(t, x, u, params):
         dx = np.empty(n * m)
         for i in range(n):  # eq. (sys), step i + 1
             xbar = x[: m * (i + 1)]
             drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
-            dx[m * i: m * (i + 1)] = strict_feedback_step(f[i](t, xbar), g[i](t, xbar), drive)
+            fi = checked_call(f[i], block, f"f[{i}]", t, xbar, (m,))
+            gi = checked_call(g[i], block, f"g[{i}]", t, xbar, (m, m))
+            dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive)
         if disturbance:
             dx += u[m:]
         return dx

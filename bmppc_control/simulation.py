@@ -19,6 +19,7 @@ from numpy.typing import ArrayLike
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau, solve_ivp
 
 from . import compiled as _compiled
+from ._errors import UserFunctionError
 from ._warnings import (
     BMPPCWarning,
     CacheWarning,
@@ -208,6 +209,7 @@ def _recording(cls: type[OdeSolver], record: list, max_steps: int | None = None,
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.nsteps_accepted = 0
+            self.accepted: list = []       # (t, y) after every accepted step
             record.append(self)
 
         def _step_impl(self):
@@ -220,12 +222,37 @@ def _recording(cls: type[OdeSolver], record: list, max_steps: int | None = None,
                 return False, (f"wall-time budget max_wall_time={max_wall_time:g} s used up "
                                f"at t = {self.t:.6g} s")
             out = super()._step_impl()
-            self.nsteps_accepted += int(out[0])
-            clock["steps"] += int(out[0])
+            if out[0]:
+                self.nsteps_accepted += 1
+                clock["steps"] += 1
+                self.accepted.append((self.t, self.y.copy()))
             return out
 
     Recorded.__name__ = cls.__name__
     return Recorded
+
+
+def _accepted_response(sys, run_sys, record, t0, x0, ufun, eff, exc) -> TimeResponseData:
+    """The run up to the solver's last accepted step before a user function failed."""
+    points = [(t0, x0)] + [p for solver in record for p in solver.accepted]
+    times, states, outputs = [], [], []
+    for tt, xx in points:
+        try:
+            y = run_sys.output(tt, xx, ufun(tt), params=eff)
+        except UserFunctionError:
+            break
+        times.append(tt)
+        states.append(xx)
+        outputs.append(y)
+    n = len(times)
+    return TimeResponseData(
+        np.array(times), np.array(outputs).reshape(n, -1).T, np.array(states).reshape(n, -1).T,
+        np.zeros((sys.ninputs, n)) if sys.ninputs == 0 else
+        np.column_stack([ufun(tt) for tt in times]), issiso=False,
+        output_labels=sys.output_labels, state_labels=sys.state_labels,
+        input_labels=sys.input_labels, title="Input/output response for " + sys.name,
+        sysname=sys.name, params=eff, success=False, message=str(exc),
+        plot_inputs=sys.ninputs > 0)
 
 
 def _breakpoints(blocks, eff: dict, t0: float, t1: float, user) -> np.ndarray:
@@ -533,23 +560,27 @@ def simulate(
 
     cuts = _breakpoints(blocks, eff, t[0], t[-1], breakpoints)
     start = _time.perf_counter()
-    if fast is not None:
-        resp, margins = _run_compiled(sys, fast, diagram, t, x0, options)
-        path = "compiled"
-    elif cuts.size:
-        resp = _run_segments(sys, run_sys, t, x0, options, cuts, ufun,
-                             funnel_event if laws else None)
-        margins = None
-        path = "ordered" if diagram is not None else "python-control"
-    else:
-        # without inputs, interpolating U on the full grid at every call is wasted work:
-        # give python-control the end points and ask for the grid as evaluation times
-        grid, U_in = (t[[0, -1]], U[:, [0, -1]]) if U.shape[0] == 0 else (t, U)
-        resp = ct.input_output_response(run_sys, grid, U_in, x0, params=eff,
-                                        solve_ivp_kwargs=options, evaluation_times=t,
-                                        ignore_errors=True)
-        margins = None
-        path = "ordered" if diagram is not None else "python-control"
+    try:
+        if fast is not None:
+            resp, margins = _run_compiled(sys, fast, diagram, t, x0, options)
+            path = "compiled"
+        elif cuts.size:
+            resp = _run_segments(sys, run_sys, t, x0, options, cuts, ufun,
+                                 funnel_event if laws else None)
+            margins = None
+            path = "ordered" if diagram is not None else "python-control"
+        else:
+            # without inputs, interpolating U on the full grid at every call is wasted
+            # work: give python-control the end points and the grid as evaluation times
+            grid, U_in = (t[[0, -1]], U[:, [0, -1]]) if U.shape[0] == 0 else (t, U)
+            resp = ct.input_output_response(run_sys, grid, U_in, x0, params=eff,
+                                            solve_ivp_kwargs=options, evaluation_times=t,
+                                            ignore_errors=True)
+            margins = None
+            path = "ordered" if diagram is not None else "python-control"
+    except UserFunctionError as exc:
+        exc.response = _accepted_response(sys, run_sys, record, t[0], x0, ufun, eff, exc)
+        raise
     wall = _time.perf_counter() - start
     stats = SolverStats(method_name, sum(int(r.nfev) for r in record),
                         sum(int(getattr(r, "njev", 0)) for r in record),
