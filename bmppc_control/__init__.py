@@ -56,7 +56,7 @@ from .simulation import (
     SolverWarning,
     simulate,
 )
-from .sweep import SweepResult, sweep
+from .sweep import CaseTimeout, SweepInterrupted, SweepResult, sweep
 from .tuning import Trial, TuneResult, tune
 
 __version__ = "0.1.0"
@@ -64,6 +64,7 @@ __version__ = "0.1.0"
 __all__ = [
     "BMPPCWarning",
     "CacheWarning",
+    "CaseTimeout",
     "check_conditions",
     "check_response",
     "closed_loop",
@@ -119,6 +120,7 @@ __all__ = [
     "strict_feedback_plant",
     "StrictFeedbackPlant",
     "sweep",
+    "SweepInterrupted",
     "SweepResult",
     "theorem2_bounds",
     "Theorem2Bounds",

@@ -10,9 +10,11 @@ from __future__ import annotations
 
 import inspect
 import os
+import signal
+import threading
 import time
 from collections.abc import Callable, Sequence
-from contextlib import nullcontext
+from contextlib import contextmanager, nullcontext
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,10 +77,11 @@ class SweepResult:
     def summary(self) -> str:
         """One line: how many runs held, left a funnel, stopped early or failed."""
         status = self.column("status")
-        counts = {k: status.count(k) for k in ("held", "exit", "stopped", "failed")}
-        return (f"{len(self)} runs: {counts['held']} held to the final time, {counts['exit']} "
+        counts = {k: status.count(k) for k in ("held", "exit", "stopped", "failed", "not run")}
+        text = (f"{len(self)} runs: {counts['held']} held to the final time, {counts['exit']} "
                 f"left a funnel, {counts['stopped']} stopped early, {counts['failed']} failed "
                 "before or while simulating")
+        return text + (f", {counts['not run']} not run" if counts["not run"] else "")
 
     def __str__(self) -> str:
         cols, cells = self._table()
@@ -119,36 +122,89 @@ def _blocks(loop: NonlinearIOSystem):
     return law, gen
 
 
-def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
+class CaseTimeout(Exception):
+    """A sweep case ran past its ``case_timeout`` (build and simulation together)."""
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """Ctrl-C during a :func:`sweep`; ``result`` holds the rows finished so far.
+
+    Attributes
+    ----------
+    result : SweepResult
+        Finished cases have their rows; the others have status "not run".
+    """
+
+    def __init__(self, result: SweepResult) -> None:
+        super().__init__(f"sweep interrupted: {result.summary()}")
+        self.result = result
+
+
+def _case_row(case) -> dict[str, Any]:
     row: dict[str, Any] = ({f"case.{k}": v for k, v in case.items()} if isinstance(case, dict)
                            else {"case": case})
     row.update(status="failed", success=False, t_end=None, exit_time=None, message=None,
-               held=None, max_abs_xi=None, steady_bound=None, steady_max_abs_e=None)
+               held=None, max_abs_xi=None, steady_bound=None, steady_max_abs_e=None,
+               wall_time=None)
+    return row
+
+
+@contextmanager
+def _time_limit(seconds: float | None):
+    """Raise :class:`CaseTimeout` in this thread after `seconds` of wall time (a real-time
+    timer: main threads of worker processes and of the caller; elsewhere no limit)."""
+    usable = seconds is not None and hasattr(signal, "setitimer") and \
+        threading.current_thread() is threading.main_thread()
+    if not usable:
+        yield
+        return
+
+    def expire(signum, frame):
+        raise CaseTimeout(f"the case ran past case_timeout={seconds:g} s (build and "
+                          "simulation together)")
+
+    previous = signal.signal(signal.SIGALRM, expire)
+    signal.setitimer(signal.ITIMER_REAL, seconds)
+    try:
+        yield
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
+
+
+def _run_case(build, case, T, options, case_timeout=None
+              ) -> tuple[TimeResponseData | None, dict]:
+    row = _case_row(case)
     start = time.perf_counter()
     resp = None
     try:
-        loop, x0 = build(case)
-        # exits and solver failures are recorded in the row ("quiet": no warnings, whose
-        # filters are not thread-safe on a threaded Dask worker)
-        resp = simulate(loop, T, x0, **{"on_exit": "quiet", **options})
-        row.update(success=bool(resp.success), message=resp.message,
-                   t_end=float(resp.time[-1]),
-                   status="held" if resp.success else "stopped")
-        if resp.funnel_exit is not None:
-            row.update(exit_time=resp.funnel_exit.time, status="exit")
-        law, gen = _blocks(loop)
-        if law is not None:
-            rep = constraint_report(resp, law, gen)
-            # held: the run reached the final time and every funnel held; a run cut short
-            # by a solver failure or a budget has not shown that, whatever it held so far
-            row.update(held=rep.held, status=rep.check.status,
-                       max_abs_xi=float(np.max(rep.max_abs_xi)),
-                       steady_bound=float(np.nanmax(rep.steady_bound))
-                       if np.any(np.isfinite(rep.steady_bound)) else None,
-                       steady_max_abs_e=float(np.nanmax(rep.steady_max_abs_e))
-                       if np.any(np.isfinite(rep.steady_max_abs_e)) else None)
-    except Exception as exc:  # noqa: BLE001 - a failed case is data, reported in its row
-        row["message"] = f"{type(exc).__name__}: {exc}"
+        with _time_limit(case_timeout):
+            loop, x0 = build(case)
+            # exits and solver failures are recorded in the row ("quiet": no warnings,
+            # whose filters are not thread-safe on a threaded Dask worker)
+            resp = simulate(loop, T, x0, **{"on_exit": "quiet", **options})
+            row.update(success=bool(resp.success), message=resp.message,
+                       t_end=float(resp.time[-1]),
+                       status="held" if resp.success else "stopped")
+            if resp.funnel_exit is not None:
+                row.update(exit_time=resp.funnel_exit.time, status="exit")
+            law, gen = _blocks(loop)
+            if law is not None:
+                rep = constraint_report(resp, law, gen)
+                # held: the run reached the final time with every funnel held; a run cut
+                # short by a solver failure or a budget has not shown that
+                row.update(held=rep.held, status=rep.check.status,
+                           max_abs_xi=float(np.max(rep.max_abs_xi)),
+                           steady_bound=float(np.nanmax(rep.steady_bound))
+                           if np.any(np.isfinite(rep.steady_bound)) else None,
+                           steady_max_abs_e=float(np.nanmax(rep.steady_max_abs_e))
+                           if np.any(np.isfinite(rep.steady_max_abs_e)) else None)
+    except KeyboardInterrupt:
+        raise
+    except BaseException as exc:  # noqa: BLE001 - a failed case (SystemExit too) is data
+        resp = None if isinstance(exc, CaseTimeout) else resp
+        row.update(status="failed", success=False, held=None,
+                   message=f"{type(exc).__name__}: {exc}")
     row["wall_time"] = time.perf_counter() - start
     return resp, row
 
@@ -156,7 +212,7 @@ def _run_case(build, case, T, options) -> tuple[TimeResponseData | None, dict]:
 def sweep(
     build: Callable[[Any], tuple[NonlinearIOSystem, Any]], cases: Sequence[Any], T, *,
     n_jobs: int | None = None, progress: bool = True, backend: str | None = None,
-    **simulate_options,
+    case_timeout: float | None = None, **simulate_options,
 ) -> SweepResult:
     """Simulate ``build(case)`` for every case, in parallel, and summarize each run.
 
@@ -179,17 +235,28 @@ def sweep(
         or "dask" for a Dask cluster (needs ``bmppc_control[distributed]`` and
         an active ``dask.distributed.Client``). A backend set with
         ``joblib.parallel_config`` is honoured when `backend` is None.
+    case_timeout : float, optional
+        Wall-time limit (s) of one case, `build` and the simulation together;
+        a case past it is a failed row (:class:`CaseTimeout`). Enforced by a
+        real-time timer in the process that runs the case (local processes and
+        ``n_jobs=1``); threaded backends rely on ``max_wall_time`` instead.
     **simulate_options
         Passed to :func:`~bmppc_control.simulate` (e.g. ``rtol``).
 
     Returns
     -------
     SweepResult
+        One row per case, whatever happened to it: an exception in `build` or
+        in user code (``SystemExit`` included), a timeout, or a worker process
+        that died is a failed row, and the other rows are kept.
 
     Raises
     ------
     TypeError, ValueError
-        For a non-callable `build`, non-sequence `cases` or a bad `n_jobs`.
+        For a non-callable `build`, non-sequence `cases`, a bad `n_jobs` or
+        `case_timeout`, or a keyword simulate does not honour.
+    SweepInterrupted
+        On Ctrl-C (a KeyboardInterrupt), with ``.result``: the rows finished so far.
 
     Examples
     --------
@@ -211,6 +278,9 @@ def sweep(
         n_jobs = os.cpu_count() or 1
     if isinstance(n_jobs, bool) or not isinstance(n_jobs, int) or n_jobs == 0:
         raise ValueError(f"n_jobs must be a nonzero int (-1 for all CPUs), got {n_jobs!r}")
+    if case_timeout is not None and not (np.isscalar(case_timeout) and
+                                         np.isfinite(case_timeout) and case_timeout > 0):
+        raise ValueError(f"case_timeout must be a number of seconds > 0, got {case_timeout!r}")
     unknown = sorted(set(simulate_options) - _SIMULATE_KEYWORDS)
     if unknown:
         raise TypeError(f"sweep passes its keywords to simulate, which does not honour "
@@ -223,24 +293,61 @@ def sweep(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(cases), desc="sweep", unit="run")
-    jobs = (joblib.delayed(_indexed)(k, build, c, T, simulate_options)
-            for k, c in enumerate(cases))
     # a named backend goes through parallel_config, which also registers joblib's
     # external backends ("dask") on first use
     config = joblib.parallel_config(backend=backend) if backend is not None else nullcontext()
+
+    def run(indices, workers):
+        jobs = (joblib.delayed(_indexed)(k, build, cases[k], T, simulate_options, case_timeout)
+                for k in indices)
+        for k, resp, row in joblib.Parallel(n_jobs=workers, return_as="generator_unordered")(
+                jobs):
+            runs[k], rows[k] = resp, row
+            if bar is not None:
+                bar.update(1)
+
     try:
         with config:
-            parallel = joblib.Parallel(n_jobs=n_jobs, return_as="generator_unordered")
-            for k, resp, row in parallel(jobs):
-                runs[k], rows[k] = resp, row
-                if bar is not None:
-                    bar.update(1)
+            try:
+                run(range(len(cases)), n_jobs)
+            except _WORKER_DEATHS:
+                # a case killed its worker: run the unfinished ones one at a time, each in
+                # a worker of its own, so that only the case that kills is lost
+                for k in [k for k, row in enumerate(rows) if row is None]:
+                    try:
+                        run([k], 2)
+                    except _WORKER_DEATHS as exc:
+                        rows[k] = _case_row(cases[k])
+                        rows[k]["message"] = (f"the worker process died while running this "
+                                              f"case ({type(exc).__name__})")
+                        if bar is not None:
+                            bar.update(1)
+    except KeyboardInterrupt:
+        done = [row if row is not None else {**_case_row(c), "status": "not run"}
+                for c, row in zip(cases, rows, strict=True)]
+        raise SweepInterrupted(SweepResult(runs, done)) from None
     finally:
         if bar is not None:
             bar.close()
     return SweepResult(runs, rows)
 
 
-def _indexed(k, build, case, T, options):
-    resp, row = _run_case(build, case, T, options)
+def _indexed(k, build, case, T, options, case_timeout=None):
+    resp, row = _run_case(build, case, T, options, case_timeout)
     return k, resp, row
+
+
+def _worker_deaths() -> tuple:
+    """The exceptions by which joblib says a worker process died."""
+    from joblib.externals.loky.process_executor import TerminatedWorkerError
+
+    out = [TerminatedWorkerError]
+    try:
+        from concurrent.futures.process import BrokenProcessPool
+        out.append(BrokenProcessPool)
+    except ImportError:  # pragma: no cover
+        pass
+    return tuple(out)
+
+
+_WORKER_DEATHS = _worker_deaths()

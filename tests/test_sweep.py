@@ -95,3 +95,58 @@ def test_a_run_cut_short_is_not_held():
     assert row["success"] is False and "max_steps" in row["message"]
     assert row["max_abs_xi"] < 1.0                  # nothing left a funnel ...
     assert row["held"] is False                     # ... but the run did not reach T
+
+
+def faulty(case):
+    """A build whose case 'exit' kills its worker, 'quit' raises SystemExit, 'hang' hangs
+    and 'stop' is a Ctrl-C; other cases are the paper example."""
+    import os
+    import time
+
+    if case == "exit":
+        os._exit(3)
+    if case == "quit":
+        raise SystemExit("build called sys.exit")
+    if case == "hang":
+        time.sleep(120)
+    if case == "stop":
+        raise KeyboardInterrupt
+    sc = paper_example()
+    return sc.closed_loop, sc.X0
+
+
+def test_a_dying_worker_costs_only_its_case():
+    import time
+
+    start = time.perf_counter()
+    res = sweep(faulty, ["ok", "exit", "ok", "quit", "ok"], [0.0, 0.5], n_jobs=2,
+                progress=False)
+    assert res.column("status") == ["held", "failed", "held", "failed", "held"]
+    assert "worker process died" in res.rows[1]["message"]
+    assert res.rows[3]["message"] == "SystemExit: build called sys.exit"
+    assert res.runs[0] is not None and res.runs[1] is None
+    assert time.perf_counter() - start < 120
+
+
+@pytest.mark.parametrize("n_jobs", [1, 2])
+def test_a_hanging_case_times_out_as_a_failed_row(n_jobs):
+    import time
+
+    start = time.perf_counter()
+    res = sweep(faulty, ["hang", "ok"], [0.0, 0.5], n_jobs=n_jobs, progress=False,
+                case_timeout=3.0)
+    assert res.column("status") == ["failed", "held"]
+    assert "CaseTimeout: the case ran past case_timeout=3 s" in res.rows[0]["message"]
+    assert 3.0 <= res.rows[0]["wall_time"] < 10 and time.perf_counter() - start < 60
+
+
+def test_ctrl_c_raises_with_the_rows_finished_so_far():
+    from bmppc_control.sweep import SweepInterrupted
+
+    with pytest.raises(SweepInterrupted) as info:
+        sweep(faulty, ["ok", "stop", "ok"], [0.0, 0.5], n_jobs=1, progress=False)
+    res = info.value.result
+    assert res.column("status") == ["held", "not run", "not run"]
+    assert isinstance(info.value, KeyboardInterrupt) and "1 held" in str(info.value)
+    with pytest.raises(ValueError, match="case_timeout must be"):
+        sweep(faulty, ["ok"], [0.0, 0.5], n_jobs=1, case_timeout=0.0)
