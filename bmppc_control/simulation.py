@@ -603,16 +603,23 @@ def simulate(
                                  evaluators)
             exit_ = _exit_at(times[kk], law, sig)
             times, y, x, u = times[:kk + 1], y[:, :kk + 1], x[:, :kk + 1], u[:, :kk + 1]
+    end = None
     if exit_ is None and event_hit:
         # a terminal funnel event: append the exit instant itself
         te, xe = getattr(resp, "t_exit", None) or (last["t"], last["x"])
         _, law, sig = _worst(laws, te, law_input_vector(te, xe), evaluators)
         exit_ = _exit_at(te, law, sig)
-        if te > times[-1]:
-            times = np.append(times, te)
-            x = np.column_stack([x, xe])
-            u = np.column_stack([u, ufun(te)])
-            y = np.column_stack([y, run_sys.output(te, xe, ufun(te), params=eff)])
+        end = (te, xe)
+    elif exit_ is None and not resp.success and record and record[-1].accepted:
+        # a budget or a solver failure between output points: end at the last
+        # accepted step, not at the last grid point before it
+        end = record[-1].accepted[-1]
+    if end is not None and end[0] > times[-1]:
+        te, xe = end
+        times = np.append(times, te)
+        x = np.column_stack([x, xe])
+        u = np.column_stack([u, ufun(te)])
+        y = np.column_stack([y, run_sys.output(te, xe, ufun(te), params=eff)])
     success, message = resp.success, resp.message or SUCCESS_MESSAGE
     if exit_ is not None:
         # keep the solver's own reason too (a budget, a failure) when it also stopped

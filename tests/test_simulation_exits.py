@@ -153,9 +153,18 @@ def test_step_and_wall_time_budgets_end_the_run_cleanly():
     assert resp.success is False and resp.funnel_exit is None
     assert resp.solver_stats.nsteps == 40 and 0 < resp.t[-1] < 20
     assert np.all(np.isfinite(resp.x))
-    # the partial run equals the start of the full run
+    # the partial run equals the start of the full run on every grid point it reached,
+    # and ends at the solver's last accepted step, between two grid points
     full = simulate(sc.closed_loop, T, sc.X0)
-    np.testing.assert_array_equal(resp.x, full.x[:, :resp.t.size])
+    on_grid = np.isin(resp.t, T)
+    assert on_grid[:-1].all() and not on_grid[-1]
+    np.testing.assert_array_equal(resp.x[:, :-1], full.x[:, :resp.t.size - 1])
+    assert T[resp.t.size - 2] < resp.t[-1] < T[resp.t.size - 1]
+    assert f"at t = {resp.t[-1]:.6g} s" in resp.message
+    # a sparse grid: the stop is still where the budget ran out, not at t = 0
+    with pytest.warns(SolverWarning, match="step budget"):
+        sparse = simulate(sc.closed_loop, [0.0, 20.0], sc.X0, max_steps=40)
+    assert sparse.t[-1] == resp.t[-1] and np.all(sparse.x[:, -1] == resp.x[:, -1])
     with pytest.warns(SolverWarning, match="wall-time budget"):
         r2 = simulate(sc.closed_loop, T, sc.X0, max_wall_time=0.05)
     assert r2.success is False and r2.t[-1] < 20
