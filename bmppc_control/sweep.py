@@ -293,10 +293,6 @@ def sweep(
         from tqdm.auto import tqdm
 
         bar = tqdm(total=len(cases), desc="sweep", unit="run")
-    # a named backend goes through parallel_config, which also registers joblib's
-    # external backends ("dask") on first use
-    config = joblib.parallel_config(backend=backend) if backend is not None else nullcontext()
-
     def run(indices, workers):
         jobs = (joblib.delayed(_indexed)(k, build, cases[k], T, simulate_options, case_timeout)
                 for k in indices)
@@ -306,8 +302,40 @@ def sweep(
             if bar is not None:
                 bar.update(1)
 
+    def run_dask():
+        # the client's own futures: a case whose task keeps killing workers ends, once
+        # the scheduler gives up on it (KilledWorker), as a failed row; joblib's Dask
+        # backend would wait on it for ever
+        from distributed import as_completed, get_client
+
+        try:
+            client = get_client()
+        except ValueError:
+            raise ValueError('backend="dask" needs an active dask.distributed.Client '
+                             "(e.g. Client(LocalCluster()))") from None
+        futures = {client.submit(_indexed, k, build, c, T, simulate_options, case_timeout,
+                                 pure=False): k for k, c in enumerate(cases)}
+        try:
+            for fut in as_completed(futures):
+                k = futures[fut]
+                try:
+                    _, runs[k], rows[k] = fut.result()
+                except Exception as exc:  # noqa: BLE001 - the task's fault is its row
+                    rows[k] = _case_row(cases[k])
+                    rows[k]["message"] = (f"the Dask task failed ({type(exc).__name__}: "
+                                          f"{exc}); a worker that dies on a case ends so")
+                if bar is not None:
+                    bar.update(1)
+        finally:
+            client.cancel([f for f in futures if not f.done()])
+
     try:
-        with config:
+        if backend == "dask":
+            run_dask()
+            return SweepResult(runs, rows)
+        # a named backend goes through parallel_config (which takes effect when it is
+        # built, so only here), which also registers joblib's external backends
+        with joblib.parallel_config(backend=backend) if backend is not None else nullcontext():
             try:
                 run(range(len(cases)), n_jobs)
             except _WORKER_DEATHS:

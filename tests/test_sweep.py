@@ -150,3 +150,17 @@ def test_ctrl_c_raises_with_the_rows_finished_so_far():
     assert isinstance(info.value, KeyboardInterrupt) and "1 held" in str(info.value)
     with pytest.raises(ValueError, match="case_timeout must be"):
         sweep(faulty, ["ok"], [0.0, 0.5], n_jobs=1, case_timeout=0.0)
+
+
+def test_a_dying_dask_worker_does_not_hang_the_sweep():
+    import time
+
+    distributed = pytest.importorskip("dask.distributed")
+    start = time.perf_counter()
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster):
+        res = sweep(faulty, ["ok", "exit", "ok"], [0.0, 0.5], backend="dask", progress=False)
+    assert res.column("status") == ["held", "failed", "held"]
+    assert "KilledWorker" in res.rows[1]["message"]
+    assert time.perf_counter() - start < 120
