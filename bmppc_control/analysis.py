@@ -9,6 +9,7 @@ import numpy as np
 from control import NonlinearIOSystem, TimeResponseData
 from numpy.typing import ArrayLike
 
+from ._display import text_html
 from ._validation import finite_array, step_channel_array
 from .law import FunnelExit, FunnelLaw, PPCLaw, exit_at, ppc_signals
 from .mappings import Mapping, get_mapping
@@ -507,16 +508,7 @@ class ConstraintReport:
         return f"<ConstraintReport {self.check.status}: {self.check.message}>"
 
     def _repr_html_(self) -> str:
-        return _html_lines(str(self))
-
-
-def _html_lines(text: str) -> str:
-    """Plain report lines as HTML, the first one (the verdict) in bold."""
-    import html
-
-    first, *rest = text.split("\n")
-    return (f"<div><b>{html.escape(first)}</b><pre style='margin:0'>"
-            + html.escape("\n".join(rest)) + "</pre></div>")
+        return text_html(str(self))
 
 
 def law_inputs(resp: TimeResponseData, law: NonlinearIOSystem) -> np.ndarray:

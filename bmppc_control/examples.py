@@ -9,6 +9,7 @@ import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
 
+from ._display import text_html
 from .closed_loop import closed_loop
 from .law import ppc_law
 from .modification import sigma_generator
@@ -64,11 +65,7 @@ class Scenario:
         return f"<Scenario {self.controller!r}: loop {self.closed_loop.name!r}>"
 
     def _repr_html_(self) -> str:
-        import html
-
-        first, *rest = str(self).split("\n")
-        return (f"<div><b>{html.escape(first)}</b><pre style='margin:0'>"
-                + html.escape("\n".join(rest)) + "</pre></div>")
+        return text_html(str(self))
 
 
 def paper_reference(t: float) -> np.ndarray:
