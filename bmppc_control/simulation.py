@@ -42,6 +42,10 @@ _METHODS: dict[str, type[OdeSolver]] = {
 #: times that; give T as the array of times you need instead.
 MAX_GRID_POINTS = 1_000_001
 
+#: A funnel margin 1 - max |xi| at or below this is the funnel boundary: the terminal
+#: event's tolerance, and the test for a solver that stopped on the boundary.
+EXIT_MARGIN = 1e-6
+
 #: Default solver, chosen by measurement on the paper example (see docs/solvers.md).
 DEFAULT_METHOD = "Radau"
 DEFAULT_RTOL = 1e-6
@@ -209,6 +213,7 @@ def _recording(cls: type[OdeSolver], record: list, max_steps: int | None = None,
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
             self.nsteps_accepted = 0
+            self.budget_stop = False
             self.accepted: list = []       # (t, y) after every accepted step
             record.append(self)
 
@@ -216,9 +221,11 @@ def _recording(cls: type[OdeSolver], record: list, max_steps: int | None = None,
             # a budget ends the run like a solver failure: solve_ivp stops cleanly and
             # the response up to here is returned with success=False
             if max_steps is not None and clock["steps"] >= max_steps:
+                self.budget_stop = True
                 return False, f"step budget max_steps={max_steps} used up at t = {self.t:.6g} s"
             if max_wall_time is not None and \
                     _time.perf_counter() - clock["start"] > max_wall_time:
+                self.budget_stop = True
                 return False, (f"wall-time budget max_wall_time={max_wall_time:g} s used up "
                                f"at t = {self.t:.6g} s")
             out = super()._step_impl()
@@ -590,7 +597,7 @@ def simulate(
     times, y, x, u = resp.t, resp.y, resp.x, resp.u
     exit_ = None
     event_hit = bool(resp.success and laws and times[-1] < t[-1] and last
-                     and last["val"] <= 1e-6)
+                     and last["val"] <= EXIT_MARGIN)
     if laws:
         # an excursion within one solver step is caught on the output grid; the
         # earliest violation wins over a later terminal event
@@ -614,6 +621,13 @@ def simulate(
         # a budget or a solver failure between output points: end at the last
         # accepted step, not at the last grid point before it
         end = record[-1].accepted[-1]
+        te, xe = end
+        if laws and not any(r.budget_stop for r in record) and margin(te, xe) <= EXIT_MARGIN:
+            # the solver failed on the funnel boundary itself (the law's gain blows up
+            # there, so no step across it is accepted and the event cannot fire): that
+            # is the exit, reported as one with the solver's own message kept
+            _, law, sig = _worst(laws, te, law_input_vector(te, xe), evaluators)
+            exit_ = _exit_at(te, law, sig)
     if end is not None and end[0] > times[-1]:
         te, xe = end
         times = np.append(times, te)

@@ -191,3 +191,67 @@ def test_earliest_violation_wins_over_a_later_event():
     with pytest.warns(FunnelExitWarning, match="t = 0.5 s"):
         resp = simulate(loop, np.linspace(0, 1, 11), [1.0])
     assert resp.funnel_exit.time == 0.5 and resp.t[-1] == 0.5
+
+
+def flexible_joint():
+    """A 4th-order single-channel chain (a flexible-joint arm) whose xi_2 runs into -1 at
+    t = 1.3295 s; alpha_2 blows up there, so xi_3 and xi_4 reach 1 within nanoseconds."""
+    from independent import GenericLoop
+
+    from bmppc_control import (
+        ExponentialPerformance,
+        closed_loop,
+        ppc_law,
+        saturation,
+        sigma_generator,
+        strict_feedback_plant,
+    )
+
+    f = [lambda t, x: np.zeros(1), lambda t, x: np.array([-5.0 * np.sin(x[0]) - 40.0 * x[0]]),
+         lambda t, x: np.zeros(1), lambda t, x: np.array([40.0 * (x[0] - x[2])])]
+    g = [lambda t, x: np.eye(1), lambda t, x: 40.0 * np.eye(1), lambda t, x: np.eye(1),
+         lambda t, x: np.eye(1)]
+    k, c = [0.5, 0.25, 0.5, 1.0], [0.5, 2.0, 5.0, 20.0]
+    rho0, rho_inf = (1.2, 2.02, 4.04, 10.1), (0.05, 2.0, 4.0, 10.0)
+
+    def yd(t):
+        return np.array([0.5 * np.sin(t)])
+
+    rho = [ExponentialPerformance(a, b, 0.5) for a, b in zip(rho0, rho_inf, strict=True)]
+    loop = closed_loop(strict_feedback_plant(f, g, 1), ppc_law(k, c, 4.1, rho, m=1),
+                       saturation(2.5, m=1), sigma_generator(1, 10.0, 4.1, 0.0, 5.0),
+                       reference=yd)
+    ref = GenericLoop(4, 1, f, g, yd, [[r] for r in rho0], [[r] for r in rho_inf], 0.5, k,
+                      [[v] for v in c], 4.1, 10.0, 0.0, 5.0, 2.5)
+    return loop, ref
+
+
+@pytest.fixture(scope="module")
+def flexible_joint_exit():
+    """The exit instant from the independent loop, located by root finding (Radau at
+    rtol 1e-6: 0.2 s; at 1e-8 it takes 68 s and agrees to 1e-8 s)."""
+    loop, ref = flexible_joint()
+    sol = ref.solve([0.3, 0.0, 0.3, 0.0, 0.0], np.linspace(0, 1.5, 151), rtol=1e-6, atol=1e-8)
+    assert sol.status == 1
+    return loop, float(sol.t_events[0][0])
+
+
+@pytest.mark.parametrize("compiled", [False, None])
+@pytest.mark.parametrize(("rtol", "atol"), [(1e-6, 1e-8), (1e-8, 1e-10)])
+def test_a_solver_that_stops_on_the_funnel_boundary_reports_the_exit(flexible_joint_exit,
+                                                                     compiled, rtol, atol):
+    import time
+
+    loop, t_exit = flexible_joint_exit
+    assert t_exit == pytest.approx(1.3295, abs=1e-3)
+    simulate(loop, [0.0, 0.1], [0.3, 0.0, 0.3, 0.0], compiled=compiled)   # compile first
+    start = time.perf_counter()
+    with pytest.warns(FunnelExitWarning, match="step i=[234], channel j=0"):
+        resp = simulate(loop, np.linspace(0, 3, 301), [0.3, 0.0, 0.3, 0.0], rtol=rtol,
+                        atol=atol, compiled=compiled)
+    wall = time.perf_counter() - start
+    assert resp.success is False and resp.funnel_exit is not None
+    assert resp.funnel_exit.step in (2, 3, 4)
+    assert resp.funnel_exit.time == pytest.approx(t_exit, abs=1e-3)
+    assert resp.t[-1] == resp.funnel_exit.time and wall < 5.0
+    assert "Required step size" in resp.message          # the solver's own reason, kept
