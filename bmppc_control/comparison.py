@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from control import NonlinearIOSystem, TimeResponseData
 
+from ._display import cell, html_table, text_table
 from .analysis import constraint_report, law_inputs, vector_signal
 from .law import FunnelLaw
 from .modification import SigmaGenerator
@@ -62,37 +63,17 @@ class ComparisonTable:
     def __len__(self) -> int:
         return len(self.rows)
 
-    @staticmethod
-    def _fmt(v) -> str:
-        if v is None:
-            return "-"
-        if isinstance(v, (bool, np.bool_)):
-            return "yes" if v else "no"
-        if isinstance(v, (int, np.integer)):
-            return str(int(v))
-        if isinstance(v, float) and not np.isfinite(v):
-            return "-"
-        return f"{v:.4g}"
-
     def _cells(self) -> list[list[str]]:
-        return [[r["controller"]] + [self._fmt(r[c]) for c in self.columns[1:]] for r in self.rows]
+        return [[r["controller"]] + [cell(r[c]) for c in self.columns[1:]] for r in self.rows]
 
     def __str__(self) -> str:
-        cells = [self.columns] + self._cells()
-        widths = [max(len(row[k]) for row in cells) for k in range(len(self.columns))]
-        lines = ["  ".join(c.rjust(w) if k else c.ljust(w) for k, (c, w) in
-                           enumerate(zip(row, widths, strict=True))) for row in cells]
-        lines.insert(1, "  ".join("-" * w for w in widths))
-        return "\n".join(lines)
+        return text_table(self.columns, self._cells())
 
     def __repr__(self) -> str:
         return str(self)
 
     def _repr_html_(self) -> str:
-        head = "".join(f"<th>{c}</th>" for c in self.columns)
-        body = "".join("<tr>" + "".join(f"<td>{c}</td>" for c in row) + "</tr>"
-                       for row in self._cells())
-        return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
+        return html_table(self.columns, self._cells())
 
     def to_csv(self, path=None) -> str:
         """Write the table as CSV (raw numbers) to `path` and return the text."""
