@@ -350,7 +350,7 @@ def simulate_sampled(
     if not isinstance(loop, SampledLoop):
         raise TypeError(f"loop must be a SampledLoop (see sampled_loop), got "
                         f"{type(loop).__name__}")
-    check_run_options(on_exit, params, rtol, atol, max_wall_time)
+    check_run_options(on_exit, rtol, atol, max_wall_time)
     if method not in SAMPLED_METHODS:
         raise ValueError(f"method must be one of {list(SAMPLED_METHODS)}, got {method!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:

@@ -8,6 +8,7 @@ exit stops the run at the exit instant and is reported, never hidden.
 
 from __future__ import annotations
 
+import inspect
 import time as _time
 import warnings
 from dataclasses import dataclass
@@ -480,7 +481,7 @@ def simulate(
                             max_step=max_step, first_step=first_step, return_x=return_x),
                        kwargs, solve_ivp_kwargs)
     inputs, method, rtol, atol = opts["inputs"], opts["method"], opts["rtol"], opts["atol"]
-    check_run_options(on_exit, params, rtol, atol, max_wall_time)
+    check_run_options(on_exit, rtol, atol, max_wall_time)
     if max_steps is not None and (isinstance(max_steps, bool) or not isinstance(max_steps, int)
                                   or max_steps < 1):
         raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
@@ -679,10 +680,7 @@ def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None) -> dic
         if key not in ALIASES:
             raise TypeError(
                 f"simulate() got the keyword {key!r}, which it does not honour. It takes "
-                "inputs (or U), params, on_exit, method (or solve_ivp_method), rtol, atol, "
-                "max_step, first_step, max_steps, max_wall_time, compiled, breakpoints, "
-                "return_x (or return_states), squeeze and solve_ivp_kwargs; T is the "
-                "evaluation grid")
+                f"{', '.join(simulate_keywords())}; T is the evaluation grid")
         put(ALIASES[key], value, f"{key}=")
     if solve_ivp_kwargs is not None:
         if not isinstance(solve_ivp_kwargs, dict):
@@ -702,12 +700,18 @@ def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None) -> dic
     return {**opts, **{k: v for k, v in defaults.items() if opts.get(k) is None}}
 
 
-def check_run_options(on_exit, params, rtol, atol, max_wall_time) -> None:
-    """The checks of the options :func:`simulate` and ``simulate_sampled`` share."""
+def simulate_keywords() -> list[str]:
+    """The keywords :func:`simulate` honours (its own, then python-control's aliases)."""
+    own = [p for p in inspect.signature(simulate).parameters if p not in ("sys", "T", "X0",
+                                                                            "kwargs")]
+    return own + list(ALIASES)
+
+
+def check_run_options(on_exit, rtol, atol, max_wall_time) -> None:
+    """The checks of the options :func:`simulate` and ``simulate_sampled`` share (their
+    ``params`` are checked by :func:`~bmppc_control.analysis.merge_params`)."""
     if on_exit not in ("warn", "raise", "quiet"):
         raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
-    if params is not None and not isinstance(params, dict):
-        raise TypeError("params must be a dict of parameter overrides")
     for tol, label in ((rtol, "rtol"), (atol, "atol")):
         if not (np.isscalar(tol) and np.isfinite(tol) and tol > 0):
             raise ValueError(f"{label} must be a finite number > 0, got {tol!r}")
@@ -735,5 +739,5 @@ __all__ = [
     "ALIASES", "BMPPCWarning", "CacheWarning", "DEFAULT_ATOL", "DEFAULT_METHOD", "DEFAULT_RTOL",
     "FunnelExit", "FunnelExitError", "FunnelExitWarning", "SOLVE_IVP_KEYS", "SUCCESS_MESSAGE",
     "SampledReferenceWarning", "SolverStats", "SolverWarning", "check_run_options", "finish",
-    "run_options", "simulate",
+    "run_options", "simulate", "simulate_keywords",
 ]

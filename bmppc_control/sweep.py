@@ -8,7 +8,6 @@ failure) is recorded in its row and never aborts the sweep.
 
 from __future__ import annotations
 
-import inspect
 import os
 import signal
 import threading
@@ -21,14 +20,11 @@ from typing import Any
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
 
+from ._display import cell, html_table, text_table
 from .analysis import constraint_report
 from .law import FunnelLaw
 from .modification import SigmaGenerator
-from .simulation import ALIASES, simulate
-
-#: The keywords sweep may pass on to simulate (checked before any worker starts).
-_SIMULATE_KEYWORDS = (set(inspect.signature(simulate).parameters) - {"sys", "T", "X0", "kwargs"}
-                      | set(ALIASES))
+from .simulation import simulate, simulate_keywords
 
 
 @dataclass
@@ -62,17 +58,7 @@ class SweepResult:
 
     def _table(self) -> tuple[list[str], list[list[str]]]:
         cols = [c for c in self.rows[0] if c != "message"] if self.rows else []
-
-        def fmt(v):
-            if v is None:
-                return "-"
-            if isinstance(v, (bool, np.bool_)):
-                return "yes" if v else "no"
-            if isinstance(v, (float, np.floating)):
-                return f"{v:.4g}"
-            return str(v)
-
-        return cols, [[fmt(r.get(c)) for c in cols] for r in self.rows]
+        return cols, [[cell(r.get(c)) for c in cols] for r in self.rows]
 
     def summary(self) -> str:
         """One line: how many runs held, left a funnel, stopped early or failed."""
@@ -84,12 +70,7 @@ class SweepResult:
         return text + (f", {counts['not run']} not run" if counts["not run"] else "")
 
     def __str__(self) -> str:
-        cols, cells = self._table()
-        widths = [max([len(c)] + [len(row[k]) for row in cells]) for k, c in enumerate(cols)]
-        lines = [self.summary(), "  ".join(c.rjust(w) for c, w in zip(cols, widths, strict=True))]
-        lines += ["  ".join(v.rjust(w) for v, w in zip(row, widths, strict=True))
-                  for row in cells]
-        return "\n".join(lines)
+        return self.summary() + "\n" + text_table(*self._table())
 
     def __repr__(self) -> str:
         return f"<SweepResult: {self.summary()}>"
@@ -97,12 +78,7 @@ class SweepResult:
     def _repr_html_(self) -> str:
         import html
 
-        cols, cells = self._table()
-        head = "".join(f"<th>{html.escape(c)}</th>" for c in cols)
-        body = "".join("<tr>" + "".join(f"<td>{html.escape(v)}</td>" for v in row) + "</tr>"
-                       for row in cells)
-        return (f"<div><b>{html.escape(self.summary())}</b><table><thead><tr>{head}</tr>"
-                f"</thead><tbody>{body}</tbody></table></div>")
+        return f"<div><b>{html.escape(self.summary())}</b>{html_table(*self._table())}</div>"
 
     def column(self, name: str) -> list:
         """One column of the summary, in case order."""
@@ -140,10 +116,11 @@ class SweepInterrupted(KeyboardInterrupt):
         self.result = result
 
 
-def _case_row(case) -> dict[str, Any]:
+def _case_row(case, message: str | None = None) -> dict[str, Any]:
+    """The row of `case` before (or without) a run: status "failed", with `message`."""
     row: dict[str, Any] = ({f"case.{k}": v for k, v in case.items()} if isinstance(case, dict)
                            else {"case": case})
-    row.update(status="failed", success=False, t_end=None, exit_time=None, message=None,
+    row.update(status="failed", success=False, t_end=None, exit_time=None, message=message,
                held=None, max_abs_xi=None, steady_bound=None, steady_max_abs_e=None,
                wall_time=None)
     return row
@@ -281,10 +258,11 @@ def sweep(
     if case_timeout is not None and not (np.isscalar(case_timeout) and
                                          np.isfinite(case_timeout) and case_timeout > 0):
         raise ValueError(f"case_timeout must be a number of seconds > 0, got {case_timeout!r}")
-    unknown = sorted(set(simulate_options) - _SIMULATE_KEYWORDS)
+    # checked before any worker starts
+    unknown = sorted(set(simulate_options) - set(simulate_keywords()))
     if unknown:
         raise TypeError(f"sweep passes its keywords to simulate, which does not honour "
-                        f"{unknown}; it takes {sorted(_SIMULATE_KEYWORDS)}")
+                        f"{unknown}; it takes {sorted(simulate_keywords())}")
     cases = list(cases)
     runs: list = [None] * len(cases)
     rows: list = [None] * len(cases)
@@ -321,9 +299,8 @@ def sweep(
                 try:
                     _, runs[k], rows[k] = fut.result()
                 except Exception as exc:  # noqa: BLE001 - the task's fault is its row
-                    rows[k] = _case_row(cases[k])
-                    rows[k]["message"] = (f"the Dask task failed ({type(exc).__name__}: "
-                                          f"{exc}); a worker that dies on a case ends so")
+                    rows[k] = _case_row(cases[k], f"the Dask task failed ({type(exc).__name__}"
+                                        f": {exc}); a worker that dies on a case ends so")
                 if bar is not None:
                     bar.update(1)
         finally:
@@ -335,19 +312,19 @@ def sweep(
             return SweepResult(runs, rows)
         # a named backend goes through parallel_config (which takes effect when it is
         # built, so only here), which also registers joblib's external backends
+        deaths = _worker_deaths()
         with joblib.parallel_config(backend=backend) if backend is not None else nullcontext():
             try:
                 run(range(len(cases)), n_jobs)
-            except _WORKER_DEATHS:
+            except deaths:
                 # a case killed its worker: run the unfinished ones one at a time, each in
                 # a worker of its own, so that only the case that kills is lost
                 for k in [k for k, row in enumerate(rows) if row is None]:
                     try:
                         run([k], 2)
-                    except _WORKER_DEATHS as exc:
-                        rows[k] = _case_row(cases[k])
-                        rows[k]["message"] = (f"the worker process died while running this "
-                                              f"case ({type(exc).__name__})")
+                    except deaths as exc:
+                        rows[k] = _case_row(cases[k], "the worker process died while running "
+                                            f"this case ({type(exc).__name__})")
                         if bar is not None:
                             bar.update(1)
     except KeyboardInterrupt:
@@ -376,6 +353,3 @@ def _worker_deaths() -> tuple:
     except ImportError:  # pragma: no cover
         pass
     return tuple(out)
-
-
-_WORKER_DEATHS = _worker_deaths()
