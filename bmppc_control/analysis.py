@@ -11,7 +11,7 @@ from numpy.typing import ArrayLike
 
 from ._display import text_html
 from ._validation import finite_array, step_channel_array
-from .law import FunnelExit, FunnelLaw, PPCLaw, exit_at, ppc_signals
+from .law import FunnelExit, FunnelLaw, PPCLaw, exit_at, funnel_margin, ppc_signals
 from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, input_norm, saturation_deficiency
 from .performance import steady_state_time
@@ -333,10 +333,9 @@ def _check(resp, law, t, sig, final_time) -> ResponseCheck:
     if exit_ is not None:
         return ResponseCheck("exit", t0, t1, exit_, exit_.time,
                              f"{span}: {exit_}; the run is invalid from there")
-    bad = [kk for kk, s in enumerate(sig)
-           if not (np.all(np.abs(s.xi) < 1) and np.all(s.funnel > 0))]
-    if bad:
-        kk = bad[0]
+    # not (margin > 0): an exit, and a NaN xi too
+    kk = next((kk for kk, s in enumerate(sig) if not funnel_margin(s.xi, s.funnel) > 0), None)
+    if kk is not None:
         ex = exit_at(t[kk], law, sig[kk])
         before = float(t[kk - 1]) if kk else t0
         return ResponseCheck(

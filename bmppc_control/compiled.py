@@ -24,6 +24,7 @@ Install with ``pip install "bmppc_control[compiled]"`` (numba).
 from __future__ import annotations
 
 import contextlib
+import functools
 import hashlib
 import importlib.util
 import os
@@ -560,11 +561,9 @@ def _function(fn: types.FunctionType, depth: int) -> str | None:
     parts = [_stable(fn.__code__, depth + 1), _stable(fn.__defaults__, depth + 1),
              _stable(kwdefaults, depth + 1)]
     parts += [_stable(c, depth + 1) for c in cells]
-    read = [fn.__globals__[name] for name in names if name in fn.__globals__]
-    for name in names:
-        if name in fn.__globals__:
-            parts.append(_named(name, _stable(fn.__globals__[name], depth + 1)))
-    for mod in (v for v in read + cells if isinstance(v, types.ModuleType)):
+    read = [(name, fn.__globals__[name]) for name in names if name in fn.__globals__]
+    parts += [_named(name, _stable(v, depth + 1)) for name, v in read]
+    for mod in (v for v in [v for _, v in read] + cells if isinstance(v, types.ModuleType)):
         parts += _module_reads(mod, names, depth)
     return _joined("function", parts)
 
@@ -604,8 +603,12 @@ def _installed(mod: types.ModuleType) -> bool:
     if path is None:
         return True
     path = os.path.realpath(path)
-    roots = {os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix)}
-    return any(path.startswith(root + os.sep) for root in roots)
+    return any(path.startswith(root + os.sep) for root in _prefixes())
+
+
+@functools.cache
+def _prefixes() -> frozenset:
+    return frozenset(os.path.realpath(p) for p in (sys.prefix, sys.base_prefix, sys.exec_prefix))
 
 
 def _names(code: types.CodeType) -> set:
