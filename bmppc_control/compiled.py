@@ -26,14 +26,17 @@ from __future__ import annotations
 import contextlib
 import functools
 import hashlib
+import importlib.metadata
 import importlib.util
 import os
+import queue
 import stat
 import sys
 import tempfile
 import threading
 import types
 import warnings
+from concurrent.futures import Future
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -66,12 +69,13 @@ class NotCompilable(Exception):
 
 
 def available() -> bool:
-    """True when numba can be imported."""
-    try:
-        import numba  # noqa: F401
-    except ImportError:
-        return False
-    return True
+    """True when numba is installed (found without importing it: an import costs 0.5 s)."""
+    return importlib.util.find_spec("numba") is not None
+
+
+#: :attr:`SolverStats.note <bmppc_control.simulation.SolverStats>` of a run that did not
+#: wait for its compiled form.
+BUILDING = "the compiled form is being built in the background; this run used numpy"
 
 
 #: The blocks' own functions that compiled code calls (registered with numba as they are).
@@ -162,14 +166,22 @@ _USER: dict = {}
 
 
 def _user(fn, what: str):
-    """`fn` compiled by numba, once per stable description (:func:`_stable`) in a process."""
+    """``(stable description, fn)``; `fn` is compiled only when the loop is built."""
     key = _stable(fn)
     if key is None:
         raise NotCompilable(f"{what} is not a plain function of numbers and arrays (its "
                             "closure, or a global it reads, holds other objects)")
+    return key, fn
+
+
+def _jitted(fn):
+    """A user function compiled by numba, once per stable description in a process."""
+    if type(fn).__name__ == "CPUDispatcher":
+        return fn
+    key = _stable(fn)
     if key not in _USER:
-        _USER[key] = fn if type(fn).__name__ == "CPUDispatcher" else _numba().njit(fn)
-    return key, _USER[key]
+        _USER[key] = _numba().njit(fn)
+    return _USER[key]
 
 
 # --- code generation ------------------------------------------------------------------
@@ -366,7 +378,8 @@ class CompiledLoop:
         return Y, M
 
 
-def compile_loop(sys: InterconnectedSystem, params: dict | None = None) -> CompiledLoop:
+def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
+                 wait: bool = True) -> CompiledLoop | None:
     """Compile `sys` (continuous time, no inputs, blocks of this package or LTI).
 
     Parameters
@@ -374,10 +387,15 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None) -> Compi
     sys : control.InterconnectedSystem
     params : dict, optional
         Parameter overrides (checked by the blocks as in the numpy path).
+    wait : bool, optional
+        True (default): build the compiled form now if it is not ready. False:
+        return it only when it is ready (built earlier in this process, or
+        found in the disk cache, which loads in about a second); otherwise
+        start building it in a background thread and return None.
 
     Returns
     -------
-    CompiledLoop
+    CompiledLoop or None
 
     Raises
     ------
@@ -396,7 +414,8 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None) -> Compi
         diagram = OrderedDiagram(sys)
     except ValueError as exc:
         raise NotCompilable(str(exc)) from None
-    _numba()
+    if not available():
+        raise NotCompilable('numba is not installed (pip install "bmppc_control[compiled]")')
     C = diagram._C
     b = _Builder()
     gathers = {}
@@ -424,22 +443,85 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None) -> Compi
     nx, ny = sys.nstates, diagram._ny
     key = (tuple(b.keys), C.shape, C.tobytes(), tuple(index[id(o[0])] for o in diagram._order))
     P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
-    with _LOCK:
-        if key not in _CACHE:
-            _CACHE[key] = _generate(b, rhs_gather, nx, ny)
-        compiled = _CACHE[key]
+    with _CACHE_LOCK:
+        future = _CACHE.get(key)
+        mine = future is None
+        if mine:
+            future = _CACHE[key] = Future()
+    if mine:
+        build = functools.partial(_settle, future, b, rhs_gather, nx, ny)
+        if wait or _on_disk(_source(b, rhs_gather, nx, ny), b.names):
+            build()
+        else:
+            _BACKGROUND.submit(build)
+    if not wait and not future.done():
+        return None
+    compiled = future.result()
     if isinstance(compiled, NotCompilable):
         raise compiled
     return CompiledLoop(compiled, P, b.calls)
 
 
-def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
-    numba = _numba()
-    ns = {"np": np, "strict_feedback_step": strict_feedback_step, **_BLOCK_KERNELS,
-          **b.names, "O": np.array(b.ints, dtype=np.int64)}
+def _settle(future: Future, *args) -> None:
+    """Build a loop into `future` (the core, or the NotCompilable saying why not)."""
+    try:
+        future.set_result(_generate(*args))
+    except BaseException as exc:  # noqa: BLE001 - kept for whoever waits on it
+        future.set_exception(exc)
+
+
+class _BuildThread:
+    """One daemon thread that builds compiled loops in turn, so that no run waits on
+    numba. A daemon: a script that ends does not wait for a build it will not use."""
+
+    def __init__(self) -> None:
+        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
+        self._thread: threading.Thread | None = None
+        self._lock = threading.Lock()
+
+    def submit(self, job) -> None:
+        self._jobs.put(job)
+        with self._lock:
+            if self._thread is None:
+                self._thread = threading.Thread(target=self._run, name="bmppc-compile",
+                                                daemon=True)
+                self._thread.start()
+
+    def _run(self) -> None:
+        while True:
+            self._jobs.get()()
+
+
+_BACKGROUND = _BuildThread()
+_CACHE_LOCK = threading.Lock()
+
+
+def wait_for_builds() -> None:
+    """Block until every compiled loop started in the background is built."""
+    with _CACHE_LOCK:
+        futures = list(_CACHE.values())
+    for future in futures:
+        with contextlib.suppress(Exception):
+            future.result()
+
+
+def _source(b: _Builder, rhs_gather: list, nx: int, ny: int) -> str:
     body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
                            + b.rhs + ["mg = np.inf"] + b.margin)
-    src = f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n"
+    return f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n"
+
+
+def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
+    try:
+        numba = _numba()
+        with _LOCK:
+            names = {k: _jitted(v) if isinstance(v, types.FunctionType) else v
+                     for k, v in b.names.items()}
+    except NotCompilable as exc:
+        return exc
+    ns = {"np": np, "strict_feedback_step": strict_feedback_step, **_BLOCK_KERNELS,
+          **names, "O": np.array(b.ints, dtype=np.int64)}
+    src = _source(b, rhs_gather, nx, ny)
     P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
     for attempt in (0, 1):
         module = _cached_module(src, b.names, numba.__version__)
@@ -451,7 +533,10 @@ def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
                 vars(module).update(ns)
                 core = _jit_cached(numba, module.core)
             # compile (or load) now, so that a function numba cannot type is reported here
-            core(0.0, np.zeros(nx), P)
+            with _LOCK:
+                core(0.0, np.zeros(nx), P)
+            if module is not None:
+                _mark_built(*module.__bmppc_cache__)
             return core
         except NotCompilable:
             raise
@@ -670,7 +755,8 @@ def _read_exact(path: Path, text: bytes) -> bool | None:
 
 def _remove_entry(directory: Path, name: str) -> None:
     """Delete a cached module and numba's files for it (links are removed, not followed)."""
-    for victim in [directory / f"{name}.py", *(directory / "__pycache__").glob(f"{name}.*")]:
+    for victim in [directory / f"{name}.py", directory / f"{name}.built",
+                   *(directory / "__pycache__").glob(f"{name}.*")]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(victim)
 
@@ -698,6 +784,27 @@ def _digest(src: str, names: dict, numba_version: str) -> str | None:
             return None
         parts.append(f"{label}={desc}")
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
+
+
+def _on_disk(src: str, names: dict) -> bool:
+    """Whether this loop was built into the disk cache before (then it loads in about a
+    second, and is worth waiting for); decided without importing numba."""
+    try:
+        version = importlib.metadata.version("numba")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    digest = _digest(src, names, version)
+    if digest is None:
+        return False
+    directory = cache_dir()
+    return (directory / f"bmppc_core_{digest}.built").is_file() and \
+        (directory / f"bmppc_core_{digest}.py").is_file()
+
+
+def _mark_built(directory: Path, name: str) -> None:
+    """Record that numba compiled (and cached) this entry: later processes wait for it."""
+    with contextlib.suppress(OSError):
+        (directory / f"{name}.built").touch()
 
 
 def _cached_module(src: str, names: dict, numba_version: str):

@@ -19,24 +19,19 @@ from dataclasses import dataclass
 
 import control as ct
 import numpy as np
-from control import InterconnectedSystem, NonlinearIOSystem, StateSpace, TimeResponseData
+from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
 from numpy.typing import ArrayLike
-from scipy.integrate import solve_ivp
 
 from ._signals import vector
 from .analysis import check_conditions, merge_params
 from .closed_loop import ReferenceSignal, _require, reference_signal
 from .diagram import OrderedDiagram
-from .law import FunnelLaw, PPCLaw, funnel_margin
+from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
-from .simulation import (
-    SUCCESS_MESSAGE,
-    FunnelExit,
-    _exit_at,
-    _time_grid,
-    check_run_options,
-    finish,
-)
+from .simulation.driver import Problem, integrate
+from .simulation.options import DEFAULT_ATOL, DEFAULT_RTOL, check_run_options, time_grid
+from .simulation.results import SUCCESS_MESSAGE, SimulationResponse, finish
+from .simulation.watch import FunnelWatch
 
 
 def _check_dt(dt) -> float:
@@ -288,23 +283,107 @@ class SampledStats:
 
 
 #: Methods of :func:`simulate_sampled` for the plant between samples.
-SAMPLED_METHODS = ("rk4", "RK45", "DOP853", "Radau", "LSODA")
+SAMPLED_METHODS = ("rk4", "CVODE", "RK45", "DOP853", "Radau", "LSODA")
+
+
+class SampledProblem(Problem):
+    """The plant between samples, under the controller's held command.
+
+    The state is the plant's then the controller's; the controller's does not
+    move between samples. At each cut t_k (:meth:`cut`) the controller state
+    takes the value its last step computed, the controller reads the plant
+    outputs, its output is held and its next state computed. The funnels are
+    evaluated on the plant state x(t), with y_d(t) and the held sigma_k, at
+    every node: the stricter reading, since the law itself sees only the
+    samples. The held values are this object's own, replaced at each cut.
+    """
+
+    def __init__(self, loop: SampledLoop, eff: dict) -> None:
+        self.loop, self.plant, self.ctrl = loop, loop.plant, loop.controller
+        self.np_, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
+        self._step = _controller_step(self.ctrl)
+        self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
+        self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
+        slices, pos = [], 0
+        for law in loop.laws:
+            slices.append(slice(pos, pos + law.ninputs))
+            pos += law.ninputs
+        self.watch = FunnelWatch(loop.laws, slices, eff)
+        self.watched = bool(self.watch)
+        self._ctrl_slices = None       # each law's inputs among the controller's block inputs
+        if isinstance(self.ctrl, InterconnectedSystem):
+            where, at = {}, 0
+            for sub in self.ctrl.syslist:
+                where[id(sub)] = slice(at, at + sub.ninputs)
+                at += sub.ninputs
+            self._ctrl_slices = [where[id(law)] for law in loop.laws]
+        outs = self.plant.output_labels
+        self._live = [[(q, outs.index(s)) for q, s in enumerate(law.input_labels) if s in outs]
+                      for law in loop.laws]
+        self._refs = [[(q, int(s[3:-1])) for q, s in enumerate(law.input_labels)
+                       if s.startswith("yd[") and s not in outs] for law in loop.laws]
+        self._xc_next = None
+        self.up, self.yc = np.zeros(self.plant.ninputs), np.zeros(self.ctrl.noutputs)
+        self._held = np.zeros(pos)
+
+    def cut(self, t, x):
+        x = np.array(x, dtype=float)
+        if self._xc_next is not None:
+            x[self.np_:] = self._xc_next
+        xp, xc = x[:self.np_], x[self.np_:]
+        uc = np.reshape(self.plant._out(t, xp, self.up), -1)[self._c_in]
+        self._xc_next, self.yc, ulist = self._step(t, xc, uc)
+        self.up = self.yc[self._p_in]
+        if self.loop.laws:
+            parts = [ulist[c] for c in self._ctrl_slices] if self._ctrl_slices is not None \
+                else [uc] * len(self.loop.laws)
+            self._held = np.concatenate([np.asarray(p, dtype=float) for p in parts])
+        return x
+
+    def rhs(self, t, x):
+        dx = np.zeros(self.nx)
+        dx[:self.np_] = np.reshape(self.plant._rhs(t, x[:self.np_], self.up), -1)
+        return dx
+
+    def law_inputs(self, t, x) -> np.ndarray:
+        """The laws' inputs at (t, x): x(t) and y_d(t) live, the rest held since t_k."""
+        yp = np.reshape(self.plant._out(t, x[:self.np_], self.up), -1)
+        u_in = self._held.copy()
+        ref = self.loop.reference
+        yd = None
+        for q, cut in enumerate(self.watch.slices):
+            for pos, idx in self._live[q]:
+                u_in[cut.start + pos] = yp[idx]
+            if self._refs[q] and ref is not None:
+                yd = np.asarray(ref(t), dtype=float) if yd is None else yd
+                for pos, j in self._refs[q]:
+                    u_in[cut.start + pos] = yd[j]
+        return u_in
+
+    def margin(self, t, x) -> float:
+        return self.watch.worst(t, self.law_inputs(t, x))[0]
+
+    def observe(self, t, x):
+        y = np.concatenate([np.reshape(self.plant._out(t, x[:self.np_], self.up), -1), self.yc])
+        return y, np.zeros(0), (self.margin(t, x) if self.watched else np.inf)
 
 
 def simulate_sampled(
     loop: SampledLoop, T: ArrayLike, X0: ArrayLike, *, controller_X0: ArrayLike | None = None,
     params: dict | None = None, on_exit: str = "warn", method: str = "rk4",
-    substeps: int = 1, rtol: float = 1e-8, atol: float = 1e-10,
-    max_wall_time: float | None = None,
-) -> TimeResponseData:
+    substeps: int = 1, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+    max_steps: int | None = None, max_wall_time: float | None = None,
+) -> SimulationResponse:
     """Simulate a :class:`SampledLoop`, watching every funnel between the samples too.
 
     At each t_k = t_0 + k dt the controller reads the plant outputs, its
     output is held, it updates its state, and the plant is integrated over
-    [t_k, t_k + dt). The funnels of the controller's laws are evaluated on
-    the plant state x(t), with y_d(t) and the held sigma_k, at every node of
-    the plant integration, and the run stops at the first ``|xi_{i,j}|`` = 1
-    (the stricter reading: the law itself sees only the samples).
+    [t_k, t_k + dt). The run goes through the same driver as
+    :func:`~bmppc_control.simulate`, with the sample instants as its cuts.
+    The funnels of the controller's laws are evaluated on the plant state
+    x(t), with y_d(t) and the held sigma_k, at every node of the plant
+    integration, and the run stops at the first ``|xi_{i,j}|`` = 1 (the
+    stricter reading: the law itself sees only the samples).
 
     Parameters
     ----------
@@ -319,24 +398,25 @@ def simulate_sampled(
         Parameter overrides for plant and controller blocks.
     on_exit : {"warn", "raise", "quiet"}, optional
         As for :func:`~bmppc_control.simulate`.
-    method : {"rk4", "RK45", "DOP853", "Radau", "LSODA"}, optional
+    method : {"rk4", "CVODE", "RK45", "DOP853", "Radau", "LSODA"}, optional
         Plant integration between samples. "rk4" (default) takes `substeps`
         classical Runge-Kutta steps per period, with the funnels checked at
-        each node and an exit located by bisection; the others call
-        ``scipy.integrate.solve_ivp`` once per period with a terminal funnel
-        event (about 4x slower; see ``docs/scenarios.md`` for the comparison).
+        each node and an exit located by bisection; the others restart an
+        adaptive solver at every sample (with a period of 0.1 ms the
+        restarts dominate: about 4x slower; see ``docs/scenarios.md``).
     substeps : int, optional
         RK4 steps per sample period (default 1).
     rtol, atol : float, optional
-        Tolerances of the solve_ivp methods.
-    max_wall_time : float, optional
-        Wall-time budget (s); when exceeded the run stops with ``success=False``.
+        Tolerances of the adaptive methods (the defaults of ``simulate``).
+    max_steps, max_wall_time : int or float, optional
+        Budgets on plant integration steps and wall time (s); when one runs
+        out the run stops with ``success=False``.
 
     Returns
     -------
-    TimeResponseData
+    SimulationResponse
         Outputs: the plant outputs then the controller outputs (held
-        values); states: plant then controller. Extra attributes
+        values); states: plant then controller. Declared fields
         ``funnel_exit`` (:class:`~bmppc_control.simulation.FunnelExit` or
         None), ``solver_stats`` (:class:`SampledStats`) and ``dt``.
 
@@ -350,13 +430,13 @@ def simulate_sampled(
     if not isinstance(loop, SampledLoop):
         raise TypeError(f"loop must be a SampledLoop (see sampled_loop), got "
                         f"{type(loop).__name__}")
-    check_run_options(on_exit, rtol, atol, max_wall_time)
+    check_run_options(on_exit, rtol, atol, max_wall_time, max_steps)
     if method not in SAMPLED_METHODS:
         raise ValueError(f"method must be one of {list(SAMPLED_METHODS)}, got {method!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
         raise ValueError(f"substeps must be a positive int, got {substeps!r}")
     plant, ctrl, dt = loop.plant, loop.controller, loop.dt
-    t = _time_grid(T)
+    t = time_grid(T)
     xp = _state(X0, plant, "X0")
     xc = np.zeros(ctrl.nstates) if controller_X0 is None else \
         _state(controller_X0, ctrl, "controller_X0")
@@ -364,93 +444,42 @@ def simulate_sampled(
                        {**plant.params, **ctrl.params}, params)   # (c1) under the overrides
     plant._update_params(eff)
     ctrl._update_params(eff)
-    step = _controller_step(ctrl)
-    c_in = [plant.output_labels.index(s) for s in ctrl.input_labels]
-    p_in = [ctrl.output_labels.index(s) for s in plant.input_labels]
-    watch = _Watch(loop, eff)
-    integrate = _rk4 if method == "rk4" else _solve_ivp
-
-    times, ys, xs = [], [], []
-
-    def record(tt, xx, yy):   # one output row: plant outputs and state, held controller
-        times.append(tt)
-        ys.append(np.concatenate([yy, yc]))
-        xs.append(np.concatenate([xx, xc]))
-
-    exit_: FunnelExit | None = None
-    success, message = True, "sampled-data simulation completed"
-    nfev, nsamples = 0, 0
+    x0 = np.concatenate([xp, xc])
+    first = SampledProblem(loop, eff)
+    if first.watched:
+        first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
+    problem = SampledProblem(loop, eff)
+    n_samples = int(np.ceil((t[-1] - t[0]) / dt - 1e-9))
+    cuts = t[0] + dt * np.arange(1, n_samples)
+    cuts = cuts[cuts < t[-1]]
     start = _time.perf_counter()
-    up = np.zeros(plant.ninputs)
-    t_end = t[-1]
-    n_samples = int(np.ceil((t_end - t[0]) / dt - 1e-9))
-    for k in range(n_samples):
-        tk = t[0] + k * dt
-        tn = min(t[0] + (k + 1) * dt, t_end)
-        yp = plant._out(tk, xp, up)
-        uc = yp[c_in]
-        xc_next, yc, ulist = step(tk, xc, uc)
-        up = yc[p_in]
-        watch.hold(ulist, uc)
-        val, law, sig = watch.worst(tk, yp)
-        if val <= 0:
-            if k == 0:
-                raise ValueError("the initial state is outside the funnels (|xi(0)| >= 1) of "
-                                 f"law {law.name!r}; increase rho_{{i,j}}(0) (see "
-                                 "feasible_rho0) or start closer to the reference")
-            exit_ = _exit_at(tk, law, sig)
-            record(tk, xp, yp)
-            break
-        nsamples += 1
-        grid = t[(t >= tk) & (t < tn)] if k < n_samples - 1 else t[t >= tk]
-
-        def rhs(tt, xx, up=up):
-            return plant._rhs(tt, xx, up)
-
-        def margin(tt, xx, up=up):
-            return watch.worst(tt, plant._out(tt, xx, up))[0]
-
-        res = integrate(rhs, margin if watch.active else None, tk, tn, xp, grid,
-                        substeps=substeps, method=method, rtol=rtol, atol=atol)
-        nfev += res.nfev
-        for tt, xx in zip(res.t, res.x, strict=True):
-            record(tt, xx, plant._out(tt, xx, up))
-        if res.failure:
-            success, message = False, f"plant integration failed after t = {tk:.6g}: " \
-                                      f"{res.failure}"
-            break
-        if res.exit is not None:
-            te, xe = res.exit
-            _, law, sig = watch.worst(te, plant._out(te, xe, up))
-            exit_ = _exit_at(te, law, sig)
-            record(te, xe, plant._out(te, xe, up))
-            break
-        xp, xc = res.x_end, xc_next
-        if not (np.all(np.isfinite(xp)) and np.all(np.isfinite(xc))):
-            success, message = False, f"the state became non-finite after t = {tn:.6g}"
-            break
-        if max_wall_time is not None and _time.perf_counter() - start > max_wall_time:
-            success = False
-            message = f"wall-time budget max_wall_time={max_wall_time} s ran out at t = {tn:.6g}"
-            break
+    traj = integrate(problem, t, x0, cuts=cuts, method=method, rtol=rtol, atol=atol,
+                     substeps=substeps, max_steps=max_steps, max_wall_time=max_wall_time)
     wall = _time.perf_counter() - start
-    if exit_ is not None:
-        success, message = False, str(exit_)
-    tt = np.asarray(times)
-    order = np.argsort(tt, kind="stable")
-    tt = tt[order]
-    keep = np.concatenate([[True], np.diff(tt) > 0])
-    out = TimeResponseData(
-        tt[keep], np.array(ys)[order][keep].T, np.array(xs)[order][keep].T,
-        np.zeros((0, int(keep.sum()))), issiso=False,
+    exit_ = None
+    if traj.exit_point is not None:
+        te, xe = traj.exit_point
+        exit_ = problem.watch.exit(te, problem.law_inputs(te, xe))
+    samples = int(np.searchsorted(np.concatenate([[t[0]], cuts]), traj.t[-1], side="right")) \
+        if traj.t.size else 0
+    if traj.status == 0:
+        message = SUCCESS_MESSAGE
+    elif exit_ is not None:
+        message = f"{exit_} (solver: {traj.message})" if traj.solver_failed else str(exit_)
+    else:
+        message = f"plant integration stopped after t = {traj.t[-1]:.6g}: {traj.message}"
+    out = SimulationResponse(
+        traj.t, traj.y, traj.x, np.zeros((0, traj.t.size)), issiso=False,
         output_labels=list(plant.output_labels) + list(ctrl.output_labels),
         state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
-        params=eff, success=success, message=message or SUCCESS_MESSAGE, plot_inputs=False,
-    )
-    out.funnel_exit, out.dt = exit_, dt
-    out.solver_stats = SampledStats(nsamples, nfev, wall, method)
-    return finish(out, on_exit, None if success else message)
+        params=eff, success=traj.status == 0, message=message, plot_inputs=False,
+        funnel_exit=exit_, solver_stats=SampledStats(samples, traj.nfev, wall, method),
+        dt=dt)
+    if traj.error is not None:
+        traj.error.response = out
+        raise traj.error
+    return finish(out, on_exit, None if traj.status == 0 or exit_ is not None else message)
 
 
 def _state(X0, sys, label) -> np.ndarray:
@@ -480,124 +509,6 @@ def _controller_step(ctrl):
         return (np.reshape(ctrl._rhs(t, x, u), -1), np.reshape(ctrl._out(t, x, u), -1),
                 np.asarray(u, dtype=float))
     return single
-
-
-@dataclass
-class _Interval:
-    t: np.ndarray        # output times reached in the interval
-    x: list              # plant states at those times
-    x_end: np.ndarray    # plant state at the end of the interval
-    exit: tuple | None   # (t_e, x_e) at a funnel exit
-    nfev: int
-    failure: str = ""
-
-
-def _rk4_step(f, t, x, h):
-    k1 = f(t, x)
-    k2 = f(t + h / 2, x + h / 2 * k1)
-    k3 = f(t + h / 2, x + h / 2 * k2)
-    k4 = f(t + h, x + h * k3)
-    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
-
-
-def _rk4(f, margin, tk, tn, x, grid, *, substeps, **_):
-    """Classical RK4 over [tk, tn] through the output times; funnels checked at the nodes."""
-    nodes = np.union1d(np.linspace(tk, tn, substeps + 1), grid)
-    wanted = set(grid.tolist())
-    out_t, out_x, nfev = [], [], 0
-    if grid.size and grid[0] == tk:
-        out_t.append(tk)
-        out_x.append(x)
-    for a, b in zip(nodes[:-1], nodes[1:], strict=True):
-        xb = _rk4_step(f, a, x, b - a)
-        nfev += 4
-        if margin is not None and margin(b, xb) <= 0:
-            lo, hi, x_hi = a, b, xb          # margin(a) > 0 >= margin(b): bisect
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                xm = _rk4_step(f, a, x, mid - a)
-                nfev += 4
-                if margin(mid, xm) <= 0:
-                    hi, x_hi = mid, xm
-                else:
-                    lo = mid
-                if hi - lo <= 1e-12 * max(1.0, abs(hi)):
-                    break
-            return _Interval(np.array(out_t), out_x, x_hi, (hi, x_hi), nfev)
-        x = xb
-        if b in wanted:
-            out_t.append(b)
-            out_x.append(x)
-    return _Interval(np.array(out_t), out_x, x, None, nfev)
-
-
-def _solve_ivp(f, margin, tk, tn, x, grid, *, method, rtol, atol, **_):
-    """One solve_ivp call over [tk, tn] with a terminal funnel event."""
-    events = None
-    if margin is not None:
-        def events(tt, xx):
-            return margin(tt, xx)
-        events.terminal, events.direction = True, -1
-    sol = solve_ivp(f, (tk, tn), x, method=method, rtol=rtol, atol=atol,
-                    dense_output=grid.size > 0, events=events)
-    if sol.status == -1:
-        return _Interval(np.zeros(0), [], x, None, sol.nfev, sol.message)
-    exit_ = None
-    if sol.status == 1:
-        exit_ = (float(sol.t_events[0][0]), sol.y_events[0][0])
-        grid = grid[grid < exit_[0]]
-    xs = list(sol.sol(grid).T) if grid.size else []
-    return _Interval(grid, xs, sol.y[:, -1], exit_, sol.nfev)
-
-
-class _Watch:
-    """The laws' input vectors between samples: x(t) and yd(t) live, the rest held."""
-
-    def __init__(self, loop: SampledLoop, eff: dict) -> None:
-        self.loop = loop
-        self.laws = loop.laws
-        self.active = bool(self.laws)
-        self.evaluators = [law.prepare(eff) for law in self.laws]
-        outs = loop.plant.output_labels
-        self.live = [[(q, outs.index(s)) for q, s in enumerate(law.input_labels) if s in outs]
-                     for law in self.laws]
-        self.refs = [[(q, int(s[3:-1])) for q, s in enumerate(law.input_labels)
-                      if s.startswith("yd[") and s not in outs] for law in self.laws]
-        ctrl = loop.controller
-        self.slices = []
-        if isinstance(ctrl, InterconnectedSystem):
-            pos, where = 0, {}
-            for sub in ctrl.syslist:
-                where[id(sub)] = slice(pos, pos + sub.ninputs)
-                pos += sub.ninputs
-            self.slices = [where[id(law)] for law in self.laws]
-        self.held = [None] * len(self.laws)
-
-    def hold(self, ulist, uc) -> None:
-        """Record the laws' input vectors at a sample instant (``ulist``: all block inputs)."""
-        if self.slices:
-            self.held = [np.array(ulist[self.slices[q]], dtype=float)
-                         for q in range(len(self.laws))]
-        else:
-            self.held = [np.array(uc, dtype=float) for _ in self.laws]
-
-    def worst(self, tt, yp):
-        worst = (np.inf, None, None)
-        ref = self.loop.reference
-        yd = None
-        for q, law in enumerate(self.laws):
-            u_in = self.held[q].copy()
-            for pos, idx in self.live[q]:
-                u_in[pos] = yp[idx]
-            if self.refs[q] and ref is not None:
-                yd = np.asarray(ref(tt), dtype=float) if yd is None else yd
-                for pos, j in self.refs[q]:
-                    u_in[pos] = yd[j]
-            sig = self.evaluators[q](tt, u_in)
-            val = float(funnel_margin(sig.xi, sig.funnel))
-            if val < worst[0]:
-                worst = (val, law, sig)
-        return worst
 
 
 @dataclass

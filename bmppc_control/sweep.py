@@ -186,6 +186,21 @@ def _run_case(build, case, T, options, case_timeout=None
     return resp, row
 
 
+def _prebuild(build, case) -> None:
+    """Build the compiled form of the first case's loop before any run (and into the disk
+    cache), so that a sweep's runs do not start on numpy while it builds, and every worker
+    and backend takes the same path: the cases of a sweep usually share their structure.
+    Not with a case_timeout: `build` and the build of the compiled form would run outside
+    the case's time limit."""
+    from . import compiled
+
+    try:
+        loop, _ = build(case)
+        compiled.compile_loop(loop, wait=True)
+    except Exception:  # noqa: BLE001 - the case's own run reports what is wrong with it
+        pass
+
+
 def sweep(
     build: Callable[[Any], tuple[NonlinearIOSystem, Any]], cases: Sequence[Any], T, *,
     n_jobs: int | None = None, progress: bool = True, backend: str | None = None,
@@ -217,6 +232,10 @@ def sweep(
         a case past it is a failed row (:class:`CaseTimeout`). Enforced by a
         real-time timer in the process that runs the case (local processes and
         ``n_jobs=1``); threaded backends rely on ``max_wall_time`` instead.
+        Without it, the compiled form of the first case's loop is built
+        before the runs, so that every run of that structure (on every
+        worker and backend) takes the compiled path; with it, each run takes
+        whatever path is ready, as :func:`~bmppc_control.simulate` does.
     **simulate_options
         Passed to :func:`~bmppc_control.simulate` (e.g. ``rtol``).
 
@@ -264,6 +283,8 @@ def sweep(
         raise TypeError(f"sweep passes its keywords to simulate, which does not honour "
                         f"{unknown}; it takes {sorted(simulate_keywords())}")
     cases = list(cases)
+    if cases and case_timeout is None and simulate_options.get("compiled") is not False:
+        _prebuild(build, cases[0])
     runs: list = [None] * len(cases)
     rows: list = [None] * len(cases)
     bar = None

@@ -51,16 +51,21 @@ def loop():
 """
 
 
-def run_in_new_process(cache: Path, gain: float = 1.0, extra_env: dict | None = None) -> dict:
-    """Simulate the small loop in a fresh interpreter; returns its path, warnings and states."""
-    code = LOOP.format(gain=gain) + textwrap.dedent("""
+def run_in_new_process(cache: Path, gain: float = 1.0, extra_env: dict | None = None,
+                       compiled: bool | None = None) -> dict:
+    """Simulate the small loop in a fresh interpreter; returns its path, warnings and states.
+
+    With ``compiled=None`` (simulate's default) a loop found in the disk cache
+    runs compiled and any other runs on numpy; True builds it and waits."""
+    code = LOOP.format(gain=gain) + textwrap.dedent(f"""
         import json, warnings
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            resp = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
-        print(json.dumps({"path": resp.solver_stats.path, "note": resp.solver_stats.note,
+            resp = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2], compiled={compiled})
+        print(json.dumps({{"path": resp.solver_stats.path, "note": resp.solver_stats.note,
                           "x": resp.x.tolist(),
-                          "warnings": [f"{w.category.__name__}: {w.message}" for w in caught]}))
+                          "warnings": [f"{{w.category.__name__}}: {{w.message}}"
+                                       for w in caught]}}))
     """)
     env = {**os.environ, "BMPPC_CACHE_DIR": str(cache), **(extra_env or {})}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
@@ -79,9 +84,32 @@ def numpy_reference(gain: float) -> np.ndarray:
 def cache(tmp_path_factory):
     """A private cache directory holding the small loop, compiled once."""
     directory = tmp_path_factory.mktemp("cache") / "bmppc"
-    first = run_in_new_process(directory)
+    first = run_in_new_process(directory, compiled=True)
     assert first["path"] == "compiled", first
     return directory
+
+
+def test_a_first_run_never_waits_on_a_compiler(tmp_path):
+    """An empty cache: the run takes the numpy path and says so; the build goes on in the
+    background, and a later run in the same process (or a new one) is compiled."""
+    cold = run_in_new_process(tmp_path / "empty")
+    assert cold["path"] == "ordered" and cold["note"] == compiled.BUILDING, cold
+    np.testing.assert_allclose(cold["x"], numpy_reference(1.0), atol=1e-5)
+    code = LOOP.format(gain=1.0) + textwrap.dedent("""
+        import json
+        from bmppc_control import compiled
+        first = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
+        compiled.wait_for_builds()          # as a notebook session lives on
+        second = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
+        print(json.dumps([first.solver_stats.path, second.solver_stats.path]))
+    """)
+    env = {**os.environ, "BMPPC_CACHE_DIR": str(tmp_path / "session")}
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                         cwd=ROOT, timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == ["ordered", "compiled"]
+    # the background build reached the disk: a new process finds it and does not wait
+    assert run_in_new_process(tmp_path / "session")["path"] == "compiled"
 
 
 def entry(directory: Path) -> Path:
@@ -144,7 +172,7 @@ def test_a_new_process_reuses_the_entry_and_a_changed_global_does_not(cache):
     again = run_in_new_process(cache)
     assert again["path"] == "compiled" and not again["warnings"]
     np.testing.assert_allclose(again["x"], numpy_reference(1.0), atol=1e-5)
-    other = run_in_new_process(cache, gain=0.3)
+    other = run_in_new_process(cache, gain=0.3, compiled=True)
     np.testing.assert_allclose(other["x"], numpy_reference(0.3), atol=1e-5)
     assert len(list(cache.glob("bmppc_core_*.py"))) == 2
 
@@ -257,7 +285,7 @@ def test_nobody_without_a_home_runs_compiled(tmp_path):
     env["BMPPC_CACHE_DIR"] = str(cache)
     code = LOOP.format(gain=1.0) + textwrap.dedent("""
         import json
-        resp = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
+        resp = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2], compiled=True)
         print(json.dumps({"path": resp.solver_stats.path, "x": resp.x.tolist()}))
     """)
     out = subprocess.run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups",

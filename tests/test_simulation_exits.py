@@ -236,7 +236,7 @@ def flexible_joint_exit():
     return loop, float(sol.t_events[0][0])
 
 
-@pytest.mark.parametrize("compiled", [False, None])
+@pytest.mark.parametrize("compiled", [False, True])
 @pytest.mark.parametrize(("rtol", "atol"), [(1e-6, 1e-8), (1e-8, 1e-10)])
 def test_a_solver_that_stops_on_the_funnel_boundary_reports_the_exit(flexible_joint_exit,
                                                                      compiled, rtol, atol):

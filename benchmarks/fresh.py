@@ -1,0 +1,55 @@
+"""One first call in this (fresh) process: ``python benchmarks/fresh.py paper|arm [--wait]``.
+
+Prints JSON: the hand-fused numpy right-hand side on scipy Radau (rtol 1e-6,
+atol 1e-8), timed in this process first (it touches neither numba nor the
+package's cache), then the package's first ``simulate`` call of the same loop,
+with import and everything it loads or compiles included. ``--wait`` then
+waits for the background build, as a notebook session that lives on would,
+so that a later process finds it in the cache. Run by benchmarks/run.py with
+empty or shared cache directories (BMPPC_CACHE_DIR, NUMBA_CACHE_DIR).
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from scipy.integrate import solve_ivp
+
+sys.path.insert(0, str(Path(__file__).parent))
+import arm  # noqa: E402  (a plant written as a user script, with module globals)
+from solvers import monolithic_rhs  # noqa: E402  (hand-written, independent of the package)
+
+T = np.linspace(0.0, 20.0, 2001)
+
+
+def main() -> None:
+    case, wait = sys.argv[1], "--wait" in sys.argv
+    rhs, z0 = (monolithic_rhs, np.array([-1.0, 1.6, 0.0, 0.0, 0.0])) if case == "paper" else \
+        (arm.hand_fused_rhs, np.append(arm.X0, 0.0))
+    start = time.perf_counter()
+    solve_ivp(rhs, (0, 20), z0, method="Radau", t_eval=T, rtol=1e-6, atol=1e-8)
+    anchor = time.perf_counter() - start
+    start = time.perf_counter()
+    import bmppc_control as bm
+    if case == "paper":
+        sc = bm.paper_example()
+        loop, x0 = sc.closed_loop, sc.X0
+    else:
+        loop, _, _ = arm.blocks()
+        x0 = arm.X0
+    resp = bm.simulate(loop, T, x0, on_exit="quiet")
+    first = time.perf_counter() - start
+    if wait:
+        bm.compiled.wait_for_builds()
+    print(json.dumps({"case": case, "hand_fused_radau_s": anchor, "first_call_s": first,
+                      "ratio": first / anchor, "path": resp.solver_stats.path,
+                      "note": resp.solver_stats.note, "success": bool(resp.success),
+                      "end": float(resp.t[-1])}))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,345 @@
+"""`simulate`: a continuous closed loop through the one driver, every funnel watched.
+
+The PPC loop is stiff (gains ~ 1/rho_inf) and the mapping is undefined at
+``|xi|`` >= 1. Blocks evaluate a guarded mapping, so solver probes stay finite;
+the driver (:mod:`.driver`) watches 1 - max ``|xi_{i,j}|`` with a root-finding
+event, so that a real exit stops the run at the exit instant and is reported,
+never hidden. This module says only what evaluates the loop: the blocks' own
+functions in one ordered numpy pass (:class:`LoopProblem`), or their compiled
+form (:class:`CompiledProblem`, from :mod:`bmppc_control.compiled`).
+"""
+
+from __future__ import annotations
+
+import time as _time
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+from control import InterconnectedSystem, NonlinearIOSystem
+from numpy.typing import ArrayLike
+from scipy.integrate import OdeSolver
+
+from .. import compiled as _compiled
+from .._warnings import SampledReferenceWarning
+from ..analysis import merge_params
+from ..diagram import OrderedDiagram
+from ..law import FunnelLaw
+from .driver import Problem, integrate
+from .options import (
+    check_run_options,
+    initial_state,
+    input_array,
+    run_options,
+    time_grid,
+)
+from .results import SUCCESS_MESSAGE, SimulationResponse, SolverStats, finish
+from .steppers import stepper_class
+from .watch import FunnelWatch
+
+
+@dataclass
+class _Block:
+    sys: NonlinearIOSystem
+    states: slice
+    inputs: slice
+
+
+def _blocks(sys: NonlinearIOSystem) -> list[_Block]:
+    if not isinstance(sys, InterconnectedSystem):
+        return [_Block(sys, slice(0, sys.nstates), slice(0, sys.ninputs))]
+    out, xi, ui = [], 0, 0
+    for sub in sys.syslist:
+        if isinstance(sub, InterconnectedSystem) and any(
+                isinstance(b.sys, FunnelLaw) for b in _blocks(sub)):
+            raise ValueError(
+                f"subsystem {sub.name!r} nests a funnel law inside another interconnect; "
+                "flatten it (pass its blocks to control.interconnect directly) so that "
+                "simulate can watch the funnels")
+        out.append(_Block(sub, slice(xi, xi + sub.nstates), slice(ui, ui + sub.ninputs)))
+        xi += sub.nstates
+        ui += sub.ninputs
+    return out
+
+
+def _breakpoints(blocks, eff: dict, t0: float, t1: float, user) -> np.ndarray:
+    """Instants in (t0, t1) where a block's output jumps (its ``breakpoints(t0, t1)``)."""
+    found = [np.zeros(0)]
+    sources = [b.sys for b in blocks] + [v for v in eff.values() if callable(v)]
+    for src in sources:
+        bp = getattr(src, "breakpoints", None)
+        if callable(bp):
+            found.append(np.asarray(bp(t0, t1), dtype=float).reshape(-1))
+    if user is not None:
+        arr = np.asarray(user, dtype=float).reshape(-1)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("breakpoints must be finite times (s)")
+        found.append(arr)
+    cuts = np.unique(np.concatenate(found))
+    return cuts[(cuts > t0) & (cuts < t1)]
+
+
+class LoopProblem(Problem):
+    """A loop evaluated by its blocks' own numpy functions.
+
+    One dependency-ordered pass (:class:`~bmppc_control.diagram.OrderedDiagram`)
+    where the diagram allows it, python-control's repeated passes for a
+    diagram with an algebraic loop, or the system itself when it is one block.
+    """
+
+    def __init__(self, sys: NonlinearIOSystem, diagram: OrderedDiagram | None,
+                 watch: FunnelWatch, ufun) -> None:
+        self.sys, self.diagram, self.watch, self.ufun = sys, diagram, watch, ufun
+        self.nx, self.watched = sys.nstates, bool(watch)
+        self.path = "ordered" if diagram is not None else "python-control"
+
+    def _signals(self, t, x, u):
+        """(all block inputs, loop outputs) at (t, x, u)."""
+        if self.diagram is not None:
+            ulist, yb = self.diagram.signals(t, x, u)
+            return ulist, self.diagram._out_map @ np.concatenate([yb, ulist])
+        if isinstance(self.sys, InterconnectedSystem):
+            return self.sys._compute_static_io(t, x, u)[0], self.sys._out(t, x, u)
+        return u, self.sys._out(t, x, u)
+
+    def rhs(self, t, x):
+        u = self.ufun(t)
+        if self.diagram is not None:
+            return self.diagram.dynamics(t, x, u)
+        return np.reshape(self.sys._rhs(t, x, u), -1)
+
+    def law_inputs(self, t, x) -> np.ndarray:
+        return self._signals(t, x, self.ufun(t))[0]
+
+    def margin(self, t, x) -> float:
+        return self.watch.worst(t, self.law_inputs(t, x))[0]
+
+    def observe(self, t, x):
+        u = self.ufun(t)
+        ulist, y = self._signals(t, x, u)
+        return y, u, (self.watch.worst(t, ulist)[0] if self.watched else np.inf)
+
+
+class CompiledProblem(Problem):
+    """The same loop evaluated by its compiled form (right-hand side, outputs, margin in
+    one call); the exit's details come from the blocks' own functions."""
+
+    path = "compiled"
+
+    def __init__(self, fast: _compiled.CompiledLoop, numpy_loop: LoopProblem) -> None:
+        self.fast, self.numpy_loop = fast, numpy_loop
+        self.nx, self.watched = numpy_loop.nx, numpy_loop.watched
+        d = numpy_loop.diagram
+        self._out = d._out_map @ np.vstack([np.eye(d._ny), d._C])
+        self._u = np.zeros(0)
+
+    def rhs(self, t, x):
+        return self.fast.rhs(t, x)
+
+    def law_inputs(self, t, x) -> np.ndarray:
+        return self.numpy_loop.law_inputs(t, x)
+
+    def margin(self, t, x) -> float:
+        return self.fast.margin(t, x)
+
+    def observe(self, t, x):
+        _, yb, mg = self.fast._eval(t, x)
+        return self._out @ yb, self._u, mg
+
+
+def _fast_loop(sys, eff: dict, compiled: bool | None) -> tuple:
+    """(CompiledLoop or None, why not): the compiled form when it is ready, or when the
+    caller waits for it; otherwise it is built in the background for later runs."""
+    if compiled is False or not isinstance(sys, InterconnectedSystem):
+        return None, ""
+    if not (compiled or _compiled.available()):
+        return None, ""
+    try:
+        fast = _compiled.compile_loop(sys, eff, wait=bool(compiled))
+    except _compiled.NotCompilable as exc:
+        if compiled:
+            raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
+                             "Use compiled=None (the numpy path then)") from None
+        return None, str(exc)
+    return fast, "" if fast is not None else _compiled.BUILDING
+
+
+def simulate(
+    sys: NonlinearIOSystem, T: ArrayLike, X0: ArrayLike = 0.0, *,
+    inputs: ArrayLike | None = None, params: dict | None = None,
+    on_exit: str = "warn", method: str | type[OdeSolver] | None = None,
+    rtol: float | None = None, atol: float | None = None, max_steps: int | None = None,
+    max_wall_time: float | None = None, compiled: bool | None = None,
+    breakpoints: ArrayLike | None = None, max_step: float | None = None,
+    first_step: float | None = None, return_x: bool | None = None,
+    squeeze: bool | None = None, solve_ivp_kwargs: dict | None = None, **kwargs,
+) -> SimulationResponse:
+    """Simulate a closed loop as `control.input_output_response` does, watching every funnel.
+
+    Parameters
+    ----------
+    sys : NonlinearIOSystem
+        Usually from :func:`closed_loop`; any `control.interconnect` of
+        python-control systems works. Every :class:`~bmppc_control.law.FunnelLaw`
+        block in it is watched.
+    T : array_like or float
+        Time points of the response, or a final time (then a grid of 100
+        points per second is used).
+    X0 : array_like, optional
+        Initial state: all states of `sys`, or the plant's states only, in
+        which case sigma(0) = 0 and any other block starts at rest.
+    inputs (or U) : array_like, optional
+        Loop inputs (e.g. ``yd[j]`` when the loop has no reference block):
+        scalar, one value per input, or an (ninputs, len(T)) array,
+        interpolated linearly between the points of T; zero by default. A
+        loop without inputs takes none. Inputs that vary over T get a
+        :class:`SampledReferenceWarning`: a reference block is exact.
+    params : dict, optional
+        Parameter overrides, keyed as the blocks' ``params`` (e.g.
+        ``{"sigma.gamma": 0.0}``); checked as at construction.
+    on_exit : {"warn", "raise", "quiet"}, optional
+        At a funnel exit, return the response up to the exit with
+        ``success=False`` and warn with :class:`FunnelExitWarning` ("warn",
+        default), raise :class:`FunnelExitError` ("raise"), or return it
+        without a warning ("quiet": the exit and any solver failure are
+        only in ``success``, ``message`` and ``funnel_exit``, as
+        :func:`~bmppc_control.sweep` records them).
+    method (or solve_ivp_method) : str or scipy.integrate.OdeSolver subclass, optional
+        ODE method: "CVODE" (default: SUNDIALS' variable-order BDF, through
+        scikit-sundae, with its own root finding on the funnel margin), or a
+        scipy solver ("Radau", "BDF", "LSODA", "RK45", ...), run by the same
+        driver with the exit located on the step's dense output.
+    rtol, atol : float, optional
+        Solver tolerances (defaults 1e-6, 1e-8).
+    max_steps, max_wall_time : int or float, optional
+        Budgets on accepted solver steps and on integration wall time (s).
+        When one runs out the run stops there and returns with
+        ``success=False``, a message naming the budget and a
+        :class:`SolverWarning`, so that a stiff run cannot grind for minutes.
+    compiled : bool or None, optional
+        Evaluate the loop with numba (:mod:`bmppc_control.compiled`). None
+        (default): use the compiled form when it is ready (built earlier in
+        this process, or found in the disk cache); otherwise run on numpy
+        and build it in a background thread for later runs, so that no run
+        waits on a compiler. True: wait for the compiled form (ValueError
+        saying why when the loop has none). False: never.
+    breakpoints : array_like, optional
+        Instants where the loop's right-hand side jumps, added to those the
+        blocks declare (a ``breakpoints(t0, t1)`` method or attribute, as
+        :func:`~bmppc_control.scenarios.sensor_noise`, ``step_change``
+        schedules and the fault blocks have). Every path restarts the solver
+        at each, instead of stepping across a discontinuity.
+    max_step, first_step : float, optional
+        Largest and first step of the solver (s), as in `scipy.integrate.solve_ivp`.
+    return_x (or return_states), squeeze : bool, optional
+        As in `control.input_output_response`: what unpacking the response
+        gives (``t, y, x = resp`` with `return_x`) and whether
+        single-signal arrays are squeezed.
+    solve_ivp_kwargs : dict, optional
+        python-control's way to pass solver options: the keys ``method``,
+        ``rtol``, ``atol``, ``max_step`` and ``first_step`` are honoured
+        (each given once, here or as a keyword); any other key raises
+        TypeError, since T is the evaluation grid and the funnel event is
+        simulate's own.
+
+    Returns
+    -------
+    SimulationResponse
+        The python-control response (a `control.TimeResponseData`) with the
+        declared fields ``funnel_exit`` (:class:`FunnelExit` or None) and
+        ``solver_stats`` (:class:`SolverStats`). ``resp.params`` holds the
+        effective parameters.
+
+    Raises
+    ------
+    ValueError, TypeError
+        For bad T, X0, inputs or parameters, a violated (c1), an initial
+        state outside a funnel (``|xi_{i,j}(0)|`` >= 1; see :func:`feasible_rho0`),
+        or a keyword simulate does not honour (TypeError naming it).
+    FunnelExitError
+        With ``on_exit="raise"``, at a funnel exit.
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example, simulate
+    >>> sc = paper_example()
+    >>> resp = simulate(sc.closed_loop, [0.0, 1.0, 2.0], sc.X0)
+    >>> resp.success, resp.funnel_exit is None
+    (True, True)
+    """
+    if not isinstance(sys, NonlinearIOSystem):
+        raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
+    opts = run_options(dict(inputs=inputs, method=method, rtol=rtol, atol=atol,
+                            max_step=max_step, first_step=first_step, return_x=return_x),
+                       kwargs, solve_ivp_kwargs)
+    check_run_options(on_exit, opts["rtol"], opts["atol"], max_wall_time, max_steps)
+    t = time_grid(T)
+    method_name = stepper_class(opts["method"])[2]
+    blocks = _blocks(sys)
+    eff = merge_params([b.sys for b in blocks], sys.params, params)
+    laws = [b for b in blocks if isinstance(b.sys, FunnelLaw)]
+    x0 = initial_state(sys, blocks, X0)
+    U = input_array(sys, opts["inputs"], t)
+    if U.size and np.any(np.ptp(U, axis=1) > 0):
+        warnings.warn(
+            f"the inputs {sys.input_labels} vary over T and are interpolated linearly between "
+            f"its points (spacing up to {np.max(np.diff(t)):.3g} s). PPC funnels end narrow, "
+            "so the hold error can cause a funnel exit the continuous reference would not "
+            "(Section V's design leaves its funnel with yd sampled every 10 ms). Give the "
+            "reference as a function, closed_loop(..., reference=yd), or sample it finely",
+            SampledReferenceWarning, stacklevel=2)
+
+    def ufun(tt):
+        if U.shape[0] == 0:
+            return U[:, 0]
+        return np.array([np.interp(tt, t, row) for row in U])
+
+    # ---- what evaluates the loop ------------------------------------------------------
+    sys._update_params(eff)
+    diagram = None
+    if isinstance(sys, InterconnectedSystem):
+        try:   # one dependency-ordered pass; an algebraic loop keeps python-control's
+            diagram = OrderedDiagram(sys)
+        except ValueError:
+            diagram = None
+    watch = FunnelWatch([b.sys for b in laws], [b.inputs for b in laws], eff)
+    problem: LoopProblem | CompiledProblem = LoopProblem(sys, diagram, watch, ufun)
+    if watch:
+        watch.check_initial(t[0], problem.law_inputs(t[0], x0))
+    fast, note = _fast_loop(sys, eff, compiled)
+    if fast is not None:
+        problem = CompiledProblem(fast, problem)
+
+    # ---- integrate --------------------------------------------------------------------
+    start = _time.perf_counter()
+    traj = integrate(problem, t, x0, cuts=_breakpoints(blocks, eff, t[0], t[-1], breakpoints),
+                     method=opts["method"], rtol=opts["rtol"], atol=opts["atol"],
+                     max_step=opts["max_step"], first_step=opts["first_step"],
+                     max_steps=max_steps, max_wall_time=max_wall_time)
+    stats = SolverStats(method_name, traj.nfev, traj.njev, traj.nlu, traj.nsteps,
+                        _time.perf_counter() - start, problem.path, note)
+
+    # ---- the response -----------------------------------------------------------------
+    exit_ = None
+    if traj.exit_point is not None:
+        te, xe = traj.exit_point
+        exit_ = watch.exit(te, problem.law_inputs(te, xe))
+    if traj.status == 0:
+        message = SUCCESS_MESSAGE
+    elif exit_ is not None:
+        message = f"{exit_} (solver: {traj.message})" if traj.solver_failed else str(exit_)
+    else:
+        message = traj.message
+    resp = SimulationResponse(
+        traj.t, traj.y, traj.x, traj.u, issiso=sys.issiso(), output_labels=sys.output_labels,
+        state_labels=sys.state_labels, input_labels=sys.input_labels,
+        title="Input/output response for " + sys.name, sysname=sys.name, params=eff,
+        success=traj.status == 0, message=message, plot_inputs=sys.ninputs > 0,
+        return_x=bool(opts["return_x"]), squeeze=squeeze, funnel_exit=exit_,
+        solver_stats=stats)
+    if traj.error is not None:
+        traj.error.response = resp
+        raise traj.error
+    failure = None if traj.status == 0 or exit_ is not None else \
+        f"{message} (at t = {traj.t[-1]:.6g} s)"
+    return finish(resp, on_exit, failure)

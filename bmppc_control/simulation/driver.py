@@ -1,0 +1,240 @@
+"""The one integration loop every run goes through.
+
+:func:`integrate` advances a stepper (:mod:`.steppers`) one accepted step at a
+time over the segments between cut instants (declared breakpoints, sample
+instants), records the output times, watches the funnel margin and stops at
+the first exit, at a solver failure or when a budget runs out. Runs differ
+only in the :class:`Problem` they integrate: what evaluates the right-hand
+side, the outputs and the margin, and what happens at a cut (a sampled
+controller updates its held command there; a continuous loop restarts the
+solver, which is exact at a jump).
+
+The result is a :class:`Trajectory` with declared fields and a status from
+:data:`STATUS`, in the manner of ``scipy.integrate.solve_ivp``'s ``OdeResult``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .._errors import UserFunctionError
+from .steppers import BUDGET, EVENT, FAILED, Budget, stepper_class
+
+#: A funnel margin 1 - max |xi| at or below this is the funnel boundary: the test for
+#: a solver that stopped on the boundary (its gain blows up there, so no step across
+#: it is accepted and the event cannot fire).
+EXIT_MARGIN = 1e-6
+
+#: What a :class:`Trajectory`'s ``status`` means.
+STATUS = {
+    0: "the final time was reached",
+    1: "a funnel was left (the run ends at the exit)",
+    -1: "the solver failed",
+    -2: "a budget (max_steps, max_wall_time) ran out",
+    -3: "a user function failed (see Trajectory.error)",
+}
+
+
+class Problem:
+    """What the driver integrates. Subclasses set ``nx`` and define the methods.
+
+    ``watched`` says whether there are funnels to watch (``margin`` is then used).
+    """
+
+    nx: int
+    watched: bool = False
+
+    def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
+        """dx/dt."""
+        raise NotImplementedError
+
+    def margin(self, t: float, x: np.ndarray) -> float:
+        """min over the funnel laws of 1 - max |xi| (<= 0 at an exit)."""
+        raise NotImplementedError
+
+    def observe(self, t: float, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(outputs, inputs, margin)`` at an output time."""
+        raise NotImplementedError
+
+    def cut(self, t: float, x: np.ndarray) -> np.ndarray:
+        """The state to go on from at the start of a segment (identity by default)."""
+        return x
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    """One run of :func:`integrate`.
+
+    Attributes
+    ----------
+    t, x, y, u : ndarray
+        Times, states (nx, N), outputs and inputs at the recorded points: the
+        output times reached, then the exit instant or the last accepted step.
+    status : int
+        See :data:`STATUS`.
+    message : str
+        The solver's or the budget's message ("" when the final time was reached).
+    exit_point : tuple or None
+        ``(t_e, x_e)`` where a funnel was left.
+    nsteps, nfev, njev, nlu : int
+        Accepted steps and work counters, over all segments.
+    solver_failed : bool
+        The solver failed on the funnel boundary (status 1, `message` is the
+        solver's).
+    error : Exception or None
+        The user function's error (status -3).
+    """
+
+    t: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+    u: np.ndarray
+    status: int
+    message: str
+    exit_point: tuple | None
+    nsteps: int
+    nfev: int
+    njev: int
+    nlu: int
+    solver_failed: bool = False
+    error: Exception | None = None
+
+
+@dataclass
+class _Rows:
+    """The recorded points (appended in time order, never rewritten)."""
+
+    t: list = field(default_factory=list)
+    x: list = field(default_factory=list)
+    y: list = field(default_factory=list)
+    u: list = field(default_factory=list)
+
+    def add(self, t, x, y, u) -> None:
+        self.t.append(float(t))
+        self.x.append(np.asarray(x, dtype=float))
+        self.y.append(np.asarray(y, dtype=float).reshape(-1))
+        self.u.append(np.asarray(u, dtype=float).reshape(-1))
+
+    def last_t(self) -> float:
+        return self.t[-1] if self.t else -np.inf
+
+
+def _clip(fn, top):
+    """`fn` reading time at most `top`: inside [a, b) every block holds its pre-jump value,
+    so a solver stage at t = b (Radau's last node) reads it one bit before the jump."""
+    if fn is None:
+        return None
+    return lambda tt, xx: fn(min(tt, top), xx)
+
+
+def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.ndarray,
+              method, rtol: float, atol: float, max_step: float | None = None,
+              first_step: float | None = None, substeps: int = 1,
+              max_steps: int | None = None, max_wall_time: float | None = None) -> Trajectory:
+    """Integrate `problem` from ``(grid[0], x0)`` to ``grid[-1]``, recording at `grid`.
+
+    Parameters
+    ----------
+    problem : Problem
+    grid : ndarray
+        Output times, strictly increasing.
+    x0 : ndarray
+    cuts : ndarray
+        Instants in (grid[0], grid[-1]) where the solver restarts after
+        ``problem.cut``; the funnels are checked there too (a jump can move a
+        measured xi out of its funnel at once, where no event sees a crossing).
+    method : str or OdeSolver subclass
+        See :func:`~bmppc_control.simulation.steppers.stepper_class`.
+    rtol, atol, max_step, first_step, substeps
+        Stepper options (`substeps` for "rk4").
+    max_steps, max_wall_time : int or float, optional
+        Budgets on accepted steps (all segments) and on wall time (s).
+
+    Returns
+    -------
+    Trajectory
+    """
+    cls, extra, _ = stepper_class(method)
+    opts = dict(extra, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
+    if cls.__name__ == "RK4Stepper":
+        opts = {"substeps": substeps}
+    t0, t_end = float(grid[0]), float(grid[-1])
+    edges = np.concatenate([[t0], cuts, [t_end]])
+    rows = _Rows()
+    x = np.array(x0, dtype=float)
+    margin = problem.margin if problem.watched else None
+    status, message, exit_point, error, solver_failed = 0, "", None, None, False
+    nfev = njev = nlu = 0
+    budget = Budget(max_steps, max_wall_time)
+    st = None
+    try:
+        for a, b in zip(edges[:-1], edges[1:], strict=True):
+            last = b == t_end
+            x = problem.cut(a, x)
+            seg = grid[(grid >= a) & ((grid < b) | (last & (grid <= b)))]
+            y, u, mg = problem.observe(a, x)
+            if problem.watched and a > t0 and mg <= 0:
+                rows.add(a, x, y, u)
+                status, exit_point, message = 1, (float(a), x.copy()), "funnel left at a cut"
+                break
+            if seg.size and seg[0] == a:
+                rows.add(a, x, y, u)
+            pending = [float(tg) for tg in seg if tg > a]
+            top = b if last else float(np.nextafter(b, -np.inf))
+            st = cls(_clip(problem.rhs, top), _clip(margin, top), a, x, b, grid=seg,
+                     budget=budget, **opts)
+            while st.t < b:
+                kind, msg = st.step()
+                if kind == BUDGET:
+                    status, message = -2, msg
+                    break
+                if kind == FAILED:
+                    status, message = -1, msg
+                    break
+                limit = st.exit[0] if kind == EVENT else st.t
+                while pending and pending[0] <= limit:
+                    tg = pending.pop(0)
+                    xg = st.at(tg)
+                    y, u, mg = problem.observe(tg, xg)
+                    rows.add(tg, xg, y, u)
+                    if problem.watched and mg <= 0:
+                        # an excursion within one step, seen on the output grid: the
+                        # earliest violation wins over a later event
+                        status, exit_point, message = 1, (tg, xg), "funnel left at an output time"
+                        break
+                if status == 1:
+                    break
+                if kind == EVENT:
+                    te, xe = st.exit
+                    if te > rows.last_t():
+                        y, u, _ = problem.observe(te, xe)
+                        rows.add(te, xe, y, u)
+                    status, exit_point, message = 1, (te, xe), msg
+                    break
+            nfev, njev, nlu = nfev + st.nfev, njev + st.njev, nlu + st.nlu
+            if status != 0:
+                break
+            x = st.x
+    except UserFunctionError as exc:
+        status, message, error = -3, str(exc), exc
+    if status in (-1, -2, -3) and st is not None and st.t > rows.last_t():
+        # end at the last accepted step, not at the last output time before it
+        try:
+            y, u, mg = problem.observe(st.t, st.x)
+        except UserFunctionError:
+            pass
+        else:
+            rows.add(st.t, st.x, y, u)
+            if status == -1 and problem.watched and mg <= EXIT_MARGIN:
+                # the solver failed on the funnel boundary itself: that is the exit
+                status, exit_point, solver_failed = 1, (st.t, st.x.copy()), True
+    n = len(rows.t)
+    ny = rows.y[0].size if n else 0
+    nu = rows.u[0].size if n else 0
+    return Trajectory(
+        np.array(rows.t), np.array(rows.x).reshape(n, -1).T, np.array(rows.y).reshape(n, ny).T,
+        np.array(rows.u).reshape(n, nu).T, status, message, exit_point, budget.steps, nfev, njev,
+        nlu,
+        solver_failed, error)

@@ -1,0 +1,286 @@
+"""Step controllers: one accepted step at a time, each locating its own funnel exit.
+
+The driver (:mod:`bmppc_control.simulation.driver`) advances a stepper one
+accepted step at a time, reads the state at the output times inside the last
+step through :meth:`at`, and stops at the first event. Where the exit is
+located belongs to the stepper, as a step controller owns its jumps:
+
+- :class:`CvodeStepper`: SUNDIALS CVODE (BDF) through scikit-sundae, with
+  CVODE's own root finding on the funnel margin;
+- :class:`ScipyStepper`: any ``scipy.integrate.OdeSolver``, the crossing
+  found by Brent's method on the step's dense output (as ``solve_ivp`` does);
+- :class:`RK4Stepper`: classical fixed-step RK4 through the output times
+  (the sampled-data default), the crossing found by bisection of re-steps.
+
+A margin is ``1 - max |xi|`` (> 0 inside every funnel); the event is its
+crossing from positive to non-positive.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
+from scipy.optimize import brentq
+
+Rhs = Callable[[float, np.ndarray], np.ndarray]
+Margin = Callable[[float, np.ndarray], float]
+
+#: scipy's solvers, selectable by name.
+SCIPY_METHODS: dict[str, type[OdeSolver]] = {
+    "Radau": Radau, "BDF": BDF, "LSODA": LSODA, "RK45": RK45, "RK23": RK23, "DOP853": DOP853,
+}
+#: The name of SUNDIALS CVODE (BDF, variable order 1-5) in ``method=``.
+CVODE = "CVODE"
+
+OK, EVENT, FAILED, BUDGET = "ok", "event", "failed", "budget"
+
+
+class Budget:
+    """The run's budgets on accepted steps and wall time, shared by its segments.
+
+    :meth:`spend` counts one accepted step and says why the run must stop
+    (a message) once a budget is used up, or None.
+    """
+
+    def __init__(self, max_steps: int | None, max_wall_time: float | None) -> None:
+        self.max_steps, self.max_wall_time = max_steps, max_wall_time
+        self.steps, self._start = 0, time.perf_counter()
+
+    def left(self, t: float) -> str | None:
+        """None while both budgets last; else the message naming the one used up."""
+        if self.max_steps is not None and self.steps >= self.max_steps:
+            return f"step budget max_steps={self.max_steps} used up at t = {t:.6g} s"
+        if self.max_wall_time is not None and \
+                time.perf_counter() - self._start > self.max_wall_time:
+            return (f"wall-time budget max_wall_time={self.max_wall_time:g} s used up at "
+                    f"t = {t:.6g} s")
+        return None
+
+    def spend(self, t: float) -> str | None:
+        """Count the step just accepted (ending at t); then as :meth:`left`."""
+        self.steps += 1
+        return self.left(t)
+
+
+class Stepper:
+    """One integration segment [t0, t_bound], advanced by :meth:`step`.
+
+    Attributes
+    ----------
+    t, x : float, ndarray
+        Where the last advance ended (an accepted step, or an output time).
+    t_old : float
+        Where it started.
+    exit : tuple or None
+        ``(t_e, x_e)`` after an advance that returned ``"event"``.
+    nfev, njev, nlu : int
+        Work counters of this segment.
+    """
+
+    def __init__(self, t0: float, x0: np.ndarray, budget: Budget) -> None:
+        self.t, self.x, self.t_old = float(t0), np.array(x0, dtype=float), float(t0)
+        self.budget = budget
+        self.exit: tuple | None = None
+        self.nfev = self.njev = self.nlu = 0
+
+    def step(self) -> tuple[str, str]:
+        """Advance: ``("ok" | "event" | "failed" | "budget", message)``."""
+        raise NotImplementedError
+
+    def at(self, tq: float) -> np.ndarray:
+        """The state at `tq` in [t_old, t] (interpolated within the last advance)."""
+        raise NotImplementedError
+
+
+class _Stop(Exception):
+    """Raised inside CVODE's root function to end the integration at a budget."""
+
+
+class CvodeStepper(Stepper):
+    """SUNDIALS CVODE, BDF, with root finding on the funnel margin.
+
+    CVODE advances to the next output time by itself (one Python call per
+    output time rather than per step: its per-call cost is what a per-step
+    loop would pay). Its root function runs at the end of every step, so the
+    steps are counted and the budgets checked there; a budget ends the
+    integration at the last step end.
+    """
+
+    def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
+                 t_bound: float, *, budget: Budget, rtol: float, atol: float,
+                 max_step: float | None = None, first_step: float | None = None,
+                 grid: np.ndarray | None = None) -> None:
+        super().__init__(t0, x0, budget)
+        try:
+            from sksundae.cvode import CVODE as _CVODE
+        except ImportError:  # pragma: no cover - a dependency of the package
+            raise ImportError("method='CVODE' needs scikit-sundae (pip install "
+                              "scikit-sundae), or choose a scipy method such as 'Radau'") from None
+        self.t_bound = float(t_bound)
+        grid = np.zeros(0) if grid is None else grid
+        self._targets = [float(v) for v in grid if self.t < v < self.t_bound] + [self.t_bound]
+        self._target = self._targets[0]
+        self._end = (self.t, self.x.copy())      # the last step end the root function saw
+
+        def f(t, y, yp):
+            yp[:] = rhs(t, np.array(y))
+
+        def g(t, y, out):
+            x = np.array(y)
+            if t != self._target and t > self._end[0]:    # the end of an accepted step
+                self._end = (t, x)
+                why = self.budget.spend(t)
+                if why is not None:
+                    raise _Stop(why)
+            out[0] = 1.0 if margin is None else margin(t, x)
+
+        g.terminal, g.direction = [True], [-1]
+        self._solver = _CVODE(f, method="BDF", rtol=rtol, atol=atol, max_num_steps=10**9,
+                              max_step=max_step or 0.0, first_step=first_step or 0.0,
+                              eventsfn=g, num_events=1)
+        self._solver.init_step(self.t, self.x)
+
+    def step(self) -> tuple[str, str]:
+        target = self._targets[0]
+        self._target = target
+        try:
+            r = self._solver.step(target, method="normal", tstop=self.t_bound)
+        except _Stop as stop:
+            self.t_old, (self.t, self.x) = self.t, self._end
+            return BUDGET, str(stop)
+        self.nfev, self.njev = int(r.nfev), int(r.njev)
+        if not r.success:
+            self.t_old, (self.t, self.x) = self.t, self._end
+            return FAILED, f"CVODE: {r.message}"
+        self.t_old, self.t, self.x = self.t, float(np.ravel(r.t)[0]), np.array(r.y).reshape(-1)
+        if r.status == 2:           # CV_ROOT_RETURN: the margin reached zero
+            self.exit = (self.t, self.x.copy())
+            return EVENT, "a funnel was left"
+        self._targets.pop(0)
+        return OK, ""
+
+    def at(self, tq: float) -> np.ndarray:
+        if tq == self.t:
+            return self.x.copy()
+        return np.array(self._solver.step(tq, method="normal").y).reshape(-1)
+
+
+class ScipyStepper(Stepper):
+    """A ``scipy.integrate.OdeSolver``; the crossing located on its dense output."""
+
+    def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
+                 t_bound: float, *, budget: Budget, solver: type[OdeSolver], rtol: float,
+                 atol: float, max_step: float | None = None, first_step: float | None = None,
+                 grid: np.ndarray | None = None) -> None:
+        super().__init__(t0, x0, budget)
+        extra = {k: v for k, v in (("max_step", max_step), ("first_step", first_step))
+                 if v is not None}
+        self._solver = solver(rhs, self.t, self.x, t_bound, rtol=rtol, atol=atol, **extra)
+        self._margin = margin
+        self._g = None if margin is None else margin(self.t, self.x)
+        self._dense = None
+
+    def step(self) -> tuple[str, str]:
+        why = self.budget.left(self.t)
+        if why is not None:
+            return BUDGET, why
+        s = self._solver
+        message = s.step()
+        self.nfev, self.njev, self.nlu = int(s.nfev), int(s.njev), int(s.nlu)
+        if s.status == "failed":
+            return FAILED, str(message)
+        self.t_old, self.t, self.x = s.t_old, float(s.t), np.array(s.y)
+        self._dense = s.dense_output()
+        self.budget.steps += 1
+        if self._margin is not None:
+            g_new = self._margin(self.t, self.x)
+            if self._g > 0 >= g_new:
+                te = brentq(lambda tt: self._margin(tt, self._dense(tt)), self.t_old, self.t,
+                            xtol=4 * np.finfo(float).eps)
+                self.exit = (float(te), np.array(self._dense(te)))
+                return EVENT, "a funnel was left"
+            self._g = g_new
+        return OK, ""
+
+    def at(self, tq: float) -> np.ndarray:
+        if tq == self.t:
+            return self.x.copy()
+        return np.array(self._dense(tq))
+
+
+def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:
+    k1 = f(t, x)
+    k2 = f(t + h / 2, x + h / 2 * k1)
+    k3 = f(t + h / 2, x + h / 2 * k2)
+    k4 = f(t + h, x + h * k3)
+    return x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+
+
+class RK4Stepper(Stepper):
+    """Classical RK4 with `substeps` equal steps over the segment, plus a node at every
+    output time; an exit between two nodes is bisected by re-stepping from the first."""
+
+    def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
+                 t_bound: float, *, budget: Budget, substeps: int = 1,
+                 grid: np.ndarray | None = None, **_) -> None:
+        super().__init__(t0, x0, budget)
+        nodes = np.linspace(self.t, t_bound, substeps + 1)
+        if grid is not None and grid.size:
+            nodes = np.union1d(nodes, grid[(grid >= self.t) & (grid <= t_bound)])
+        self._nodes, self._k = nodes, 1
+        self._rhs, self._margin = rhs, margin
+        self._x_old = self.x
+
+    def step(self) -> tuple[str, str]:
+        why = self.budget.left(self.t)
+        if why is not None:
+            return BUDGET, why
+        self.budget.steps += 1
+        a, b = self.t, float(self._nodes[self._k])
+        xa = self.x
+        xb = _rk4_step(self._rhs, a, xa, b - a)
+        self.nfev += 4
+        if self._margin is not None and self._margin(b, xb) <= 0:
+            lo, hi, x_hi = a, b, xb        # margin(a) > 0 >= margin(b): bisect
+            for _ in range(40):
+                mid = 0.5 * (lo + hi)
+                xm = _rk4_step(self._rhs, a, xa, mid - a)
+                self.nfev += 4
+                if self._margin(mid, xm) <= 0:
+                    hi, x_hi = mid, xm
+                else:
+                    lo = mid
+                if hi - lo <= 1e-12 * max(1.0, abs(hi)):
+                    break
+            self.t_old, self._x_old, self.t, self.x = a, xa, hi, x_hi
+            self.exit = (hi, x_hi.copy())
+            return EVENT, "a funnel was left"
+        self.t_old, self._x_old, self.t, self.x = a, xa, b, xb
+        self._k += 1
+        return OK, ""
+
+    def at(self, tq: float) -> np.ndarray:
+        if tq == self.t:
+            return self.x.copy()
+        if tq == self.t_old:
+            return self._x_old.copy()
+        return _rk4_step(self._rhs, self.t_old, self._x_old, tq - self.t_old)
+
+
+def stepper_class(method) -> tuple[type[Stepper], dict, str]:
+    """``(stepper class, its extra options, display name)`` for a ``method=`` value."""
+    if isinstance(method, str):
+        if method == CVODE:
+            return CvodeStepper, {}, CVODE
+        if method == "rk4":
+            return RK4Stepper, {}, "rk4"
+        if method in SCIPY_METHODS:
+            return ScipyStepper, {"solver": SCIPY_METHODS[method]}, method
+        raise ValueError(f"unknown method {method!r}; use {CVODE!r} (SUNDIALS), one of "
+                         f"{sorted(SCIPY_METHODS)} or a scipy.integrate.OdeSolver subclass")
+    if isinstance(method, type) and issubclass(method, OdeSolver):
+        return ScipyStepper, {"solver": method}, method.__name__
+    raise TypeError("method must be a solver name or a scipy.integrate.OdeSolver subclass")
