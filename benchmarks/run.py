@@ -18,8 +18,10 @@ median over repeats with its min and max.
 4. ``fault``: a 20 s paper run with the 40% actuator-effectiveness fault at
    5 s and seeded sensor noise (std 1e-6, held 0.01 s), against the paper
    example's hand-fused run.
+5. ``scaling`` (not run by default): wall time per simulated second for n, m
+   in {1, 2, 4, 8} on a generic coupled plant, compiled.
 
-Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault]``;
+Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault scaling]``;
 results go to benchmarks/results.json.
 """
 
@@ -172,6 +174,57 @@ def _compilable(loop) -> bool:
     return True
 
 
+def generic_loop(n: int, m: int):
+    rng = np.random.default_rng(10 * n + m)
+    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
+
+    def f(i):
+        return lambda t, xb: -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
+
+    def g(Wi):  # closes over one array (numba compiles it), not the list W
+        def gi(t, xb):
+            cpl = np.tanh(Wi * (1.0 + xb[:m].sum()))
+            return 1.5 * np.eye(m) + 0.4 * (cpl - np.diag(np.diag(cpl)))
+        return gi
+
+    plant = bm.strict_feedback_plant([f(i) for i in range(n)], [g(W[i]) for i in range(n)], m)
+    rho = [bm.ExponentialPerformance(3.0, 0.05, 1.0)] * n
+    law = bm.ppc_law(1.0, 0.5, 2.0, rho, m=m)
+    gen = bm.sigma_generator(m, 5.0, 2.0, 0.05, 10.0)
+    loop = bm.closed_loop(plant, law, bm.saturation(0.3 * m, m=m), gen,
+                          reference=lambda t: 0.5 * np.sin(t + np.arange(m)))
+    x0 = np.zeros(n * m)
+    x0[:m] = 0.5 * np.sin(np.arange(m)) + 0.3 * (-1.0) ** np.arange(m)
+    return loop, x0
+
+
+def scaling(sizes, horizon: float, budget: float) -> list:
+    rows = []
+    for n in sizes:
+        for m in sizes:
+            loop, x0 = generic_loop(n, m)
+            t = np.linspace(0, horizon, int(100 * horizon) + 1)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                start = time.perf_counter()
+                bm.simulate(loop, [0.0, 1e-3], x0, compiled=True)  # builds it (or loads it)
+                compile_s = time.perf_counter() - start
+                resp, tm = timed(lambda loop=loop, x0=x0, t=t: bm.simulate(
+                    loop, t, x0, max_wall_time=budget), 1)
+            ex = resp.funnel_exit
+            outcome = ("held" if resp.success else
+                       f"exit at {ex.time:.3f} s (step {ex.step})" if ex is not None else
+                       f"stopped at {resp.t[-1]:.3f} s (budget)")
+            rows.append({"n": n, "m": m, "states": loop.nstates, "horizon_s": horizon,
+                         "simulated_s": float(resp.t[-1]),
+                         "wall_per_sim_second": tm["median"] / max(resp.t[-1], 1e-9),
+                         "compile_or_load_s": compile_s, "path": resp.solver_stats.path,
+                         "success": bool(resp.success), "outcome": outcome,
+                         "rhs_calls": resp.solver_stats.nfev})
+    return rows
+
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=5)
@@ -190,6 +243,8 @@ def main(argv=None) -> int:
         res["sweep"] = sweep(64, 2)
     if "fault" in a.only:
         res["fault"] = fault(a.repeats)
+    if "scaling" in a.only:
+        res["scaling"] = scaling((1, 2, 4, 8), 2.0, 60.0)
     old = json.loads(a.json.read_text()) if a.json.exists() else {}
     old = old if "warm" in old or "fresh" in old else {}
     a.json.write_text(json.dumps({**old, **res}, indent=2))

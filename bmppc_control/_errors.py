@@ -47,6 +47,6 @@ def checked_call(fun, block: str, function: str, t: float, arg, shape: tuple):
     if out.shape != shape:
         raise UserFunctionError(block, function, t, state,
                                 f"returned shape {out.shape}, not {shape}")
-    if not np.all(np.isfinite(out)):
+    if not np.isfinite(out).all():
         raise UserFunctionError(block, function, t, state, f"returned NaN or inf: {val!r}")
     return out

@@ -254,4 +254,6 @@ def test_a_solver_that_stops_on_the_funnel_boundary_reports_the_exit(flexible_jo
     assert resp.funnel_exit.step in (2, 3, 4)
     assert resp.funnel_exit.time == pytest.approx(t_exit, abs=1e-3)
     assert resp.t[-1] == resp.funnel_exit.time and wall < 5.0
-    assert "Required step size" in resp.message          # the solver's own reason, kept
+    # found by the watch: the last step ends on the boundary (margin <= 1e-6), before
+    # Radau fails there ("Required step size ..."), which reports the same exit
+    assert resp.message.startswith("funnel exit of law 'ppc' at t = 1.3295")

@@ -39,26 +39,28 @@ def test_breakpoints_restart_every_path_and_give_the_same_run():
         # the restarts are taken: they change the steps, so the run differs in its last bits
         assert not np.array_equal(cut.x, plain.x), (compiled, method)
         runs[compiled, method] = cut
-    for method in ("Radau", "CVODE"):
+    # the same run to rounding, which the steps amplify up to each method's own error
+    # on this loop (docs/solvers.md: Radau 4.6e-6 on every state, CVODE 4.7e-4)
+    for method, atol in (("Radau", 1e-6), ("CVODE", 1e-4)):
         numpy_run, fast_run = runs[False, method], runs[True, method]
         steps = numpy_run.solver_stats.nsteps, fast_run.solver_stats.nsteps
         assert abs(steps[0] - steps[1]) <= 0.05 * steps[0], (method, steps)
-        # the same steps to rounding: agreement at the solver's tolerance (rtol 1e-6)
-        np.testing.assert_allclose(fast_run.x, numpy_run.x, atol=1e-6)
+        np.testing.assert_allclose(fast_run.x, numpy_run.x, atol=atol)
     np.testing.assert_allclose(runs[False, "CVODE"].x[0:2], runs[False, "Radau"].x[0:2],
                                atol=1e-4)
 
 
-def three_step_exit_loop(m: int = 2):
-    """A coupled 3-step plant whose third step leaves its funnel (c_3 too small for (c2)),
-    written with functions numba compiles (closures over arrays only)."""
-    rng = np.random.default_rng(300 + m)
-    W = [rng.uniform(-1, 1, (m, m)) for _ in range(3)]
+def three_step_exit_loop(m: int = 2, ubar: float = 2.0):
+    """The n = 3 exit problem of test_generic_plants (same plant, design and numbers), its
+    g_i closing over one array each so that numba compiles it; and its independent loop."""
+    from independent import GenericLoop
 
-    def f_i():
-        def f(t, xb):
-            return -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
-        return f
+    n = 3
+    rng = np.random.default_rng(100 * n + m)
+    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
+
+    def f(t, xb):
+        return -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
 
     def g_i(Wi):
         def g(t, xb):
@@ -66,29 +68,35 @@ def three_step_exit_loop(m: int = 2):
             return 1.5 * np.eye(m) + 0.4 * (cpl - np.diag(np.diag(cpl)))
         return g
 
-    plant = strict_feedback_plant([f_i() for _ in range(3)], [g_i(Wi) for Wi in W], m)
-    rho = [ExponentialPerformance(1.5, 0.05, 1.0), ExponentialPerformance(6.0, 1.0, 1.0),
-           ExponentialPerformance(12.0, 2.0, 1.0)]
-    law = ppc_law([1.0, 0.5, 0.5], [0.5, 0.5, 0.02], 2.0, rho, m=m)
-    loop = closed_loop(plant, law, saturation(2.0, m=m), sigma_generator(m, 5.0, 2.0, 0.0, 5.0),
-                       reference=lambda t: 0.5 * np.sin(t + np.arange(m)))
-    return loop, 0.2 * np.ones(3 * m)
+    def yd(t):
+        return 0.5 * np.sin(t + np.arange(m))
+
+    fs, gs = [f] * n, [g_i(Wi) for Wi in W]
+    x0 = np.zeros(n * m)
+    x0[:m] = yd(0.0) + 0.3 * (-1.0) ** np.arange(m)
+    rho = [ExponentialPerformance(3.0, 0.05, 1.0)] * n
+    loop = closed_loop(strict_feedback_plant(fs, gs, m), ppc_law([1.0] * n, 0.5, 2.0, rho, m=m),
+                       saturation(ubar, m=m), sigma_generator(m, 5.0, 2.0, 0.05, 10.0),
+                       reference=yd)
+    ref = GenericLoop(n, m, fs, gs, yd, np.full((n, m), 3.0), np.full((n, m), 0.05), 1.0,
+                      [1.0] * n, np.full((n, m), 0.5), 2.0, 5.0, 0.05, 10.0, ubar)
+    return loop, x0, ref
 
 
 def test_an_exit_is_found_at_the_same_instant_on_every_path():
-    loop, x0 = three_step_exit_loop()
-    t = np.linspace(0.0, 5.0, 251)
+    loop, x0, independent = three_step_exit_loop()
+    t = np.linspace(0.0, 3.0, 151)
+    sol = independent.solve(np.append(x0, 0.0), t)
+    assert sol.status == 1
+    t_exit = float(sol.t_events[0][0])
     times = {}
     for compiled, method in PATHS[:2]:     # Radau, numpy and compiled (on CVODE: solvers.md)
-        with pytest.warns(FunnelExitWarning):
+        with pytest.warns(FunnelExitWarning, match="step i=3"):
             resp = simulate(loop, t, x0, rtol=1e-9, atol=1e-11, compiled=compiled,
                             method=method)
         assert isinstance(resp, SimulationResponse) and not resp.success
         assert resp.solver_stats.path == ("compiled" if compiled else "ordered")
         assert resp.t[-1] == resp.funnel_exit.time
-        times[compiled, method] = (resp.funnel_exit.time, resp.funnel_exit.step)
-    first = next(iter(times.values()))
-    assert 0.0 < first[0] < 5.0
-    for value in times.values():
-        assert value[1] == first[1]
-        assert value[0] == pytest.approx(first[0], abs=1e-6), times
+        times[compiled] = resp.funnel_exit.time
+    assert times[True] == pytest.approx(times[False], abs=1e-6)
+    assert times[False] == pytest.approx(t_exit, abs=1e-6)

@@ -20,12 +20,11 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import BUDGET, EVENT, FAILED, Budget, stepper_class
+from .steppers import BOUNDARY, BUDGET, EVENT, FAILED, Budget, stepper_class
 
-#: A funnel margin 1 - max |xi| at or below this is the funnel boundary: the test for
-#: a solver that stopped on the boundary (its gain blows up there, so no step across
-#: it is accepted and the event cannot fire).
-EXIT_MARGIN = 1e-6
+#: A funnel margin 1 - max |xi| at or below this is the funnel boundary (see
+#: :data:`.steppers.BOUNDARY`).
+EXIT_MARGIN = BOUNDARY
 
 #: What a :class:`Trajectory`'s ``status`` means.
 STATUS = {

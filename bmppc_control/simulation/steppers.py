@@ -37,6 +37,11 @@ CVODE = "CVODE"
 
 OK, EVENT, FAILED, BUDGET = "ok", "event", "failed", "budget"
 
+#: A funnel margin 1 - max |xi| at or below this is the funnel boundary: the terminal
+#: event's tolerance, and the test for a solver that stopped on the boundary (its gain
+#: blows up there, so no step across it may be accepted and the event cannot fire).
+BOUNDARY = 1e-6
+
 
 class Budget:
     """The run's budgets on accepted steps and wall time, shared by its segments.
@@ -130,12 +135,16 @@ class CvodeStepper(Stepper):
 
         def g(t, y, out):
             x = np.array(y)
+            out[0] = 1.0 if margin is None else margin(t, x)
             if t != self._target and t > self._end[0]:    # the end of an accepted step
                 self._end = (t, x)
+                if out[0] <= BOUNDARY:
+                    # on the funnel boundary at a step end: CVODE can stall there
+                    # (t + h = t) and step on through, so this is the exit
+                    raise _Stop(None)
                 why = self.budget.spend(t)
                 if why is not None:
                     raise _Stop(why)
-            out[0] = 1.0 if margin is None else margin(t, x)
 
         g.terminal, g.direction = [True], [-1]
         self._solver = _CVODE(f, method="BDF", rtol=rtol, atol=atol, max_num_steps=10**9,
@@ -150,7 +159,10 @@ class CvodeStepper(Stepper):
             r = self._solver.step(target, method="normal", tstop=self.t_bound)
         except _Stop as stop:
             self.t_old, (self.t, self.x) = self.t, self._end
-            return BUDGET, str(stop)
+            if stop.args[0] is None:
+                self.exit = (self.t, self.x.copy())
+                return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
+            return BUDGET, str(stop.args[0])
         self.nfev, self.njev = int(r.nfev), int(r.njev)
         if not r.success:
             self.t_old, (self.t, self.x) = self.t, self._end
@@ -202,6 +214,9 @@ class ScipyStepper(Stepper):
                             xtol=4 * np.finfo(float).eps)
                 self.exit = (float(te), np.array(self._dense(te)))
                 return EVENT, "a funnel was left"
+            if g_new <= BOUNDARY:          # a step that ends on the boundary
+                self.exit = (self.t, self.x.copy())
+                return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
             self._g = g_new
         return OK, ""
 
