@@ -12,11 +12,11 @@ from __future__ import annotations
 
 import numpy as np
 
-M1, M2, L1, L2, GRAV = 1.0, 1.0, 0.5, 0.5, 9.81
-TAU_MAX = 8.0                      # torque limits, N m: active in the first second
-K, C1, C2, MU, BETA, GAMMA, UHAT = 0.5, 1.0, 1.0, 4.1, 10.0, 0.02, 20.0
-RHO = dict(rho0=(1.0, 12.0), rho_inf=(0.02, 3.0), rate=1.0)
-X0 = np.array([0.0, 0.0, 0.0, 0.0])
+M1, M2, L1, L2, GRAV = 0.5, 0.5, 0.5, 0.5, 9.81
+TAU_MAX = 10.0                     # torque limits, N m: active in the first second
+K1, K2, C1, C2, MU, BETA, GAMMA, UHAT = 1.0, 5.0, 1.0, 1.0, 4.1, 10.0, 0.02, 20.0
+RHO = dict(rho0=(0.5, 10.0), rho_inf=(0.02, 3.0), rate=1.0)
+X0 = np.array([0.1, 0.4, 0.0, 0.0])
 
 
 def inertia(q):
@@ -62,7 +62,7 @@ def blocks():
     plant = bm.strict_feedback_plant([f1, f2], [g1, g2], m=2)
     rho = [bm.ExponentialPerformance(RHO["rho0"][i], RHO["rho_inf"][i], RHO["rate"])
            for i in range(2)]
-    law = bm.ppc_law(k=K, c=[C1, C2], mu=MU, rho=rho, m=2)
+    law = bm.ppc_law(k=[K1, K2], c=[C1, C2], mu=MU, rho=rho, m=2)
     sigma = bm.sigma_generator(2, beta=BETA, mu=MU, gamma=GAMMA, uhat=UHAT)
     loop = bm.closed_loop(plant, law, bm.saturation(TAU_MAX, m=2), sigma, reference=yd)
     return loop, law, sigma
@@ -78,9 +78,9 @@ def hand_fused_rhs(t, z):
     x1, x2, s = z[0:2], z[2:4], z[4]
     eta1, eta2 = C1 / MU, C2 / MU
     xi1 = np.clip((x1 - yd(t)) / (_rho(t, 0) + eta1 * s), -1 + 1e-15, 1 - 1e-15)
-    a1 = -K * np.log((1 + xi1) / (1 - xi1))
+    a1 = -K1 * np.log((1 + xi1) / (1 - xi1))
     xi2 = np.clip((x2 - a1) / (_rho(t, 1) + eta2 * s), -1 + 1e-15, 1 - 1e-15)
-    u = -K * np.log((1 + xi2) / (1 - xi2))
+    u = -K2 * np.log((1 + xi2) / (1 - xi2))
     us = np.clip(u, -TAU_MAX, TAU_MAX)
     minv = np.linalg.inv(inertia(x1))
     dx2 = minv @ (us - bias(x1, x2))

@@ -116,10 +116,12 @@ def fresh() -> dict:
     res = {}
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
-        res["paper_first_call_empty_caches"] = _fresh("paper", tmp / "p", tmp / "pn")
-        res["arm_first_call_empty_caches"] = _fresh("arm", tmp / "a", tmp / "an", wait=True)
-        res["arm_second_process_shared_cache"] = _fresh("arm", tmp / "a", tmp / "an")
-        res["paper_second_process_shared_cache"] = _fresh("paper", tmp / "a", tmp / "an")
+        for case in ("paper", "arm"):
+            # the first process lives on until its background build is done (as a
+            # notebook session does); the second one starts with that cache
+            res[f"{case}_first_call_empty_caches"] = _fresh(case, tmp / case, tmp / "numba",
+                                                            wait=True)
+            res[f"{case}_second_process_shared_cache"] = _fresh(case, tmp / case, tmp / "numba")
     return res
 
 

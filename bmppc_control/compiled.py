@@ -180,8 +180,23 @@ def _jitted(fn):
         return fn
     key = _stable(fn)
     if key not in _USER:
-        _USER[key] = _numba().njit(fn)
+        _USER[key] = _numba().njit(_with_compiled_helpers(fn))
     return _USER[key]
+
+
+def _with_compiled_helpers(fn: types.FunctionType) -> types.FunctionType:
+    """`fn` reading the plain functions it calls from its module (``inertia(q)`` in a
+    user's ``f2``) as their compiled forms: numba cannot call a Python function. The
+    key (:func:`_stable`) already covers those functions, recursively."""
+    helpers = {name: fn.__globals__[name] for name in _names(fn.__code__)
+               if isinstance(fn.__globals__.get(name), types.FunctionType)}
+    if not helpers:
+        return fn
+    scope = dict(fn.__globals__)
+    scope.update({name: _jitted(helper) for name, helper in helpers.items()})
+    out = types.FunctionType(fn.__code__, scope, fn.__name__, fn.__defaults__, fn.__closure__)
+    out.__kwdefaults__ = fn.__kwdefaults__
+    return out
 
 
 # --- code generation ------------------------------------------------------------------

@@ -147,3 +147,30 @@ def test_without_numba_the_numpy_path_runs(monkeypatch):
         warnings.simplefilter("error")
         resp = bm.simulate(sc.closed_loop, [0.0, 0.5, 1.0], sc.X0)
     assert resp.solver_stats.path == "ordered" and resp.solver_stats.note == ""
+
+
+def _spring(x, stiffness):         # a helper a user's plant function calls
+    return -stiffness * x
+
+
+STIFFNESS = 2.0
+
+
+def _f_with_helper(t, x):
+    return _spring(x[:1], STIFFNESS) + 0.1 * np.sin(t) * np.ones(1)
+
+
+def test_plant_functions_that_call_module_helpers_compile():
+    """numba cannot call a plain Python function: the helpers a plant function reads from
+    its module are compiled with it, and the run equals the numpy path."""
+    rho = [bm.ExponentialPerformance(1.0, 0.05, 1.0)]
+    loop = bm.closed_loop(bm.strict_feedback_plant([_f_with_helper], [lambda t, x: np.eye(1)],
+                                                   1),
+                          bm.ppc_law(1.0, 0.5, 2.0, rho, m=1), bm.saturation(2.0, m=1),
+                          bm.sigma_generator(1, 5.0, 2.0, 0.0, 1.0),
+                          reference=lambda t: np.array([0.5 * np.sin(t)]))
+    t = np.linspace(0.0, 2.0, 101)
+    fast = bm.simulate(loop, t, [0.2], compiled=True)
+    slow = bm.simulate(loop, t, [0.2], compiled=False)
+    assert fast.solver_stats.path == "compiled" and fast.success
+    np.testing.assert_allclose(fast.x, slow.x, atol=1e-6)

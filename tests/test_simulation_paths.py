@@ -8,18 +8,9 @@ and the compiled path; an exit is found at the same instant on both.
 
 import numpy as np
 import pytest
+from test_compiled import compilable_problem
 
-from bmppc_control import (
-    ExponentialPerformance,
-    FunnelExitWarning,
-    closed_loop,
-    paper_example,
-    ppc_law,
-    saturation,
-    sigma_generator,
-    simulate,
-    strict_feedback_plant,
-)
+from bmppc_control import FunnelExitWarning, paper_example, simulate
 from bmppc_control.simulation import SimulationResponse
 
 PATHS = [(False, "Radau"), (True, "Radau"), (False, "CVODE"), (True, "CVODE")]
@@ -50,41 +41,9 @@ def test_breakpoints_restart_every_path_and_give_the_same_run():
                                atol=1e-4)
 
 
-def three_step_exit_loop(m: int = 2, ubar: float = 2.0):
-    """The n = 3 exit problem of test_generic_plants (same plant, design and numbers), its
-    g_i closing over one array each so that numba compiles it; and its independent loop."""
-    from independent import GenericLoop
-
-    n = 3
-    rng = np.random.default_rng(100 * n + m)
-    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
-
-    def f(t, xb):
-        return -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
-
-    def g_i(Wi):
-        def g(t, xb):
-            cpl = np.tanh(Wi * (1.0 + xb[:m].sum() + 0.3 * np.cos(t)))
-            return 1.5 * np.eye(m) + 0.4 * (cpl - np.diag(np.diag(cpl)))
-        return g
-
-    def yd(t):
-        return 0.5 * np.sin(t + np.arange(m))
-
-    fs, gs = [f] * n, [g_i(Wi) for Wi in W]
-    x0 = np.zeros(n * m)
-    x0[:m] = yd(0.0) + 0.3 * (-1.0) ** np.arange(m)
-    rho = [ExponentialPerformance(3.0, 0.05, 1.0)] * n
-    loop = closed_loop(strict_feedback_plant(fs, gs, m), ppc_law([1.0] * n, 0.5, 2.0, rho, m=m),
-                       saturation(ubar, m=m), sigma_generator(m, 5.0, 2.0, 0.05, 10.0),
-                       reference=yd)
-    ref = GenericLoop(n, m, fs, gs, yd, np.full((n, m), 3.0), np.full((n, m), 0.05), 1.0,
-                      [1.0] * n, np.full((n, m), 0.5), 2.0, 5.0, 0.05, 10.0, ubar)
-    return loop, x0, ref
-
-
 def test_an_exit_is_found_at_the_same_instant_on_every_path():
-    loop, x0, independent = three_step_exit_loop()
+    # the n = 3 exit problem of test_generic_plants, written so that numba compiles it
+    loop, independent, x0 = compilable_problem(3, 2, 2.0)
     t = np.linspace(0.0, 3.0, 151)
     sol = independent.solve(np.append(x0, 0.0), t)
     assert sol.status == 1

@@ -205,14 +205,15 @@ class ScipyStepper(Stepper):
         if s.status == "failed":
             return FAILED, str(message)
         self.t_old, self.t, self.x = s.t_old, float(s.t), np.array(s.y)
-        self._dense = s.dense_output()
+        self._dense = None               # built when an output time or a crossing needs it
         self.budget.steps += 1
         if self._margin is not None:
             g_new = self._margin(self.t, self.x)
             if self._g > 0 >= g_new:
-                te = brentq(lambda tt: self._margin(tt, self._dense(tt)), self.t_old, self.t,
+                dense = self._interpolant()
+                te = brentq(lambda tt: self._margin(tt, dense(tt)), self.t_old, self.t,
                             xtol=4 * np.finfo(float).eps)
-                self.exit = (float(te), np.array(self._dense(te)))
+                self.exit = (float(te), np.array(dense(te)))
                 return EVENT, "a funnel was left"
             if g_new <= BOUNDARY:          # a step that ends on the boundary
                 self.exit = (self.t, self.x.copy())
@@ -220,10 +221,15 @@ class ScipyStepper(Stepper):
             self._g = g_new
         return OK, ""
 
+    def _interpolant(self):
+        if self._dense is None:
+            self._dense = self._solver.dense_output()
+        return self._dense
+
     def at(self, tq: float) -> np.ndarray:
         if tq == self.t:
             return self.x.copy()
-        return np.array(self._dense(tq))
+        return np.array(self._interpolant()(tq))
 
 
 def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:

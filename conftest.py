@@ -1,0 +1,29 @@
+"""Suite-wide test configuration: the ``slow`` marker.
+
+The README's test command runs every test but the few long ones
+(``pytest -m "not slow"``), so that a contributor has it back in minutes;
+CI (``.ci/run``) runs those too, with ``pytest -m slow``. The long ones are
+listed here, in one place: the two study notebooks, the study command, the
+tuning searches and the compile-cache tests, which compile in fresh
+interpreters.
+"""
+
+import pytest
+
+SLOW = (
+    "notebooks/04_parameter_tuning.ipynb",
+    "notebooks/05_robustness.ipynb",
+    "tests/test_studies.py::test_study_command_writes_consistent_outputs",
+    "tests/test_tuning.py::",
+    "tests/test_compile_cache.py::",
+)
+
+
+def pytest_configure(config):
+    config.addinivalue_line("markers", "slow: a long test; CI runs it with pytest -m slow")
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.nodeid.startswith(SLOW):
+            item.add_marker(pytest.mark.slow)
