@@ -4,7 +4,7 @@ Prints JSON: the hand-fused numpy right-hand side on scipy Radau (rtol 1e-6,
 atol 1e-8), timed in this process first (it touches neither numba nor the
 package's cache), then the package's first ``simulate`` call of the same loop,
 with import and everything it loads or compiles included. ``--wait`` then
-waits for the background build, as a notebook session that lives on would,
+builds the compiled form (``compiled=True``), as a session that goes on would,
 so that a later process finds it in the cache. Run by benchmarks/run.py with
 empty or shared cache directories (BMPPC_CACHE_DIR, NUMBA_CACHE_DIR).
 """
@@ -43,8 +43,8 @@ def main() -> None:
         x0 = arm.X0
     resp = bm.simulate(loop, T, x0, on_exit="quiet")
     first = time.perf_counter() - start
-    if wait:
-        bm.compiled.wait_for_builds()
+    if wait:       # a session that goes on to build the compiled form for later runs
+        bm.simulate(loop, T, x0, on_exit="quiet", compiled=True)
     print(json.dumps({"case": case, "hand_fused_radau_s": anchor, "first_call_s": first,
                       "ratio": first / anchor, "path": resp.solver_stats.path,
                       "note": resp.solver_stats.note, "success": bool(resp.success),

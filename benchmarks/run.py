@@ -117,8 +117,8 @@ def fresh() -> dict:
     with tempfile.TemporaryDirectory() as tmp:
         tmp = Path(tmp)
         for case in ("paper", "arm"):
-            # the first process lives on until its background build is done (as a
-            # notebook session does); the second one starts with that cache
+            # the first process then builds the compiled form (compiled=True, as a
+            # session that goes on would); the second one starts with that cache
             res[f"{case}_first_call_empty_caches"] = _fresh(case, tmp / case, tmp / "numba",
                                                             wait=True)
             res[f"{case}_second_process_shared_cache"] = _fresh(case, tmp / case, tmp / "numba")

@@ -29,7 +29,6 @@ import hashlib
 import importlib.metadata
 import importlib.util
 import os
-import queue
 import stat
 import sys
 import tempfile
@@ -73,9 +72,11 @@ def available() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
-#: :attr:`SolverStats.note <bmppc_control.simulation.SolverStats>` of a run that did not
-#: wait for its compiled form.
-BUILDING = "the compiled form is being built in the background; this run used numpy"
+#: :attr:`SolverStats.note <bmppc_control.simulation.SolverStats>` of a run whose loop
+#: has a compiled form that is not built yet.
+NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
+             "simulate(..., compiled=True) builds it (10-25 s) and later runs, in this "
+             "process or a new one, take it")
 
 
 #: The blocks' own functions that compiled code calls (registered with numba as they are).
@@ -406,7 +407,7 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         True (default): build the compiled form now if it is not ready. False:
         return it only when it is ready (built earlier in this process, or
         found in the disk cache, which loads in about a second); otherwise
-        start building it in a background thread and return None.
+        return None without building it.
 
     Returns
     -------
@@ -460,16 +461,14 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
     with _CACHE_LOCK:
         future = _CACHE.get(key)
-        mine = future is None
+        mine = future is None and (wait or _on_disk(_source(b, rhs_gather, nx, ny), b.names))
         if mine:
             future = _CACHE[key] = Future()
+    if future is None:
+        return None
     if mine:
-        build = functools.partial(_settle, future, b, rhs_gather, nx, ny)
-        if wait or _on_disk(_source(b, rhs_gather, nx, ny), b.names):
-            build()
-        else:
-            _BACKGROUND.submit(build)
-    if not wait and not future.done():
+        _settle(future, b, rhs_gather, nx, ny)
+    elif not wait and not future.done():
         return None
     compiled = future.result()
     if isinstance(compiled, NotCompilable):
@@ -485,39 +484,7 @@ def _settle(future: Future, *args) -> None:
         future.set_exception(exc)
 
 
-class _BuildThread:
-    """One daemon thread that builds compiled loops in turn, so that no run waits on
-    numba. A daemon: a script that ends does not wait for a build it will not use."""
-
-    def __init__(self) -> None:
-        self._jobs: queue.SimpleQueue = queue.SimpleQueue()
-        self._thread: threading.Thread | None = None
-        self._lock = threading.Lock()
-
-    def submit(self, job) -> None:
-        self._jobs.put(job)
-        with self._lock:
-            if self._thread is None:
-                self._thread = threading.Thread(target=self._run, name="bmppc-compile",
-                                                daemon=True)
-                self._thread.start()
-
-    def _run(self) -> None:
-        while True:
-            self._jobs.get()()
-
-
-_BACKGROUND = _BuildThread()
 _CACHE_LOCK = threading.Lock()
-
-
-def wait_for_builds() -> None:
-    """Block until every compiled loop started in the background is built."""
-    with _CACHE_LOCK:
-        futures = list(_CACHE.values())
-    for future in futures:
-        with contextlib.suppress(Exception):
-            future.result()
 
 
 def _source(b: _Builder, rhs_gather: list, nx: int, ny: int) -> str:

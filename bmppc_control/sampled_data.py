@@ -300,7 +300,7 @@ class SampledProblem(Problem):
 
     def __init__(self, loop: SampledLoop, eff: dict) -> None:
         self.loop, self.plant, self.ctrl = loop, loop.plant, loop.controller
-        self.np_, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
+        self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
         self._step = _controller_step(self.ctrl)
         self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
         self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
@@ -329,8 +329,8 @@ class SampledProblem(Problem):
     def cut(self, t, x):
         x = np.array(x, dtype=float)
         if self._xc_next is not None:
-            x[self.np_:] = self._xc_next
-        xp, xc = x[:self.np_], x[self.np_:]
+            x[self.n_plant:] = self._xc_next
+        xp, xc = x[:self.n_plant], x[self.n_plant:]
         uc = np.reshape(self.plant._out(t, xp, self.up), -1)[self._c_in]
         self._xc_next, self.yc, ulist = self._step(t, xc, uc)
         self.up = self.yc[self._p_in]
@@ -342,12 +342,12 @@ class SampledProblem(Problem):
 
     def rhs(self, t, x):
         dx = np.zeros(self.nx)
-        dx[:self.np_] = np.reshape(self.plant._rhs(t, x[:self.np_], self.up), -1)
+        dx[:self.n_plant] = np.reshape(self.plant._rhs(t, x[:self.n_plant], self.up), -1)
         return dx
 
     def law_inputs(self, t, x) -> np.ndarray:
         """The laws' inputs at (t, x): x(t) and y_d(t) live, the rest held since t_k."""
-        yp = np.reshape(self.plant._out(t, x[:self.np_], self.up), -1)
+        yp = np.reshape(self.plant._out(t, x[:self.n_plant], self.up), -1)
         u_in = self._held.copy()
         ref = self.loop.reference
         yd = None
@@ -364,7 +364,7 @@ class SampledProblem(Problem):
         return self.watch.worst(t, self.law_inputs(t, x))[0]
 
     def observe(self, t, x):
-        y = np.concatenate([np.reshape(self.plant._out(t, x[:self.np_], self.up), -1), self.yc])
+        y = np.concatenate([np.reshape(self.plant._out(t, x[:self.n_plant], self.up), -1), self.yc])
         return y, np.zeros(0), (self.margin(t, x) if self.watched else np.inf)
 
 

@@ -90,25 +90,25 @@ def cache(tmp_path_factory):
 
 
 def test_a_first_run_never_waits_on_a_compiler(tmp_path):
-    """An empty cache: the run takes the numpy path and says so; the build goes on in the
-    background, and a later run in the same process (or a new one) is compiled."""
+    """An empty cache: the run takes the numpy path and says so; compiled=True builds it,
+    and later runs, in this process or a new one, take it."""
     cold = run_in_new_process(tmp_path / "empty")
-    assert cold["path"] == "ordered" and cold["note"] == compiled.BUILDING, cold
+    assert cold["path"] == "ordered" and cold["note"] == compiled.NOT_BUILT, cold
     np.testing.assert_allclose(cold["x"], numpy_reference(1.0), atol=1e-5)
     code = LOOP.format(gain=1.0) + textwrap.dedent("""
         import json
-        from bmppc_control import compiled
-        first = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
-        compiled.wait_for_builds()          # as a notebook session lives on
-        second = bm.simulate(loop(), np.linspace(0.0, 1.0, 11), [0.2])
-        print(json.dumps([first.solver_stats.path, second.solver_stats.path]))
+        t = np.linspace(0.0, 1.0, 11)
+        first = bm.simulate(loop(), t, [0.2])
+        built = bm.simulate(loop(), t, [0.2], compiled=True)
+        later = bm.simulate(loop(), t, [0.2])
+        print(json.dumps([r.solver_stats.path for r in (first, built, later)]))
     """)
     env = {**os.environ, "BMPPC_CACHE_DIR": str(tmp_path / "session")}
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
                          cwd=ROOT, timeout=600)
     assert out.returncode == 0, out.stderr
-    assert json.loads(out.stdout.strip().splitlines()[-1]) == ["ordered", "compiled"]
-    # the background build reached the disk: a new process finds it and does not wait
+    assert json.loads(out.stdout.strip().splitlines()[-1]) == ["ordered", "compiled", "compiled"]
+    # the build reached the disk: a new process finds it and does not wait
     assert run_in_new_process(tmp_path / "session")["path"] == "compiled"
 
 

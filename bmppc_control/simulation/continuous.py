@@ -149,7 +149,7 @@ class CompiledProblem(Problem):
 
 def _fast_loop(sys, eff: dict, compiled: bool | None) -> tuple:
     """(CompiledLoop or None, why not): the compiled form when it is ready, or when the
-    caller waits for it; otherwise it is built in the background for later runs."""
+    caller waits for it (compiled=True)."""
     if compiled is False or not isinstance(sys, InterconnectedSystem):
         return None, ""
     if not (compiled or _compiled.available()):
@@ -161,7 +161,7 @@ def _fast_loop(sys, eff: dict, compiled: bool | None) -> tuple:
             raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
                              "Use compiled=None (the numpy path then)") from None
         return None, str(exc)
-    return fast, "" if fast is not None else _compiled.BUILDING
+    return fast, "" if fast is not None else _compiled.NOT_BUILT
 
 
 def simulate(
@@ -219,10 +219,10 @@ def simulate(
     compiled : bool or None, optional
         Evaluate the loop with numba (:mod:`bmppc_control.compiled`). None
         (default): use the compiled form when it is ready (built earlier in
-        this process, or found in the disk cache); otherwise run on numpy
-        and build it in a background thread for later runs, so that no run
-        waits on a compiler. True: wait for the compiled form (ValueError
-        saying why when the loop has none). False: never.
+        this process, or found in the disk cache), else run on numpy, so that
+        no run waits on a compiler. True: build the compiled form if needed,
+        and wait for it (ValueError saying why when the loop has none); later
+        runs then take it. False: never.
     breakpoints : array_like, optional
         Instants where the loop's right-hand side jumps, added to those the
         blocks declare (a ``breakpoints(t0, t1)`` method or attribute, as

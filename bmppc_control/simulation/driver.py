@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import BOUNDARY, BUDGET, EVENT, FAILED, Budget, stepper_class
+from .steppers import BOUNDARY, BUDGET, EVENT, FAILED, Budget, RK4Stepper, stepper_class
 
 #: A funnel margin 1 - max |xi| at or below this is the funnel boundary (see
 #: :data:`.steppers.BOUNDARY`).
@@ -157,7 +157,7 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     """
     cls, extra, _ = stepper_class(method)
     opts = dict(extra, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
-    if cls.__name__ == "RK4Stepper":
+    if cls is RK4Stepper:       # fixed steps: no tolerances
         opts = {"substeps": substeps}
     t0, t_end = float(grid[0]), float(grid[-1])
     edges = np.concatenate([[t0], cuts, [t_end]])
