@@ -181,3 +181,19 @@ def test_condition_c1_is_checked_under_parameter_overrides():
     _, loop = paper_sampled(1e-3)
     with pytest.raises(ValueError, match=r"condition \(c1\)"):
         simulate_sampled(loop, T1, PAPER_X0, params={"sigma.uhat": 30.0})
+
+
+def test_cvode_and_max_steps_run_through_the_same_driver():
+    """simulate_sampled takes simulate's options: CVODE between samples finds the exit rk4
+    finds, and a step budget ends the run as it ends simulate's."""
+    _, loop = paper_sampled(1e-3)
+    a = simulate_sampled(loop, T1, PAPER_X0, on_exit="quiet")
+    c = simulate_sampled(loop, T1, PAPER_X0, on_exit="quiet", method="CVODE", rtol=1e-9,
+                         atol=1e-11)
+    assert c.funnel_exit is not None
+    assert c.funnel_exit.time == pytest.approx(a.funnel_exit.time, abs=1e-6)
+    assert (c.funnel_exit.step, c.funnel_exit.channel) == (a.funnel_exit.step,
+                                                           a.funnel_exit.channel)
+    with pytest.warns(bm.SolverWarning, match="step budget max_steps=25"):
+        cut = simulate_sampled(loop, T1, PAPER_X0, max_steps=25)
+    assert not cut.success and cut.solver_stats.samples <= 26 and cut.t[-1] < a.t[-1]
