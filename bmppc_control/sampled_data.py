@@ -30,7 +30,7 @@ from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
 from .simulation.driver import Problem, integrate
 from .simulation.options import DEFAULT_ATOL, DEFAULT_RTOL, check_run_options, time_grid
-from .simulation.results import SUCCESS_MESSAGE, SimulationResponse, finish
+from .simulation.results import SimulationResponse, finish, outcome
 from .simulation.watch import FunnelWatch
 
 
@@ -456,18 +456,12 @@ def simulate_sampled(
     traj = integrate(problem, t, x0, cuts=cuts, method=method, rtol=rtol, atol=atol,
                      substeps=substeps, max_steps=max_steps, max_wall_time=max_wall_time)
     wall = _time.perf_counter() - start
-    exit_ = None
-    if traj.exit_point is not None:
-        te, xe = traj.exit_point
-        exit_ = problem.watch.exit(te, problem.law_inputs(te, xe))
+    exit_, message = outcome(
+        traj, problem.watch, problem.law_inputs,
+        f"plant integration stopped after t = {traj.t[-1]:.6g}: {traj.message}"
+        if traj.t.size else traj.message)
     samples = int(np.searchsorted(np.concatenate([[t[0]], cuts]), traj.t[-1], side="right")) \
         if traj.t.size else 0
-    if traj.status == 0:
-        message = SUCCESS_MESSAGE
-    elif exit_ is not None:
-        message = f"{exit_} (solver: {traj.message})" if traj.solver_failed else str(exit_)
-    else:
-        message = f"plant integration stopped after t = {traj.t[-1]:.6g}: {traj.message}"
     out = SimulationResponse(
         traj.t, traj.y, traj.x, np.zeros((0, traj.t.size)), issiso=False,
         output_labels=list(plant.output_labels) + list(ctrl.output_labels),

@@ -33,7 +33,7 @@ from .options import (
     run_options,
     time_grid,
 )
-from .results import SUCCESS_MESSAGE, SimulationResponse, SolverStats, finish
+from .results import SimulationResponse, SolverStats, finish, outcome
 from .steppers import stepper_class
 from .watch import FunnelWatch
 
@@ -320,16 +320,7 @@ def simulate(
                         _time.perf_counter() - start, problem.path, note)
 
     # ---- the response -----------------------------------------------------------------
-    exit_ = None
-    if traj.exit_point is not None:
-        te, xe = traj.exit_point
-        exit_ = watch.exit(te, problem.law_inputs(te, xe))
-    if traj.status == 0:
-        message = SUCCESS_MESSAGE
-    elif exit_ is not None:
-        message = f"{exit_} (solver: {traj.message})" if traj.solver_failed else str(exit_)
-    else:
-        message = traj.message
+    exit_, message = outcome(traj, watch, problem.law_inputs, traj.message)
     resp = SimulationResponse(
         traj.t, traj.y, traj.x, traj.u, issiso=sys.issiso(), output_labels=sys.output_labels,
         state_labels=sys.state_labels, input_labels=sys.input_labels,

@@ -79,6 +79,22 @@ class FunnelExitError(RuntimeError):
         self.exit, self.response = exit, response
 
 
+def outcome(traj, watch, law_inputs, stopped: str) -> tuple[FunnelExit | None, str]:
+    """``(funnel exit or None, message)`` of a driver `Trajectory`: the exit recorded at
+    its exit point by `watch` (law inputs from ``law_inputs(t, x)``), and the message of
+    a run that held, left a funnel (with the solver's reason when it failed there), or
+    stopped early (`stopped`)."""
+    exit_ = None
+    if traj.exit_point is not None:
+        te, xe = traj.exit_point
+        exit_ = watch.exit(te, law_inputs(te, xe))
+    if traj.status == 0:
+        return exit_, SUCCESS_MESSAGE
+    if exit_ is not None:
+        return exit_, f"{exit_} (solver: {traj.message})" if traj.solver_failed else str(exit_)
+    return exit_, stopped
+
+
 def finish(out: SimulationResponse, on_exit: str, failure: str | None) -> SimulationResponse:
     """Return `out`, warn or raise per `on_exit` (`failure`: a solver or budget message
     when the run stopped early without an exit)."""
