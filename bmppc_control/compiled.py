@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 from control import InterconnectedSystem, StateSpace
 
+from . import _radau
 from ._errors import UserFunctionError, checked_call
 from ._warnings import CacheWarning
 from .closed_loop import ReferenceSignal
@@ -157,6 +158,11 @@ def _numba_locked():
             register_jitable(fn)
         for fn in (_law_log, _law_tan, _sigma, _sat, _matvec):
             _BLOCK_KERNELS[fn.__name__] = _jit_cached(numba, fn)
+        # the integrator's loop-independent helpers: compiled once, cached by numba
+        for name, fn in _radau.helpers().items():
+            register_jitable(fn)          # for the helpers that call each other
+            _BLOCK_KERNELS[name] = _jit_cached(numba, fn)
+        _BLOCK_KERNELS.update(_radau.constants())
         _registered = True
     return numba
 
@@ -353,8 +359,11 @@ class CompiledLoop:
     :func:`~bmppc_control.law.funnel_margin`); <= 0 at an exit.
     """
 
-    def __init__(self, core, P: np.ndarray, calls: list | None = None) -> None:
+    def __init__(self, core, P: np.ndarray, calls: list | None = None,
+                 radau: tuple | None = None) -> None:
         self._core, self.P, self._calls = core, P, list(calls or [])
+        #: ``radau_advance`` compiled with this loop (:mod:`._radau`), or None.
+        self.radau = radau
 
     def _eval(self, t: float, z: np.ndarray):
         # one signature only (C-contiguous float64), so the disk cache always applies
@@ -362,12 +371,16 @@ class CompiledLoop:
         try:
             return self._core(float(t), z, self.P)
         except ValueError as exc:
-            text = str(exc)
-            if not text.startswith(USER_FAULT):
-                raise
-            block, label, fun, cut, shape = self._calls[int(text[len(USER_FAULT):])]
-        # the user's own function, called again as the numpy path calls it, says exactly
-        # what it returned (and raises UserFunctionError with the block, time and state)
+            self.raise_user_fault(exc, t, z)
+
+    def raise_user_fault(self, exc: ValueError, t: float, z: np.ndarray):
+        """Re-raise `exc` from the compiled core at (t, z) as the user's error: the
+        user's own function, called again as the numpy path calls it, says exactly what
+        it returned (UserFunctionError with the block, time and state)."""
+        text = str(exc)
+        if not text.startswith(USER_FAULT):
+            raise exc
+        block, label, fun, cut, shape = self._calls[int(text[len(USER_FAULT):])]
         state = None if cut is None else z[cut]
         checked_call(fun, block, label, t, state, shape)
         raise UserFunctionError(block, label, t, () if state is None else state,
@@ -473,7 +486,8 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     compiled = future.result()
     if isinstance(compiled, NotCompilable):
         raise compiled
-    return CompiledLoop(compiled, P, b.calls)
+    core, radau = compiled
+    return CompiledLoop(core, P, b.calls, radau)
 
 
 def _settle(future: Future, *args) -> None:
@@ -490,7 +504,8 @@ _CACHE_LOCK = threading.Lock()
 def _source(b: _Builder, rhs_gather: list, nx: int, ny: int) -> str:
     body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
                            + b.rhs + ["mg = np.inf"] + b.margin)
-    return f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n"
+    return (f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n\n\n"
+            + _radau.LOOP_SOURCE)
 
 
 def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
@@ -510,16 +525,22 @@ def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
         try:
             if module is None:
                 exec(src, ns)  # noqa: S102 - generated wiring only
-                core = numba.njit(ns["core"])
+                jit, space = numba.njit, ns
             else:
                 vars(module).update(ns)
-                core = _jit_cached(numba, module.core)
+                jit, space = functools.partial(_jit_cached, numba), vars(module)
+            # the loop's functions: the core, then the integrator's, which call it by name
+            for name in _radau.INLINED:
+                space[name] = numba.njit(inline="always")(space[name])
+            core, radau = jit(space["core"]), jit(space["radau_advance"])
+            space["core"] = core
             # compile (or load) now, so that a function numba cannot type is reported here
             with _LOCK:
                 core(0.0, np.zeros(nx), P)
+                _radau.warm_up(radau, nx, P)
             if module is not None:
                 _mark_built(*module.__bmppc_cache__)
-            return core
+            return core, radau
         except NotCompilable:
             raise
         except Exception as exc:  # noqa: BLE001 - reported as the reason, or healed
@@ -573,7 +594,7 @@ def _jit_cached(numba, fn):
 # files live in that private directory's __pycache__.
 
 _SOURCES = ("law.py", "mappings.py", "performance.py", "saturation.py", "modification.py",
-            "plants.py", "compiled.py")
+            "plants.py", "compiled.py", "_radau.py")
 
 _HEADER = ("# ruff: noqa\n# generated by bmppc_control.compiled; safe to delete\n"
            "# (the wiring of one closed loop; its names are bound at load)\n")

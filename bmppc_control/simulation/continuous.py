@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
-from scipy.integrate import OdeSolver
+from scipy.integrate import OdeSolver, Radau
 
 from .. import compiled as _compiled
 from .._warnings import SampledReferenceWarning
@@ -34,7 +34,7 @@ from .options import (
     time_grid,
 )
 from .results import SimulationResponse, SolverStats, finish, outcome
-from .steppers import stepper_class
+from .steppers import CompiledRadauStepper, ScipyStepper, stepper_class
 from .watch import FunnelWatch
 
 
@@ -141,6 +141,12 @@ class CompiledProblem(Problem):
 
     def margin(self, t, x) -> float:
         return self.fast.margin(t, x)
+
+    def stepper(self, cls, extra):
+        # Radau on a compiled loop: the integrator compiled with it (same method)
+        if cls is ScipyStepper and extra.get("solver") is Radau and self.fast.radau:
+            return CompiledRadauStepper, {"loop": self.fast}
+        return cls, extra
 
     def observe(self, t, x):
         _, yb, mg = self.fast._eval(t, x)

@@ -20,7 +20,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import BOUNDARY, BUDGET, EVENT, FAILED, Budget, RK4Stepper, stepper_class
+from .steppers import (
+    BOUNDARY,
+    BUDGET,
+    EVENT,
+    FAILED,
+    Budget,
+    CompiledRadauStepper,
+    RK4Stepper,
+    Stepper,
+    stepper_class,
+)
 
 #: A funnel margin 1 - max |xi| at or below this is the funnel boundary (see
 #: :data:`.steppers.BOUNDARY`).
@@ -60,6 +70,12 @@ class Problem:
     def cut(self, t: float, x: np.ndarray) -> np.ndarray:
         """The state to go on from at the start of a segment (identity by default)."""
         return x
+
+    def stepper(self, cls: type[Stepper], extra: dict) -> tuple[type[Stepper], dict]:
+        """The stepper for a ``method=`` (`cls` and its options, from
+        :func:`~.steppers.stepper_class`); a problem with a stepper of its own for that
+        method returns it instead."""
+        return cls, extra
 
 
 @dataclass(frozen=True)
@@ -155,7 +171,7 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     -------
     Trajectory
     """
-    cls, extra, _ = stepper_class(method)
+    cls, extra = problem.stepper(*stepper_class(method)[:2])
     opts = dict(extra, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
     if cls is RK4Stepper:       # fixed steps: no tolerances
         opts = {"substeps": substeps}
@@ -182,6 +198,8 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                 rows.add(a, x, y, u)
             pending = [float(tg) for tg in seg if tg > a]
             top = b if last else float(np.nextafter(b, -np.inf))
+            if cls is CompiledRadauStepper:     # it reads time at most `top` itself
+                opts["top"] = top
             st = cls(_clip(problem.rhs, top), _clip(margin, top), a, x, b, grid=seg,
                      budget=budget, **opts)
             while st.t < b:

@@ -9,6 +9,9 @@ located belongs to the stepper, as a step controller owns its jumps:
   CVODE's own root finding on the funnel margin;
 - :class:`ScipyStepper`: any ``scipy.integrate.OdeSolver``, the crossing
   found by Brent's method on the step's dense output (as ``solve_ivp`` does);
+- :class:`CompiledRadauStepper`: Radau IIA compiled with a compiled loop
+  (:mod:`bmppc_control._radau`), which takes the steps up to each output
+  time in one call and bisects the crossing on its dense output;
 - :class:`RK4Stepper`: classical fixed-step RK4 through the output times
   (the sampled-data default), the crossing found by bisection of re-steps.
 
@@ -25,6 +28,8 @@ import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
 from scipy.optimize import brentq
 
+from .. import _radau
+
 Rhs = Callable[[float, np.ndarray], np.ndarray]
 Margin = Callable[[float, np.ndarray], float]
 
@@ -40,7 +45,7 @@ OK, EVENT, FAILED, BUDGET = "ok", "event", "failed", "budget"
 #: A funnel margin 1 - max |xi| at or below this is the funnel boundary: the terminal
 #: event's tolerance, and the test for a solver that stopped on the boundary (its gain
 #: blows up there, so no step across it may be accepted and the event cannot fire).
-BOUNDARY = 1e-6
+BOUNDARY = _radau.RADAU_BOUNDARY
 
 
 class Budget:
@@ -230,6 +235,95 @@ class ScipyStepper(Stepper):
         if tq == self.t:
             return self.x.copy()
         return np.array(self._interpolant()(tq))
+
+
+class CompiledRadauStepper(Stepper):
+    """Radau IIA compiled with the loop: the steps up to the next output time in one call.
+
+    The integrator's state lives in arrays this stepper owns and the compiled
+    code updates at each accepted step, so a budget is checked between calls
+    (at most :attr:`PAUSE` steps each) and a user function's fault inside a
+    step leaves the last accepted step in place. Such a fault is replayed from
+    there by scipy's Radau on the same compiled right-hand side, whose call
+    raises the user's error with the block, time and state.
+    """
+
+    #: Accepted steps per call at most (the wall-time budget is checked between calls).
+    PAUSE = 256
+
+    def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
+                 t_bound: float, *, budget: Budget, loop, rtol: float, atol: float,
+                 max_step: float | None = None, first_step: float | None = None,
+                 grid: np.ndarray | None = None, top: float | None = None) -> None:
+        super().__init__(t0, x0, budget)
+        self._loop, self._rhs, self._watched = loop, rhs, margin is not None
+        self.t_bound = float(t_bound)
+        self._top = self.t_bound if top is None else float(top)
+        self._tol = (float(rtol), float(atol), np.inf if max_step is None else float(max_step))
+        grid = np.zeros(0) if grid is None else grid
+        self._targets = [float(v) for v in grid if self.t < v < self.t_bound] + [self.t_bound]
+        self._advance = loop.radau
+        self._state = _radau.radau_state(self.t, self.x, float(first_step or 0.0))
+
+    def step(self) -> tuple[str, str]:
+        S, K, y, y_old, f, J, Q = self._state
+        rtol, atol, max_step = self._tol
+        while True:
+            why = self.budget.left(self.t)
+            if why is not None:
+                return BUDGET, why
+            left = self.PAUSE
+            if self.budget.max_steps is not None:
+                left = min(left, self.budget.max_steps - self.budget.steps)
+            before = int(K[0])
+            try:
+                code = self._advance(S, K, y, y_old, f, J, Q, self._loop.P, self._targets[0],
+                                     self.t_bound, self._top, rtol, atol, max_step, left,
+                                     self._watched)
+            except Exception as exc:  # noqa: BLE001 - a user function's fault: replayed
+                self._sync(before)
+                self._replay()
+                self._loop.raise_user_fault(exc, self.t, self.x)
+            self._sync(before)
+            if code == _radau.RADAU_PAUSE:
+                continue
+            if code == _radau.RADAU_FAILED:
+                return FAILED, ("Radau: required step size is less than spacing between "
+                                f"numbers (t = {self.t:.9g} s)")
+            if code == _radau.RADAU_EXIT:
+                te = float(S[6])
+                self.exit = (te, self.at(te))
+                if S[7] > 0:
+                    return EVENT, ("a funnel was left (its margin reached the boundary at a "
+                                   "step end)")
+                return EVENT, "a funnel was left"
+            if self.t >= self._targets[0]:
+                self._targets.pop(0)
+            return OK, ""
+
+    def _sync(self, before: int) -> None:
+        S, K, y = self._state[0], self._state[1], self._state[2]
+        self.budget.steps += int(K[0]) - before
+        self.nfev, self.njev, self.nlu = int(K[1]), int(K[2]), int(K[3])
+        if float(S[0]) != self.t:
+            self.t_old, self.t, self.x = float(S[1]), float(S[0]), y.copy()
+
+    def _replay(self) -> None:
+        """Step on from the last accepted step with scipy's Radau on the same right-hand
+        side until the user's fault is raised as a UserFunctionError (or not at all)."""
+        sub = ScipyStepper(self._rhs, None, self.t, self.x, self.t_bound,
+                           budget=Budget(None, None), solver=Radau, rtol=self._tol[0],
+                           atol=self._tol[1])
+        for _ in range(10000):
+            if sub.t >= self.t_bound or sub.step()[0] != OK:
+                return
+
+    def at(self, tq: float) -> np.ndarray:
+        S, y, y_old, Q = self._state[0], self._state[2], self._state[3], self._state[6]
+        if tq == self.t:
+            return y.copy()
+        s = (tq - S[1]) / S[8]
+        return y_old + s * (Q[0] + s * (Q[1] + s * Q[2]))
 
 
 def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:

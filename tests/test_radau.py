@@ -1,0 +1,121 @@
+"""The compiled loop's Radau IIA integrator (bmppc_control._radau), checked on its own.
+
+The method's constants against the Butcher tableau written here, and the
+integrator itself (run as plain Python on a hand-written ``core``: the same
+text numba compiles into each loop) against exact solutions.
+"""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm
+
+from bmppc_control import _radau
+
+S6 = np.sqrt(6.0)
+# Radau IIA, three stages (Hairer and Wanner, Table IV.5.6)
+A = np.array([
+    [(88 - 7 * S6) / 360, (296 - 169 * S6) / 1800, (-2 + 3 * S6) / 225],
+    [(296 + 169 * S6) / 1800, (88 + 7 * S6) / 360, (-2 - 3 * S6) / 225],
+    [(16 - S6) / 36, (16 + S6) / 36, 1 / 9],
+])
+NODES = np.array([(4 - S6) / 10, (4 + S6) / 10, 1.0])
+
+
+def test_constants_diagonalize_the_inverse_tableau():
+    assert np.allclose(_radau.RADAU_C, NODES)
+    assert np.allclose(_radau.RADAU_TI @ _radau.RADAU_T, np.eye(3), atol=1e-12)
+    D = _radau.RADAU_TI @ np.linalg.inv(A) @ _radau.RADAU_T
+    mu = _radau.RADAU_MU_COMPLEX
+    expected = np.array([[_radau.RADAU_MU_REAL, 0, 0],
+                         [0, mu.real, -mu.imag],
+                         [0, mu.imag, mu.real]])
+    assert np.allclose(D, expected, atol=1e-9)
+    # the eigenvalues of A^-1
+    assert np.allclose(sorted(np.linalg.eigvals(np.linalg.inv(A)), key=np.imag),
+                       sorted([mu.conjugate(), _radau.RADAU_MU_REAL, mu], key=np.imag))
+
+
+def test_dense_output_passes_through_the_stages():
+    # y(t_old + s h) - y_old = sum_k Q_k s^(k+1) with Q = P^T Z: equals Z_i at s = c_i
+    V = NODES[:, None] ** np.arange(1, 4)
+    assert np.allclose(V @ _radau.RADAU_P.T, np.eye(3), atol=1e-12)
+
+
+def _integrator(core):
+    """The kernel's loop functions, as plain Python, bound to `core`."""
+    ns = {"np": np, "core": core, **_radau.helpers(), **_radau.constants()}
+    exec(_radau.LOOP_SOURCE, ns)  # noqa: S102 - the package's own kernel text
+    return ns["radau_advance"]
+
+
+def _run(advance, y0, t_end, rtol, atol, watched=False, targets=None):
+    state = _radau.radau_state(0.0, np.asarray(y0, dtype=float))
+    codes = []
+    for target in (targets if targets is not None else [t_end]):
+        codes.append(advance(*state, np.zeros(0), target, t_end, t_end, rtol, atol, np.inf,
+                             10**6, watched))
+        if codes[-1] != _radau.RADAU_TARGET:
+            break
+    return state, codes
+
+
+@pytest.mark.parametrize("rtol", [1e-6, 1e-9])
+def test_stiff_linear_system_matches_the_matrix_exponential(rtol):
+    M = np.array([[-1000.0, 1.0, 0.0], [0.0, -1.0, 5.0], [0.0, -5.0, -0.1]])
+    advance = _integrator(lambda t, z, P: (M @ z, z.copy(), 1.0))
+    y0 = np.array([1.0, 1.0, 0.0])
+    (S, K, y, *_), codes = _run(advance, y0, 10.0, rtol, rtol * 1e-2)
+    assert codes == [_radau.RADAU_TARGET] and S[0] == 10.0
+    exact = expm(M * 10.0) @ y0
+    assert np.max(np.abs(y - exact)) < 1e3 * rtol * 1e-2
+    # the step strategy is scipy's Radau's: about as many steps (an explicit method
+    # would need h < 2e-3, 5000 steps)
+    ref = solve_ivp(lambda t, z: M @ z, (0, 10), y0, method="Radau", rtol=rtol,
+                    atol=rtol * 1e-2)
+    assert abs(K[0] - (ref.t.size - 1)) <= 0.1 * ref.t.size
+
+
+def test_dense_output_between_output_times_is_accurate():
+    M = np.array([[0.0, 1.0], [-1.0, 0.0]])          # a rotation: y = (cos t, -sin t)
+    advance = _integrator(lambda t, z, P: (M @ z, z.copy(), 1.0))
+    state = _radau.radau_state(0.0, np.array([1.0, 0.0]))
+    for target in np.linspace(0.5, 6.0, 12):
+        assert advance(*state, np.zeros(0), target, 6.0, 6.0, 1e-10, 1e-12, np.inf, 10**6,
+                       False) == _radau.RADAU_TARGET
+        S, _, _, y_old, _, _, Q = state
+        s = (target - S[1]) / S[8]
+        y = y_old + s * (Q[0] + s * (Q[1] + s * Q[2]))
+        assert np.allclose(y, [np.cos(target), -np.sin(target)], atol=1e-8)
+
+
+def test_the_margin_crossing_is_located_inside_a_step():
+    # z' = z, z(0) = 1; margin 1 - z / e crosses zero at t = 1 exactly
+    advance = _integrator(lambda t, z, P: (z.copy(), z.copy(), 1.0 - z[0] / np.e))
+    (S, *_), codes = _run(advance, [1.0], 3.0, 1e-10, 1e-12, watched=True)
+    assert codes == [_radau.RADAU_EXIT]
+    assert abs(S[6] - 1.0) < 1e-8
+    assert S[7] <= 0.0                                # the step ended past the crossing
+
+
+def test_a_step_that_ends_on_the_boundary_is_the_exit():
+    # margin = 1e-7 from t = 0.5 on (inside the funnel, but within RADAU_BOUNDARY)
+    def core(t, z, P):
+        return np.array([1.0]), z.copy(), 1.0 if t < 0.5 else 1e-7
+    (S, *_), codes = _run(_integrator(core), [0.0], 2.0, 1e-6, 1e-8, watched=True)
+    assert codes == [_radau.RADAU_EXIT]
+    assert 0.5 <= S[6] < 2.0 and 0.0 < S[7] <= _radau.RADAU_BOUNDARY
+
+
+def test_steps_left_pauses_and_the_run_goes_on_unchanged():
+    M = np.array([[-2.0, 1.0], [0.0, -50.0]])
+    advance = _integrator(lambda t, z, P: (M @ z, z.copy(), 1.0))
+    y0 = np.array([1.0, 1.0])
+    (S1, K1, y1, *_), _ = _run(advance, y0, 5.0, 1e-8, 1e-10)
+    state = _radau.radau_state(0.0, y0)
+    codes = []
+    while not codes or codes[-1] == _radau.RADAU_PAUSE:
+        codes.append(advance(*state, np.zeros(0), 5.0, 5.0, 5.0, 1e-8, 1e-10, np.inf, 3,
+                             False))
+    assert codes[-1] == _radau.RADAU_TARGET and len(codes) > 2
+    assert state[0][0] == 5.0 and np.allclose(state[2], y1, rtol=1e-6, atol=1e-12)
