@@ -4,8 +4,8 @@ The README's test command runs every test but the few long ones
 (``pytest -m "not slow"``), so that a contributor has it back in minutes;
 CI (``.ci/run``) runs those too, with ``pytest -m slow``. The long ones are
 listed here, in one place: the two study notebooks, the study command, the
-tuning searches and the compile-cache tests, which compile in fresh
-interpreters.
+tuning searches, the compile-cache tests, which compile in fresh
+interpreters, and a test that compiles a loop of its own.
 """
 
 import pytest
@@ -16,6 +16,7 @@ SLOW = (
     "tests/test_studies.py::test_study_command_writes_consistent_outputs",
     "tests/test_tuning.py::",
     "tests/test_compile_cache.py::",
+    "tests/test_simulation_paths.py::test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path",
 )
 
 

@@ -59,6 +59,14 @@ from .modification import (
 from .performance import ExponentialPerformance, exponential_rho
 from .plants import StrictFeedbackPlant, strict_feedback_step
 from .saturation import Saturation, saturate
+from .scenarios import (
+    ActuatorEffectiveness,
+    SensorNoise,
+    effective_input,
+    hold_index,
+    measured,
+    step_value,
+)
 
 #: Prefix of the error the generated wiring raises for a bad value of a user function.
 USER_FAULT = "bmppc-user-function:"
@@ -83,7 +91,7 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
 #: The blocks' own functions that compiled code calls (registered with numba as they are).
 _KERNELS = (guarded, _log_value, _tan_value, exponential_rho, recursion, split_law_input,
             funnel_margin, saturate, input_norm, saturation_deficiency, enhancement_term,
-            sigma_rate, strict_feedback_step)
+            sigma_rate, strict_feedback_step, step_value, effective_input, hold_index, measured)
 
 # Block kernels: the wiring of one block's functions to the run-time parameter
 # vector P (its slice starts at o). They are compiled once per machine (numba's
@@ -134,6 +142,18 @@ def _matvec(M, v):
     return M @ v
 
 
+def _effect(t, u, P, o, m):
+    return effective_input(step_value(t, P[o], P[o + 1:o + 1 + m], P[o + 1 + m:o + 1 + 2 * m]),
+                           u)
+
+
+def _noise(t, u, P, o, nm):
+    # P[o]: dt, then std; then where the table of samples starts in P and its rows
+    start, rows = int(P[o + 1 + nm]), int(P[o + 2 + nm])
+    k = min(hold_index(t, P[o]), rows - 1)
+    return measured(u, P[o + 1:o + 1 + nm], P[start + k * nm:start + (k + 1) * nm])
+
+
 _BLOCK_KERNELS = {}
 _registered = False
 #: Compiling is serialized (threads of a Dask cluster may build the same loop at once).
@@ -156,7 +176,7 @@ def _numba_locked():
     if not _registered:
         for fn in _KERNELS + (_law_parts, _map_log, _map_tan):
             register_jitable(fn)
-        for fn in (_law_log, _law_tan, _sigma, _sat, _matvec):
+        for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise):
             _BLOCK_KERNELS[fn.__name__] = _jit_cached(numba, fn)
         # the integrator's loop-independent helpers: compiled once, cached by numba
         for name, fn in _radau.helpers().items():
@@ -226,6 +246,17 @@ class _Builder:
     #: (block, function label, python function, state slice or None, shape) per checked call
     calls: list = field(default_factory=list)
     size: int = 0
+    #: (index in P, array): arrays appended after every block's values, their start
+    #: written at that index (a noise table, whose length depends on the horizon)
+    tails: list = field(default_factory=list)
+
+    def vector(self) -> np.ndarray:
+        """The run-time parameter vector P: the blocks' values, then the tails."""
+        P = np.concatenate(self.chunks + [np.zeros(0)])
+        for where, arr in self.tails:
+            P[where] = P.size
+            P = np.concatenate([P, arr.reshape(-1)])
+        return P
 
     def checked(self, target: str, call: str, nrows: int, square: bool, origin) -> list[str]:
         """Lines that evaluate a user function into `target` and raise the code of
@@ -282,7 +313,8 @@ def _emit_law(b: _Builder, k, sub: PPCLaw, ys, u, params):
     b.margin.append(f"mg = min(mg, mg{k})")
 
 
-def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, params) -> None:
+def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, params,
+          horizon: float) -> None:
     if isinstance(sub, StrictFeedbackPlant):
         n, m = sub.n, sub.m
         if sub.ninputs != m:
@@ -323,6 +355,27 @@ def _emit(b: _Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, par
         b.out.append(f"y[{_sl(ys)}] = _sat({u}, P, {b.offset(o)}, {b.offset(sub.m)})")
     elif isinstance(sub, PPCLaw):
         _emit_law(b, k, sub, ys, u, params)
+    elif isinstance(sub, ActuatorEffectiveness):
+        if sub.steps is None:
+            raise NotCompilable(f"actuator {sub.name!r}: only a constant or a step_change "
+                                "factor is compiled")
+        t_step, before, after = sub.steps
+        o = b.size
+        b.param([t_step])
+        b.param(before)
+        b.param(after)
+        b.keys.append(("effectiveness", sub.m))
+        b.out.append(f"y[{_sl(ys)}] = _effect(t, {u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+    elif isinstance(sub, SensorNoise):
+        noise, nm = sub.noise, sub.ninputs
+        o = b.size
+        b.param([noise.dt])
+        b.param(noise.std)
+        table = noise.table(horizon)
+        b.param([0.0, table.shape[0]])
+        b.tails.append((o + 1 + nm, table))
+        b.keys.append(("noise", nm))
+        b.out.append(f"y[{_sl(ys)}] = _noise(t, {u}, P, {b.offset(o)}, {b.offset(nm)})")
     elif isinstance(sub, ReferenceSignal):
         key, fn = _user(sub.yd, f"reference {sub.name!r}")
         b.keys.append(("reference", sub.m, key))
@@ -408,7 +461,7 @@ class CompiledLoop:
 
 
 def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
-                 wait: bool = True) -> CompiledLoop | None:
+                 wait: bool = True, horizon: float = 0.0) -> CompiledLoop | None:
     """Compile `sys` (continuous time, no inputs, blocks of this package or LTI).
 
     Parameters
@@ -421,6 +474,9 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         return it only when it is ready (built earlier in this process, or
         found in the disk cache, which loads in about a second); otherwise
         return None without building it.
+    horizon : float, optional
+        The last time the run reaches (s): a sensor-noise block's samples are
+        drawn up to it.
 
     Returns
     -------
@@ -466,12 +522,12 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         k = index[id(sub)]
         if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
             b.out.append(f"u{k} = {gather(k)}")
-        _emit(b, k, sub, xs, us, ys, f"u{k}", params)
+        _emit(b, k, sub, xs, us, ys, f"u{k}", params, horizon)
     rhs_gather = [f"u{k} = {gather(k)}" for k, blk in enumerate(diagram._blocks)
                   if blk[0].nstates and gathers[k] is not None]
     nx, ny = sys.nstates, diagram._ny
     key = (tuple(b.keys), C.shape, C.tobytes(), tuple(index[id(o[0])] for o in diagram._order))
-    P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
+    P = b.vector()
     with _CACHE_LOCK:
         future = _CACHE.get(key)
         mine = future is None and (wait or _on_disk(_source(b, rhs_gather, nx, ny), b.names))
@@ -519,7 +575,7 @@ def _generate(b: _Builder, rhs_gather: list, nx: int, ny: int):
     ns = {"np": np, "strict_feedback_step": strict_feedback_step, **_BLOCK_KERNELS,
           **names, "O": np.array(b.ints, dtype=np.int64)}
     src = _source(b, rhs_gather, nx, ny)
-    P = np.concatenate(b.chunks) if b.chunks else np.zeros(0)
+    P = b.vector()
     for attempt in (0, 1):
         module = _cached_module(src, b.names, numba.__version__)
         try:
@@ -594,7 +650,7 @@ def _jit_cached(numba, fn):
 # files live in that private directory's __pycache__.
 
 _SOURCES = ("law.py", "mappings.py", "performance.py", "saturation.py", "modification.py",
-            "plants.py", "compiled.py", "_radau.py")
+            "plants.py", "scenarios.py", "compiled.py", "_radau.py")
 
 _HEADER = ("# ruff: noqa\n# generated by bmppc_control.compiled; safe to delete\n"
            "# (the wiring of one closed loop; its names are bound at load)\n")

@@ -31,6 +31,27 @@ from ._validation import check_int, finite_array
 Schedule = Callable[[float], np.ndarray]
 
 
+def step_value(t: float, t_step: float, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The value of a step change at t: `before` for t < t_step, else `after`."""
+    return before if t < t_step else after
+
+
+def effective_input(factor: np.ndarray, usat: np.ndarray) -> np.ndarray:
+    """ua = lambda(t) usat, elementwise: the command an actuator of effectiveness
+    lambda delivers."""
+    return factor * usat
+
+
+def hold_index(t: float, dt: float) -> int:
+    """The index k of the sample held at time t, on [k dt, (k+1) dt) (k >= 0)."""
+    return int(np.floor(max(t, 0.0) / dt))
+
+
+def measured(true: np.ndarray, std: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """x = xp + std w: the measurement of `true` with the standard normal sample `w`."""
+    return true + std * w
+
+
 def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
     """A value that jumps from `before` to `after` at `t_step`: ``v(t)``.
 
@@ -61,7 +82,7 @@ def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
         raise ValueError(f"before and after must have the same shape, got {b.shape} and {a.shape}")
 
     def value(t):
-        return b if t < t_step else a
+        return step_value(t, t_step, b, a)
 
     def breakpoints(t0, t1):
         return np.array([t_step]) if t0 < t_step < t1 else np.zeros(0)
@@ -97,7 +118,41 @@ def _schedule(value, name: str, shape: tuple, low: float | None = None) -> Sched
         raise
     if hasattr(fun, "breakpoints"):
         checked.breakpoints = fun.breakpoints
+    # a step change or a constant, as (t_step, before, after): what a compiled loop needs
+    if callable(value) and all(hasattr(fun, k) for k in ("t_step", "before", "after")):
+        checked.steps = (fun.t_step, checked(-np.inf), checked(np.inf))
+    elif not callable(value):
+        checked.steps = (np.inf, checked(0.0), checked(0.0))
     return checked
+
+
+class ActuatorEffectiveness(NonlinearIOSystem):
+    """Static block ``ua = lambda(t) usat``; created by :func:`actuator_effectiveness`.
+
+    Attributes
+    ----------
+    m : int
+        Channels.
+    factor : callable
+        ``lambda(t)``, checked (finite, > 0, shape (m,)).
+    steps : tuple or None
+        ``(t_step, before, after)`` when lambda is a constant or a
+        :func:`step_change` (a compiled loop evaluates it then), else None.
+    """
+
+    #: ua depends on usat at once.
+    feedthrough = True
+
+    def __init__(self, factor: Schedule, m: int, inputs: str, outputs: str, name: str) -> None:
+        super().__init__(None, self._output, inputs=vector(inputs, m),
+                         outputs=vector(outputs, m), name=name)
+        self.m, self.factor = m, factor
+        self.steps = getattr(factor, "steps", None)
+        if hasattr(factor, "breakpoints"):
+            self.breakpoints = factor.breakpoints
+
+    def _output(self, t, x, u, params):
+        return effective_input(self.factor(t), u)
 
 
 def actuator_effectiveness(
@@ -132,13 +187,8 @@ def actuator_effectiveness(
     [3.0, -1.2]
     """
     m = check_int(m, "m")
-    lam = _schedule(factor, "factor", (m,), low=0.0)
-    sys = NonlinearIOSystem(None, lambda t, x, u, params: lam(t) * u,
-                            inputs=vector(inputs, m), outputs=vector(outputs, m), name=name)
-    sys.feedthrough = True
-    if hasattr(lam, "breakpoints"):
-        sys.breakpoints = lam.breakpoints
-    return sys
+    return ActuatorEffectiveness(_schedule(factor, "factor", (m,), low=0.0), m, inputs,
+                                 outputs, name)
 
 
 def disturbance(d: ArrayLike | Schedule, n: int, m: int, *, name: str = "disturbance"
@@ -191,7 +241,7 @@ class _HeldNoise:
 
     def index(self, t: float) -> int:
         """The sample k held at time t."""
-        return int(np.floor(max(t, 0.0) / self.dt))
+        return hold_index(t, self.dt)
 
     def jump(self, k: int) -> float:
         """The first instant (to the last bit) at which sample k is held."""
@@ -202,11 +252,47 @@ class _HeldNoise:
             t = np.nextafter(t, -np.inf)
         return float(t)
 
-    def __call__(self, t: float) -> np.ndarray:
+    def table(self, t: float) -> np.ndarray:
+        """The samples w_0 .. w_k (rows) held up to time t (at least)."""
         k = self.index(t)
         while k >= self._table.shape[0]:  # extend in order: the same seed gives the same noise
             self._table = np.vstack([self._table, self._rng.standard_normal((256, self.std.size))])
-        return self.std * self._table[k]
+        return self._table
+
+    def measure(self, t: float, true: np.ndarray) -> np.ndarray:
+        """The measurement of `true` at time t."""
+        return measured(true, self.std, self.table(t)[self.index(t)])
+
+
+class SensorNoise(NonlinearIOSystem):
+    """Static block ``x = xp + std w_k``; created by :func:`sensor_noise`.
+
+    Attributes
+    ----------
+    noise : object
+        The held samples: ``noise.std``, ``noise.dt``, ``noise.table(t)``
+        (the samples held up to t, rows), ``noise.index(t)``.
+    """
+
+    #: x depends on xp at once.
+    feedthrough = True
+
+    def __init__(self, noise: _HeldNoise, n: int, m: int, inputs: str, outputs: str,
+                 name: str) -> None:
+        super().__init__(None, self._output, inputs=state_names(n, m, inputs),
+                         outputs=state_names(n, m, outputs), name=name)
+        self.noise = noise
+
+    def _output(self, t, x, u, params):
+        return self.noise.measure(t, u)
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """The instants in (t0, t1) where the held sample changes (simulate restarts there)."""
+        noise = self.noise
+        if not np.any(noise.std):
+            return np.zeros(0)
+        tk = np.array([noise.jump(k) for k in range(noise.index(t0) + 1, noise.index(t1) + 1)])
+        return tk[(tk > t0) & (tk < t1)] if tk.size else tk
 
 
 def sensor_noise(std: float | ArrayLike, n: int, m: int, *, dt: float, seed: int,
@@ -255,16 +341,4 @@ def sensor_noise(std: float | ArrayLike, n: int, m: int, *, dt: float, seed: int
         raise ValueError(f"dt must be a hold period > 0 (s), got {dt!r}")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
         raise TypeError(f"seed must be an int (the noise is reproducible), got {seed!r}")
-    noise = _HeldNoise(s, float(dt), int(seed))
-    sys = NonlinearIOSystem(None, lambda t, x, u, params: u + noise(t),
-                            inputs=state_names(n, m, inputs), outputs=state_names(n, m, outputs),
-                            name=name)
-    sys.feedthrough = True
-    def breakpoints(t0, t1):   # the noise jumps at every k dt: simulate restarts there
-        if not np.any(s):
-            return np.zeros(0)
-        tk = np.array([noise.jump(k) for k in range(noise.index(t0) + 1, noise.index(t1) + 1)])
-        return tk[(tk > t0) & (tk < t1)] if tk.size else tk
-
-    sys.breakpoints = breakpoints
-    return sys
+    return SensorNoise(_HeldNoise(s, float(dt), int(seed)), n, m, inputs, outputs, name)

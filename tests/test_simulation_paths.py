@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from test_compiled import compilable_problem
 
-from bmppc_control import FunnelExitWarning, paper_example, simulate
+from bmppc_control import FunnelExitWarning, closed_loop, paper_example, simulate
 from bmppc_control.simulation import SimulationResponse
 
 PATHS = [(False, "Radau"), (True, "Radau"), (False, "CVODE"), (True, "CVODE")]
@@ -59,3 +59,29 @@ def test_an_exit_is_found_at_the_same_instant_on_every_path():
         times[compiled] = resp.funnel_exit.time
     assert times[True] == pytest.approx(times[False], abs=1e-6)
     assert times[False] == pytest.approx(t_exit, abs=1e-6)
+
+
+def test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path():
+    from bmppc_control.examples import paper_plant, paper_reference
+    from bmppc_control.scenarios import actuator_effectiveness, sensor_noise, step_change
+
+    sc = paper_example()
+
+    def loop(std=1e-5):
+        return closed_loop(paper_plant(input="ua", output="xp"), sc.law, sc.saturation,
+                           sc.sigma, reference=paper_reference,
+                           blocks=[actuator_effectiveness(step_change(1.0, 1.0, 0.6), 2),
+                                   sensor_noise(std, 2, 2, dt=0.05, seed=4)])
+
+    t = np.linspace(0.0, 3.0, 301)
+    slow = simulate(loop(), t, sc.X0, compiled=False)
+    fast = simulate(loop(), t, sc.X0, compiled=True)
+    assert fast.solver_stats.path == "compiled" and slow.solver_stats.path == "ordered"
+    assert slow.success and fast.success
+    # the same noise samples and the same fault instant: the same run to the method's error
+    np.testing.assert_allclose(fast.x, slow.x, atol=1e-6)
+    # (the outputs include u, the law's high-gain function of the states)
+    np.testing.assert_allclose(fast.outputs, slow.outputs, rtol=1e-4, atol=1e-6)
+    # and the noise is there: without it the compiled run differs
+    quiet = simulate(loop(0.0), t, sc.X0, compiled=True)
+    assert np.max(np.abs(fast.x - quiet.x)) > 1e-7

@@ -153,7 +153,7 @@ class CompiledProblem(Problem):
         return self._out @ yb, self._u, mg
 
 
-def _fast_loop(sys, eff: dict, compiled: bool | None) -> tuple:
+def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float) -> tuple:
     """(CompiledLoop or None, why not): the compiled form when it is ready, or when the
     caller waits for it (compiled=True)."""
     if compiled is False or not isinstance(sys, InterconnectedSystem):
@@ -161,7 +161,7 @@ def _fast_loop(sys, eff: dict, compiled: bool | None) -> tuple:
     if not (compiled or _compiled.available()):
         return None, ""
     try:
-        fast = _compiled.compile_loop(sys, eff, wait=bool(compiled))
+        fast = _compiled.compile_loop(sys, eff, wait=bool(compiled), horizon=horizon)
     except _compiled.NotCompilable as exc:
         if compiled:
             raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
@@ -312,7 +312,7 @@ def simulate(
     problem: LoopProblem | CompiledProblem = LoopProblem(sys, diagram, watch, ufun)
     if watch:
         watch.check_initial(t[0], problem.law_inputs(t[0], x0))
-    fast, note = _fast_loop(sys, eff, compiled)
+    fast, note = _fast_loop(sys, eff, compiled, float(t[-1]))
     if fast is not None:
         problem = CompiledProblem(fast, problem)
 
