@@ -84,7 +84,7 @@ def available() -> bool:
 #: :attr:`SolverStats.note <bmppc_control.simulation.SolverStats>` of a run whose loop
 #: has a compiled form that is not built yet.
 NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
-             "simulate(..., compiled=True) builds it (10-25 s) and later runs, in this "
+             "simulate(..., compiled=True) builds it (15-35 s) and later runs, in this "
              "process or a new one, take it")
 
 

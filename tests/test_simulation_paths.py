@@ -85,3 +85,17 @@ def test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path():
     # and the noise is there: without it the compiled run differs
     quiet = simulate(loop(0.0), t, sc.X0, compiled=True)
     assert np.max(np.abs(fast.x - quiet.x)) > 1e-7
+
+
+def test_radau_by_name_and_scipys_radau_class_agree_on_a_compiled_loop():
+    from scipy.integrate import Radau
+
+    sc = paper_example()
+    t = np.linspace(0.0, 2.0, 201)
+    own = simulate(sc.closed_loop, t, sc.X0, compiled=True)              # compiled Radau IIA
+    scipys = simulate(sc.closed_loop, t, sc.X0, compiled=True, method=Radau)
+    assert own.solver_stats.path == scipys.solver_stats.path == "compiled"
+    assert own.success and scipys.success
+    # two implementations of one method: different steps, the same run to its tolerance
+    assert own.solver_stats.nsteps != scipys.solver_stats.nsteps
+    np.testing.assert_allclose(own.x, scipys.x, atol=1e-6)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
-from scipy.integrate import OdeSolver, Radau
+from scipy.integrate import OdeSolver
 
 from .. import compiled as _compiled
 from .._warnings import SampledReferenceWarning
@@ -34,7 +34,7 @@ from .options import (
     time_grid,
 )
 from .results import SimulationResponse, SolverStats, finish, outcome
-from .steppers import CompiledRadauStepper, ScipyStepper, stepper_class
+from .steppers import CompiledRadauStepper, stepper_class
 from .watch import FunnelWatch
 
 
@@ -142,9 +142,10 @@ class CompiledProblem(Problem):
     def margin(self, t, x) -> float:
         return self.fast.margin(t, x)
 
-    def stepper(self, cls, extra):
-        # Radau on a compiled loop: the integrator compiled with it (same method)
-        if cls is ScipyStepper and extra.get("solver") is Radau and self.fast.radau:
+    def stepper(self, method, cls, extra):
+        # "Radau" on a compiled loop: the same method compiled with it (the class
+        # scipy.integrate.Radau keeps scipy's stepper)
+        if method == "Radau" and self.fast.radau is not None:
             return CompiledRadauStepper, {"loop": self.fast}
         return cls, extra
 

@@ -71,8 +71,8 @@ class Problem:
         """The state to go on from at the start of a segment (identity by default)."""
         return x
 
-    def stepper(self, cls: type[Stepper], extra: dict) -> tuple[type[Stepper], dict]:
-        """The stepper for a ``method=`` (`cls` and its options, from
+    def stepper(self, method, cls: type[Stepper], extra: dict) -> tuple[type[Stepper], dict]:
+        """The stepper for `method` (`cls` and its options, from
         :func:`~.steppers.stepper_class`); a problem with a stepper of its own for that
         method returns it instead."""
         return cls, extra
@@ -171,7 +171,7 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     -------
     Trajectory
     """
-    cls, extra = problem.stepper(*stepper_class(method)[:2])
+    cls, extra = problem.stepper(method, *stepper_class(method)[:2])
     opts = dict(extra, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
     if cls is RK4Stepper:       # fixed steps: no tolerances
         opts = {"substeps": substeps}
