@@ -257,3 +257,15 @@ def test_a_solver_that_stops_on_the_funnel_boundary_reports_the_exit(flexible_jo
     # found by the watch: the last step ends on the boundary (margin <= 1e-6), before
     # Radau fails there ("Required step size ..."), which reports the same exit
     assert resp.message.startswith("funnel exit of law 'ppc' at t = 1.3295")
+
+
+def test_a_budget_stop_reports_the_work_done_on_every_stepper():
+    from bmppc_control import SolverWarning
+
+    sc = paper_example()
+    for method in ("Radau", "CVODE"):
+        with pytest.warns(SolverWarning, match="step budget max_steps=40"):
+            resp = simulate(sc.closed_loop, T, sc.X0, max_steps=40, method=method)
+        stats = resp.solver_stats
+        # every accepted step takes at least one right-hand-side call
+        assert stats.nsteps == 40 and stats.nfev >= 40, (method, stats)

@@ -136,6 +136,7 @@ class CvodeStepper(Stepper):
         self._end = (self.t, self.x.copy())      # the last step end the root function saw
 
         def f(t, y, yp):
+            self.nfev += 1          # counted here: a budget stop returns no result to read
             yp[:] = rhs(t, np.array(y))
 
         def g(t, y, out):
@@ -168,7 +169,7 @@ class CvodeStepper(Stepper):
                 self.exit = (self.t, self.x.copy())
                 return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
             return BUDGET, str(stop.args[0])
-        self.nfev, self.njev = int(r.nfev), int(r.njev)
+        self.njev = int(r.njev)
         if not r.success:
             self.t_old, (self.t, self.x) = self.t, self._end
             return FAILED, f"CVODE: {r.message}"
