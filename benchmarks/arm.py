@@ -74,7 +74,7 @@ def _rho(t, i):
 
 
 def hand_fused_rhs(t, z):
-    """The closed loop written out by hand: (xi1jt)-(ai), (sat), (dsigma)."""
+    """The closed loop written out by hand: (12)-(18), (2), (8)."""
     x1, x2, s = z[0:2], z[2:4], z[4]
     eta1, eta2 = C1 / MU, C2 / MU
     xi1 = np.clip((x1 - yd(t)) / (_rho(t, 0) + eta1 * s), -1 + 1e-15, 1 - 1e-15)

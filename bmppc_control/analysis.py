@@ -20,9 +20,9 @@ from .performance import steady_state_time
 def check_conditions(law: PPCLaw, sigma: SigmaGenerator, params: dict | None = None) -> None:
     """Raise ValueError unless the law and generator satisfy Theorem 1's (c1).
 
-    Checks that both blocks use the same mu (eta = c/mu in (xi1jt) and
-    mu in (dsigma)) and that c_{i,j} gamma uhat < mu beta rho_{i,j,inf}
-    for every step i and channel j, eqs. (cij)/(c1). Condition (c2)
+    Checks that both blocks use the same mu (eta = c/mu in (12) and
+    mu in (8)) and that c_{i,j} gamma uhat < mu beta rho_{i,j,inf}
+    for every step i and channel j, eqs. (21)/(c1). Condition (c2)
     involves unknown constants and can only be checked by simulation.
 
     Parameters
@@ -110,7 +110,7 @@ def feasible_rho0(
     """Smallest initial funnel sizes rho_{i,j}(0) with ``|xi_{i,j}(0)|`` <= xi0.
 
     Computes, step by step, d_{i,j} = x_{i,j}(0) - alpha_{i-1,j}(0) with
-    sigma(0) = 0 (the feasibility requirement after (xiijt)) and returns
+    sigma(0) = 0 (the feasibility requirement after (15)) and returns
     rho_{i,j}(0) = max(``|d_{i,j}|`` / xi0, 1.01 rho_{i,j,inf}).
 
     Parameters
@@ -162,7 +162,7 @@ def feasible_rho0(
 
 def initial_violations(law: FunnelLaw, t0: float, u_in: np.ndarray,
                        params: dict | None = None) -> list[str]:
-    """Where the initial state breaks the feasibility requirement after (xiijt).
+    """Where the initial state breaks the feasibility requirement after (15).
 
     Parameters
     ----------
@@ -362,7 +362,7 @@ def check_response(resp: TimeResponseData, law: FunnelLaw, *, params: dict | Non
     The law's blocks evaluate a guarded mapping that continues T past
     ``|xi|`` = 1 (solvers probe there), so a plain python-control run carries
     on through an exit and may still report ``success=True``. This check
-    recomputes every xi_{i,j} of (xi1jt)/(xiijt) on the response's grid and
+    recomputes every xi_{i,j} of (12)/(15) on the response's grid and
     says where the run stopped being valid. A response from
     :func:`~bmppc_control.simulate` is judged by its exit event instead.
 

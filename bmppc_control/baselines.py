@@ -4,13 +4,14 @@ Each law reads ``x{i}[j]`` and ``yd[j]`` and writes ``u[j]``, so it replaces
 :func:`~bmppc_control.ppc_law` in :func:`~bmppc_control.closed_loop` or any
 `control.interconnect` wiring:
 
-- :func:`standard_ppc_law`: the PPC law of Bechlioulis and Rovithakis (2014),
-  the paper's \\cite{BECHLIOULIS20141217}, i.e. (xi1jt)-(ai) with sigma = 0.
+- :func:`standard_ppc_law`: the PPC law of Bechlioulis and Rovithakis
+  (Automatica, 2014), the standard PPC the paper builds on, i.e. (12)-(18)
+  with sigma = 0.
 - :func:`reference_modification` and :func:`refmod_ppc_law`: a
   reconstruction of the second-order reference modification the paper
-  compares against (\\cite{10273607}). The exact equations of that
-  reference were not available; this is the natural reading of the seed
-  paper's description (Section V, eq. (y)) and claims no more.
+  compares against in Section V. The exact equations of that method were
+  not available; this is the natural reading of the paper's description
+  (Section V, eq. (74)) and claims no more.
 - :func:`lqr_controller`: LQR on the plant's linearization, a python-control
   static gain.
 - :func:`pid_controller`: decentralized PID with back-calculation anti-windup.
@@ -33,7 +34,7 @@ from .performance import PerformanceFunction
 
 
 class StandardPPCLaw(FunnelLaw):
-    """The law (xi1jt)-(ai) with sigma = 0; created by :func:`standard_ppc_law`."""
+    """The law (12)-(18) with sigma = 0; created by :func:`standard_ppc_law`."""
 
     mapping: Mapping
     keys: dict[str, str]
@@ -155,14 +156,14 @@ class ReferenceModification(NonlinearIOSystem):
 
 def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
                            ) -> ReferenceModification:
-    """Create the reconstructed high-order reference modification (\\cite{10273607}).
+    """Create the reconstructed high-order reference modification of Section V's comparison.
 
     Per channel j, a chain driven by the saturation deficiency:
     sigma_{i,j}' = -beta sigma_{i,j} + sigma_{i+1,j} (i < n),
     sigma_{n,j}' = -beta sigma_{n,j} + (usat_j - u_j), all starting at 0.
     This is n*m controller states (2m on the paper example) against BM-PPC's
-    single sigma. The exact equations of \\cite{10273607} were not available:
-    this is a reconstruction from the seed paper's description.
+    single sigma. The exact equations of the compared method were not
+    available: this is a reconstruction from the paper's description.
 
     Parameters
     ----------
@@ -213,7 +214,7 @@ class RefModPPCLaw(StandardPPCLaw):
 
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x - sigma (n, m), yd (m,) and the centers sigma (n, m), from
-        ``[x.., yd.., sigma1.., ..., sigman..]``: the funnels shift by sigma (eq. (y))."""
+        ``[x.., yd.., sigma1.., ..., sigman..]``: the funnels shift by sigma (eq. (74))."""
         nm = self.n * self.m
         u_in = np.asarray(u_in, dtype=float)
         s = u_in[nm + self.m:].reshape(self.n, self.m)
@@ -230,10 +231,10 @@ def refmod_ppc_law(
     xi_{i,j} = (x_{i,j} - alpha_{i-1,j} - sigma_{i,j}) / rho_{i,j},
     alpha_{i,j} = -k_i T(xi_{i,j}), u = alpha_n: the funnels keep their width
     and are shifted by the filter states of :func:`reference_modification`
-    (the constraint of eq. (y)). Written as the standard recursion applied to
+    (the constraint of eq. (74)). Written as the standard recursion applied to
     x - sigma, so no second copy of the law exists. Applicable to diagonal
-    gains and equal saturation levels; the exact equations of
-    \\cite{10273607} were not available, this is a reconstruction.
+    gains and equal saturation levels; the exact equations of the compared
+    method were not available, this is a reconstruction.
 
     Parameters
     ----------

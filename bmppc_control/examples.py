@@ -205,7 +205,7 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
 
 def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
                        effectiveness_after: float = 0.6) -> dict:
-    """The two faults of issue 6 on the Section V plant, as :func:`~bmppc_control.tune` checks.
+    """The fault study's two faults on the Section V plant, as :func:`~bmppc_control.tune` checks.
 
     - ``"ubar 5->3"``: the saturation level drops from 5 to `level_after` at `t_fault`;
     - ``"40% loss"``: the actuator effectiveness drops from 1 to `effectiveness_after`

@@ -1,4 +1,4 @@
-"""The static low-complexity PPC law, eqs. (xi1jt)-(ai), as a python-control block.
+"""The static low-complexity PPC law, eqs. (12)-(18), as a python-control block.
 
 :func:`ppc_signals` is the single implementation of the recursion; the block
 output, the funnel-exit events of :mod:`bmppc_control.simulation` and the
@@ -21,7 +21,7 @@ from .mappings import Mapping, get_mapping
 from .performance import PerformanceFunction
 
 #: Floor on a modified funnel size; reached only by solver probes, since (c1)
-#: keeps rho + eta sigma >= rho_inf + eta sigma_lower > 0 on true solutions (rij).
+#: keeps rho + eta sigma >= rho_inf + eta sigma_lower > 0 on true solutions (50).
 FUNNEL_FLOOR = 1e-12
 
 
@@ -31,9 +31,9 @@ class PPCSignals(NamedTuple):
     Attributes
     ----------
     xi : ndarray
-        Normalized errors xi_{i,j}, eqs. (xi1jt) and (xiijt).
+        Normalized errors xi_{i,j}, eqs. (12) and (15).
     alpha : ndarray
-        Virtual controls alpha_{i,j}, eqs. (a1) and (ai); ``alpha[-1]`` is u.
+        Virtual controls alpha_{i,j}, eqs. (14) and (18); ``alpha[-1]`` is u.
     funnel : ndarray
         Modified funnel sizes rho_{i,j}(t) + eta_{i,j} sigma(t) (half widths).
     center : ndarray or None
@@ -51,7 +51,7 @@ def ppc_signals(
     t: float, x: np.ndarray, yd: np.ndarray, sigma: float, k: np.ndarray,
     eta: np.ndarray, rho: Sequence[PerformanceFunction], mapping: Mapping,
 ) -> PPCSignals:
-    """Evaluate the backstepping-like recursion (xi1jt)-(ai) at time t.
+    """Evaluate the backstepping-like recursion (12)-(18) at time t.
 
     Parameters
     ----------
@@ -92,9 +92,9 @@ def recursion(x, yd, base, sigma, k, eta, mapping):
     funnel = np.empty((n, m))
     prev = yd
     for i in range(n):
-        funnel[i] = base[i] + eta[i] * sigma                          # (PC), (rijt)
-        xi[i] = (x[i] - prev) / np.maximum(funnel[i], FUNNEL_FLOOR)   # (xi1jt), (xiijt)
-        alpha[i] = -k[i] * mapping(xi[i])                             # (ep1j)-(ai)
+        funnel[i] = base[i] + eta[i] * sigma                          # (PC), (19)
+        xi[i] = (x[i] - prev) / np.maximum(funnel[i], FUNNEL_FLOOR)   # (12), (15)
+        alpha[i] = -k[i] * mapping(xi[i])                             # (13)-(18)
         prev = alpha[i]
     return xi, alpha, funnel
 
@@ -315,7 +315,7 @@ def ppc_law(
     mapping: str | Mapping = "log",
     *, m: int | None = None, name: str = "ppc",
 ) -> PPCLaw:
-    """Create the static BM-PPC law of eqs. (xi1jt)-(ai), u = alpha_n.
+    """Create the static BM-PPC law of eqs. (12)-(18), u = alpha_n.
 
     For i = 1..n and every channel j,
     xi_{i,j} = (x_{i,j} - alpha_{i-1,j}) / (rho_{i,j}(t) + eta_{i,j} sigma),

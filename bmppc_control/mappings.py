@@ -1,4 +1,4 @@
-"""Barrier mappings T: (-1, 1) -> R used in (ep1j) and (epij).
+"""Barrier mappings T: (-1, 1) -> R used in (13) and (17).
 
 The paper needs T(0) = 0, T(s) -> +-inf as s -> +-1 and 0 < dT/ds < inf.
 Solvers probe states outside the funnel (finite-difference Jacobians,

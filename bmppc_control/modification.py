@@ -1,4 +1,4 @@
-"""The bidirectional modification signal sigma, eqs. (dsigma), (dujt), (huj)."""
+"""The bidirectional modification signal sigma, eqs. (8), (9), (10)."""
 
 from __future__ import annotations
 
@@ -21,12 +21,12 @@ def input_norm(v: np.ndarray, norm: str = "l1") -> float:
 
 
 def saturation_deficiency(u: np.ndarray, usat: np.ndarray) -> np.ndarray:
-    """Delta u = sat(u) - u, eq. (dujt)."""
+    """Delta u = sat(u) - u, eq. (9)."""
     return np.asarray(usat) - np.asarray(u)
 
 
 def enhancement_term(u: np.ndarray, uhat: float, norm: str = "l1") -> float:
-    """Delta uhat = min(||u|| - uhat, 0), eq. (huj); lies in [-uhat, 0] (dhu)."""
+    """Delta uhat = min(||u|| - uhat, 0), eq. (10); lies in [-uhat, 0] (11)."""
     return min(input_norm(u, norm) - uhat, 0.0)
 
 
@@ -34,7 +34,7 @@ def sigma_rate(
     sigma: float, u: np.ndarray, usat: np.ndarray,
     beta: float, mu: float, gamma: float, uhat: float, norm: str = "l1",
 ) -> float:
-    """d sigma/dt = -beta sigma + mu ||Delta u|| + gamma Delta uhat, eq. (dsigma)."""
+    """d sigma/dt = -beta sigma + mu ||Delta u|| + gamma Delta uhat, eq. (8)."""
     return (
         -beta * sigma
         + mu * input_norm(saturation_deficiency(u, usat), norm)
@@ -76,11 +76,11 @@ def sigma_generator(
     m: int, beta: float, mu: float, gamma: float, uhat: float,
     norm: str = "l1", name: str = "sigma",
 ) -> SigmaGenerator:
-    """Create the modification-signal generator of eq. (dsigma), sigma(0) = 0.
+    """Create the modification-signal generator of eq. (8), sigma(0) = 0.
 
     sigma grows with the saturation deficiency mu ||sat(u) - u||_1
     (relaxing every funnel) and is pulled below zero by the enhancement
-    term gamma Delta uhat of eq. (huj) while ||u||_1 < uhat (faster
+    term gamma Delta uhat of eq. (10) while ||u||_1 < uhat (faster
     recovery, then funnels tighter than nominal), Remark 2.
 
     Parameters
@@ -97,7 +97,7 @@ def sigma_generator(
     uhat : float
         Enhancement threshold uhat >= 0 on ||u||_1.
     norm : {"l1", "l2"}, optional
-        Norm of (dsigma) and (huj); the paper uses "l1", Remark 3 allows "l2".
+        Norm of (8) and (10); the paper uses "l1", Remark 3 allows "l2".
     name : str, optional
         Block name (default ``"sigma"``); parameters are stored in ``params``
         as ``"<name>.beta"``, ``"<name>.mu"``, ``"<name>.gamma"``, ``"<name>.uhat"``.

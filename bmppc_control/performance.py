@@ -16,7 +16,7 @@ from ._validation import finite_array
 
 
 def exponential_rho(t, rho0, rho_inf, rate):
-    """rho(t) = (rho0 - rho_inf) e^{-rate t} + rho_inf, eq. (rijt), elementwise."""
+    """rho(t) = (rho0 - rho_inf) e^{-rate t} + rho_inf, eq. (19), elementwise."""
     return (rho0 - rho_inf) * np.exp(-rate * t) + rho_inf
 
 

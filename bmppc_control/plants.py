@@ -1,4 +1,4 @@
-"""Strict-feedback MIMO plants of eq. (sys) as python-control blocks."""
+"""Strict-feedback MIMO plants of eq. (1) as python-control blocks."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ GainFunction = Callable[[float, np.ndarray], np.ndarray]
 
 
 class StrictFeedbackPlant(NonlinearIOSystem):
-    """Plant of eq. (sys); created by :func:`strict_feedback_plant`."""
+    """Plant of eq. (1); created by :func:`strict_feedback_plant`."""
 
     n: int
     m: int
@@ -32,7 +32,7 @@ class StrictFeedbackPlant(NonlinearIOSystem):
 
 
 def strict_feedback_step(f_i, g_i, drive):
-    """x_i' = f_i + g_i drive, with f_i, g_i at (tilde x_i, t): one step of eq. (sys)."""
+    """x_i' = f_i + g_i drive, with f_i, g_i at (tilde x_i, t): one step of eq. (1)."""
     return f_i + g_i @ drive
 
 
@@ -59,7 +59,7 @@ def strict_feedback_plant(
     f: Sequence[DriftFunction], g: Sequence[GainFunction], m: int, name: str = "plant",
     *, input: str = "usat", output: str = "x", disturbance: bool = False,
 ) -> StrictFeedbackPlant:
-    """Create the high-order MIMO strict-feedback plant of eq. (sys).
+    """Create the high-order MIMO strict-feedback plant of eq. (1).
 
     x_i' = f_i(tilde x_i, t) + g_i(tilde x_i, t) x_{i+1} for i < n and
     x_n' = f_n(tilde x_n, t) + g_n(tilde x_n, t) usat, with y = x_1.
@@ -129,7 +129,7 @@ def strict_feedback_plant(
 
     def updfcn(t, x, u, params):
         dx = np.empty(n * m)
-        for i in range(n):  # eq. (sys), step i + 1
+        for i in range(n):  # eq. (1), step i + 1
             xbar = x[: m * (i + 1)]
             drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
             fi = checked_call(f[i], block, f"f[{i}]", t, xbar, (m,))

@@ -51,7 +51,7 @@ def sampled(block: NonlinearIOSystem, dt: float) -> NonlinearIOSystem:
       :class:`~bmppc_control.law.PPCLaw` is still watched); it is evaluated
       at the sample instants.
     - A :class:`~bmppc_control.modification.SigmaGenerator` is discretized
-      exactly under zero-order hold of its inputs: since (dsigma) is linear in
+      exactly under zero-order hold of its inputs: since (8) is linear in
       sigma, sigma_{k+1} = sigma_k + (1 - e^{-beta dt}) / beta * sigma'(t_k).
     - A linear `control.StateSpace` block uses `control.sample_system` (zoh).
     - Any other dynamic block is discretized by forward Euler,

@@ -1,4 +1,4 @@
-"""Input saturation (sat) as a static python-control block."""
+"""Input saturation (2) as a static python-control block."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ SaturationLevel = float | np.ndarray | Callable[[float], np.ndarray]
 
 
 def saturate(u: np.ndarray, ubar: np.ndarray) -> np.ndarray:
-    """sat(u_j) = u_j if ``|u_j|`` < ubar_j else ubar_j sgn(u_j), eq. (sat)."""
+    """sat(u_j) = u_j if ``|u_j|`` < ubar_j else ubar_j sgn(u_j), eq. (2)."""
     return np.clip(u, -ubar, ubar)
 
 
@@ -55,7 +55,7 @@ def _level(ubar: SaturationLevel, t: float, m: int) -> np.ndarray:
 
 
 def saturation(ubar: SaturationLevel, *, m: int | None = None, name: str = "sat") -> Saturation:
-    """Create the per-channel saturation block of eq. (sat).
+    """Create the per-channel saturation block of eq. (2).
 
     Parameters
     ----------

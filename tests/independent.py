@@ -1,7 +1,7 @@
 """Independent closed-loop right-hand sides, written out by hand for the tests.
 
 Nothing here imports bmppc_control: these are the paper's equations
-(sys), (sat), (dsigma), (dujt), (huj), (xi1jt)-(ai) transcribed directly
+(1), (2), (8), (9), (10), (12)-(18) transcribed directly
 with scalar loops, used to check the package's block diagram.
 """
 

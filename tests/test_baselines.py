@@ -44,7 +44,7 @@ def test_refmod_matches_independent_and_holds_its_funnel(runs):
                     rtol=1e-10, atol=1e-12)
     assert sol.success
     xi = np.array([refmod_xi(t, z) for t, z in zip(sol.t, sol.y.T, strict=True)])
-    # the modified constraint (y) and the step-2 funnel hold for 20 s
+    # the modified constraint (74) and the step-2 funnel hold for 20 s
     assert np.max(np.abs(xi)) < 1
     e = sol.y[0:2] - np.array([np.sin(T), np.cos(T)])
     ss = T >= T_STAR

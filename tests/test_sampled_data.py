@@ -1,7 +1,7 @@
 """Sampled-data control: discrete blocks, the hybrid loop, and exits between samples.
 
 Checks against independent derivations: the closed-form zero-order-hold
-solution of (dsigma), the exact recursion x_{k+1} = (1 - K dt) x_k of an
+solution of (8), the exact recursion x_{k+1} = (1 - K dt) x_k of an
 integrator under sampled proportional feedback, and first-order convergence
 of the sampled BM-PPC loop to the continuous one as dt -> 0.
 """

@@ -125,7 +125,7 @@ def test_params_override_changes_the_run():
     off = simulate(sc.closed_loop, t, sc.X0, params={"sigma.gamma": 0.0})
     s = base.outputs[base.output_labels.index("sigma")]
     s_off = off.outputs[off.output_labels.index("sigma")]
-    # without the enhancement term sigma stays >= 0 (eq. (dsigma) with gamma = 0)
+    # without the enhancement term sigma stays >= 0 (eq. (8) with gamma = 0)
     assert np.min(s_off) >= -1e-12 and np.min(s) < -0.01
 
 

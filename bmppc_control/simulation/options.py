@@ -65,7 +65,7 @@ def initial_state(sys, blocks, X0) -> np.ndarray:
         return np.zeros(sys.nstates)
     plants = [b for b in blocks if isinstance(b.sys, StrictFeedbackPlant)]
     if len(plants) == 1 and x0.size == plants[0].sys.nstates:
-        full = np.zeros(sys.nstates)  # sigma(0) = 0 (dsigma), other blocks at rest
+        full = np.zeros(sys.nstates)  # sigma(0) = 0 (8), other blocks at rest
         full[plants[0].states] = x0
         return full
     sizes = f"{sys.nstates} (all states {sys.state_labels})"

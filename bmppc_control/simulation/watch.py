@@ -1,7 +1,7 @@
 """The funnel watch: one margin, one initial check, one exit record for every run.
 
 A law's margin is 1 - max ``|xi_{i,j}|`` (:func:`~bmppc_control.law.funnel_margin`,
-after (xi1jt)/(xiijt)); a loop's is the smallest over its funnel laws, so the
+after (12)/(15)); a loop's is the smallest over its funnel laws, so the
 run stops at the first law to leave its funnel.
 """
 
