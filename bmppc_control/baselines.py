@@ -28,16 +28,13 @@ from numpy.typing import ArrayLike
 
 from ._signals import param_key, state_names, vector
 from ._validation import check_int, finite_array, positive_scalar
-from .law import FunnelLaw, PPCSignals, _check_rho, _gain_k, _infer_m, ppc_signals
+from .law import StaticPPCLaw, _check_rho, _gain_k, _infer_m
 from .mappings import Mapping, get_mapping
 from .performance import PerformanceFunction
 
 
-class StandardPPCLaw(FunnelLaw):
+class StandardPPCLaw(StaticPPCLaw):
     """The law (12)-(18) with sigma = 0; created by :func:`standard_ppc_law`."""
-
-    mapping: Mapping
-    keys: dict[str, str]
 
     def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
         """Checked gains ``k`` (n,)."""
@@ -48,27 +45,19 @@ class StandardPPCLaw(FunnelLaw):
         """This block's ``params`` under `params`, checked as at construction."""
         return {self.keys["k"]: self.gains(params)["k"]}
 
+    def recursion_gains(self, params=None, *, checked=True):
+        k = self.gains(params)["k"] if checked else params[self.keys["k"]]
+        return np.broadcast_to(k, (self.n,)), np.zeros((self.n, self.m))
+
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """The recursion's x (n, m), yd (m,) and funnel centers (None: unshifted)."""
         nm = self.n * self.m
         u_in = np.asarray(u_in, dtype=float)
         return u_in[:nm].reshape(self.n, self.m), u_in[nm:nm + self.m], None
 
-    def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
-        """:meth:`FunnelLaw.signals`; `u_in` is ordered as ``self.input_labels``."""
-        return self.prepare(params)(t, u_in)
-
-    def prepare(self, params: dict | None = None):
-        """:meth:`FunnelLaw.prepare`: the gains are checked once."""
-        k, rho, mapping, split = self.gains(params)["k"], self.rho, self.mapping, self.split
-        eta = np.zeros((self.n, self.m))
-
-        def evaluate(t, u_in):
-            x, yd, center = split(u_in)
-            sig = ppc_signals(t, x, yd, 0.0, k, eta, rho, mapping)
-            return sig if center is None else sig._replace(center=center)
-
-        return evaluate
+    def recursion_inputs(self, u_in):
+        x, yd, center = self.split(u_in)
+        return x, yd, 0.0, center
 
 
 def _sigma_free_law(cls, k, rho, mapping, m, name, extra_inputs):
@@ -78,21 +67,10 @@ def _sigma_free_law(cls, k, rho, mapping, m, name, extra_inputs):
     n = len(rho)
     m = _infer_m(0.0, rho, m)
     rho = _check_rho(rho, m)
-    mapping = get_mapping(mapping)
     key = param_key(name, "k")
-    eta = np.zeros((n, m))
-
-    def outfcn(t, x, u, params):
-        k = params[key]
-        if np.shape(k) != (n,):
-            k = np.broadcast_to(k, (n,))
-        xs, yd, _ = sys.split(u)
-        return ppc_signals(t, xs, yd, 0.0, k, eta, rho, mapping).alpha[-1]
-
-    sys = cls(None, outfcn, inputs=state_names(n, m) + vector("yd", m) + extra_inputs(n, m),
-              outputs=vector("u", m), params={key: _gain_k(k, n)}, name=name)
-    sys.n, sys.m, sys.rho, sys.mapping, sys.keys = n, m, rho, mapping, {"k": key}
-    return sys
+    return cls(n, m, rho, get_mapping(mapping), {"k": key},
+               state_names(n, m) + vector("yd", m) + extra_inputs(n, m), {key: _gain_k(k, n)},
+               name)
 
 
 def standard_ppc_law(

@@ -155,8 +155,10 @@ def split_law_input(u_in, n: int, m: int):
 class FunnelLaw(NonlinearIOSystem):
     """Base of the blocks whose funnels :func:`~bmppc_control.simulate` watches.
 
-    Subclasses define :meth:`signals`; the simulation stops at the first
-    instant with ``|xi_{i,j}|`` = 1 or a non-positive funnel.
+    A subclass defines :meth:`prepare` (or :meth:`signals`); the simulation
+    stops at the first instant with ``|xi_{i,j}|`` = 1 or a non-positive
+    funnel. The static PPC laws of this package derive from
+    :class:`StaticPPCLaw`, which defines both through one evaluation.
     """
 
     n: int
@@ -194,7 +196,9 @@ class FunnelLaw(NonlinearIOSystem):
         -------
         PPCSignals
         """
-        raise NotImplementedError
+        if type(self).prepare is FunnelLaw.prepare:
+            raise NotImplementedError(f"{type(self).__name__} must define prepare or signals")
+        return self.prepare(params)(t, u_in)
 
     def prepare(self, params: dict | None = None):
         """``(t, u_in) -> PPCSignals`` with `params` checked once (for repeated calls).
@@ -208,14 +212,79 @@ class FunnelLaw(NonlinearIOSystem):
         -------
         callable
         """
+        if type(self).signals is FunnelLaw.signals:
+            raise NotImplementedError(f"{type(self).__name__} must define prepare or signals")
         return lambda t, u_in: self.signals(t, u_in, params)
 
 
-class PPCLaw(FunnelLaw):
-    """The law u = alpha_n of Section IV-B; created by :func:`ppc_law`."""
+class StaticPPCLaw(FunnelLaw):
+    """Template of the static PPC laws: u = alpha_n of the recursion (12)-(18).
+
+    The one evaluation of these laws, :meth:`evaluate`, runs
+    :func:`ppc_signals`; the block's output, :meth:`prepare` and
+    :meth:`signals` all go through it. A subclass says only where the
+    recursion's inputs come from: :meth:`recursion_gains` (k and eta) and
+    :meth:`recursion_inputs` (x, yd, sigma and the funnel centers, from the
+    block's input vector).
+
+    Parameters
+    ----------
+    n, m : int
+        Steps and channels.
+    rho : list of performance functions
+        rho_i(t), checked.
+    mapping : Mapping
+    keys : dict
+        The names of the block's entries in ``params``.
+    inputs : list of str
+        Input signal names.
+    params : dict
+        The gains, under `keys`.
+    name : str
+        Block name.
+    """
 
     mapping: Mapping
     keys: dict[str, str]
+
+    def __init__(self, n: int, m: int, rho: list, mapping: Mapping, keys: dict[str, str],
+                 inputs: list[str], params: dict, name: str) -> None:
+        super().__init__(None, self._output, inputs=inputs, outputs=vector("u", m),
+                         params=params, name=name)
+        self.n, self.m, self.rho, self.mapping, self.keys = n, m, rho, mapping, keys
+
+    def recursion_gains(self, params: dict | None = None, *,
+                        checked: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """``(k (n,), eta (n, m))`` under `params` (checked, or only broadcast: the
+        block's output at every call, where python-control passes its params)."""
+        raise NotImplementedError
+
+    def recursion_inputs(self, u_in: np.ndarray) -> tuple:
+        """``(x (n, m), yd (m,), sigma, centers (n, m) or None)`` from the input vector."""
+        raise NotImplementedError
+
+    def evaluate(self, t: float, u_in: np.ndarray, k: np.ndarray, eta: np.ndarray
+                 ) -> PPCSignals:
+        """The law's signals at t, for gains k and eta."""
+        x, yd, sigma, center = self.recursion_inputs(np.asarray(u_in, dtype=float))
+        sig = ppc_signals(t, x, yd, sigma, k, eta, self.rho, self.mapping)
+        return sig if center is None else sig._replace(center=center)
+
+    def prepare(self, params: dict | None = None):
+        """:meth:`FunnelLaw.prepare`: the gains are checked once."""
+        k, eta = self.recursion_gains(params)
+        return lambda t, u_in: self.evaluate(t, u_in, k, eta)
+
+    def _output(self, t, x, u, params):
+        return self.evaluate(t, u, *self.recursion_gains(params, checked=False)).alpha[-1]
+
+
+def _broadcast(value, shape: tuple) -> np.ndarray:
+    return value if np.shape(value) == shape else np.broadcast_to(value, shape)
+
+
+class PPCLaw(StaticPPCLaw):
+    """The law u = alpha_n of Section IV-B; created by :func:`ppc_law`."""
 
     def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
         """Checked gains ``k`` (n,), ``c`` (n, m), ``mu`` and ``eta`` (n, m)."""
@@ -231,28 +300,21 @@ class PPCLaw(FunnelLaw):
         g = self.gains(params)
         return {self.keys["k"]: g["k"], self.keys["c"]: g["c"], self.keys["mu"]: g["mu"]}
 
+    def recursion_gains(self, params=None, *, checked=True):
+        if checked:
+            g = self.gains(params)
+            return g["k"], g["eta"]
+        k, c = _broadcast(params[self.keys["k"]], (self.n,)), \
+            _broadcast(params[self.keys["c"]], (self.n, self.m))
+        return k, c / params[self.keys["mu"]]
+
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Split the input vector into x (n, m), yd (m,), sigma."""
         x, yd, sigma = split_law_input(np.asarray(u_in, dtype=float), self.n, self.m)
         return x, yd, float(sigma)
 
-    def signals(self, t: float, u_in: np.ndarray, params: dict | None = None) -> PPCSignals:
-        """:meth:`FunnelLaw.signals` through :func:`ppc_signals`.
-
-        `u_in` is ordered ``[x1[0..m-1], ..., xn[..], yd[..], sigma]``.
-        """
-        return self.prepare(params)(t, u_in)
-
-    def prepare(self, params: dict | None = None):
-        """:meth:`FunnelLaw.prepare`: the gains are checked once."""
-        g = self.gains(params)
-        k, eta, rho, mapping, split = g["k"], g["eta"], self.rho, self.mapping, self.split
-
-        def evaluate(t, u_in):
-            x, yd, sigma = split(u_in)
-            return ppc_signals(t, x, yd, sigma, k, eta, rho, mapping)
-
-        return evaluate
+    def recursion_inputs(self, u_in):
+        return (*self.split(u_in), None)
 
 
 def _gain_k(k, n: int) -> np.ndarray:
@@ -372,20 +434,5 @@ def ppc_law(
     c = step_channel_array(c, "c", n, m)
     mu = positive_scalar(mu, "mu")
     keys = {"k": param_key(name, "k"), "c": param_key(name, "c"), "mu": param_key(name, "mu")}
-
-    def outfcn(t, x, u, params):
-        kk, cc = params[keys["k"]], params[keys["c"]]
-        if np.shape(kk) != (n,):
-            kk = np.broadcast_to(kk, (n,))
-        if np.shape(cc) != (n, m):
-            cc = np.broadcast_to(cc, (n, m))
-        xs, yd, sigma = sys.split(u)
-        return ppc_signals(t, xs, yd, sigma, kk, cc / params[keys["mu"]], rho, mapping).alpha[-1]
-
-    sys = PPCLaw(
-        None, outfcn, inputs=state_names(n, m) + vector("yd", m) + ["sigma"],
-        outputs=vector("u", m), params={keys["k"]: k, keys["c"]: c, keys["mu"]: mu},
-        name=name,
-    )
-    sys.n, sys.m, sys.rho, sys.mapping, sys.keys = n, m, rho, mapping, keys
-    return sys
+    return PPCLaw(n, m, rho, mapping, keys, state_names(n, m) + vector("yd", m) + ["sigma"],
+                  {keys["k"]: k, keys["c"]: c, keys["mu"]: mu}, name)
