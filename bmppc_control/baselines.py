@@ -28,7 +28,7 @@ from numpy.typing import ArrayLike
 
 from ._signals import param_key, state_names, vector
 from ._validation import check_int, finite_array, positive_scalar
-from .law import StaticPPCLaw, _check_rho, _gain_k, _infer_m
+from .law import StaticPPCLaw, channel_count, checked_rho, gain_vector
 from .mappings import Mapping, get_mapping
 from .performance import PerformanceFunction
 
@@ -39,7 +39,7 @@ class StandardPPCLaw(StaticPPCLaw):
     def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
         """Checked gains ``k`` (n,)."""
         p = self.params if params is None else {**self.params, **params}
-        return {"k": _gain_k(p[self.keys["k"]], self.n)}
+        return {"k": gain_vector(p[self.keys["k"]], self.n)}
 
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as at construction."""
@@ -65,11 +65,11 @@ def _sigma_free_law(cls, k, rho, mapping, m, name, extra_inputs):
     if not isinstance(rho, Sequence) or isinstance(rho, (str, bytes)) or len(rho) == 0:
         raise TypeError("rho must be a non-empty list with one performance function per step")
     n = len(rho)
-    m = _infer_m(0.0, rho, m)
-    rho = _check_rho(rho, m)
+    m = channel_count(0.0, rho, m)
+    rho = checked_rho(rho, m)
     key = param_key(name, "k")
     return cls(n, m, rho, get_mapping(mapping), {"k": key},
-               state_names(n, m) + vector("yd", m) + extra_inputs(n, m), {key: _gain_k(k, n)},
+               state_names(n, m) + vector("yd", m) + extra_inputs(n, m), {key: gain_vector(k, n)},
                name)
 
 

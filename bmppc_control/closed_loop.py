@@ -101,7 +101,9 @@ def _default_name_captures(blk, role: str, owners: dict[str, str]) -> None:
             "outputs=['ua[0]']) or blk.update_names(inputs=[...], outputs=[...])")
 
 
-def _require(sys, role: str, inputs=(), outputs=()) -> None:
+def require_signals(sys, role: str, inputs=(), outputs=()) -> None:
+    """Raise TypeError unless `sys` is a python-control system, ValueError unless it has
+    the named `inputs` and `outputs` (the message names the `role` and what to change)."""
     if not isinstance(sys, NonlinearIOSystem):
         raise TypeError(f"{role} must be a python-control system (NonlinearIOSystem, "
                         f"StateSpace or TransferFunction), got {type(sys).__name__}")
@@ -197,16 +199,16 @@ def closed_loop(
         _default_name_captures(blk, f"blocks[{k}]", owners)
     extra_outputs = [s for blk in extras for s in blk.output_labels]
     if not extras:
-        _require(plant, "plant", inputs=usat, outputs=vector("x1", m))
+        require_signals(plant, "plant", inputs=usat, outputs=vector("x1", m))
     else:
         missing = [s for s in plant.input_labels if s not in usat + extra_outputs]
         if missing:
             raise ValueError(f"plant {plant.name!r} reads {missing}, which neither the "
                              "saturation nor the extra blocks output")
-    _require(sat, "sat", inputs=u, outputs=usat)
+    require_signals(sat, "sat", inputs=u, outputs=usat)
     if sat.ninputs != m:
         raise ValueError(f"sat has {sat.ninputs} channels but the plant has {m}")
-    _require(law, "law", inputs=vector("x1", m) + yd, outputs=u)
+    require_signals(law, "law", inputs=vector("x1", m) + yd, outputs=u)
     if law.noutputs != m:
         raise ValueError(f"law has {law.noutputs} outputs but the plant has {m} inputs")
     mod_outputs = [] if sigma is None else list(sigma.output_labels)
@@ -237,7 +239,7 @@ def closed_loop(
                 "output='xp' in front of sensor noise)")
     syslist = [plant, sat] + extras
     if sigma is not None:
-        _require(sigma, "sigma", inputs=u + usat)
+        require_signals(sigma, "sigma", inputs=u + usat)
         if sigma.ninputs != 2 * m:
             raise ValueError(f"modification block {sigma.name!r} has {sigma.ninputs // 2} "
                              f"channels, plant has {m}")

@@ -16,7 +16,7 @@ from .analysis import constraint_report, law_inputs, vector_signal
 from .law import FunnelLaw
 from .modification import SigmaGenerator
 from .performance import PerformanceFunction, steady_state_time
-from .plotting import _named, controller_blocks, first_funnel_rho
+from .plotting import controller_blocks, first_funnel_rho, named_results
 
 #: Columns of :func:`compare`, with their meaning.
 COLUMNS = {
@@ -170,7 +170,7 @@ def compare(
     >>> table["bmppc"]["controller states"], table["bmppc"]["own funnel held"]
     (1, True)
     """
-    named = _named(results)
+    named = named_results(results)
     scenarios = dict(scenarios or {})
     unknown = set(scenarios) - set(named)
     if unknown:

@@ -96,8 +96,8 @@ _KERNELS = (guarded, _log_value, _tan_value, exponential_rho, recursion, split_l
 # Block kernels: the wiring of one block's functions to the run-time parameter
 # vector P (its slice starts at o). They are compiled once per machine (numba's
 # disk cache); the generated per-loop code only calls them.
-_LOG_SC, _LOG_TC, _LOG_DC = LOG._s_c, LOG._t_c, LOG._d_c
-_TAN_SC, _TAN_TC, _TAN_DC = TAN._s_c, TAN._t_c, TAN._d_c
+_LOG_SC, _LOG_TC, _LOG_DC = LOG.guard
+_TAN_SC, _TAN_TC, _TAN_DC = TAN.guard
 
 
 def _map_log(s):

@@ -289,7 +289,7 @@ class PPCLaw(StaticPPCLaw):
     def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
         """Checked gains ``k`` (n,), ``c`` (n, m), ``mu`` and ``eta`` (n, m)."""
         p = self.params if params is None else {**self.params, **params}
-        k = _gain_k(p[self.keys["k"]], self.n)
+        k = gain_vector(p[self.keys["k"]], self.n)
         c = step_channel_array(p[self.keys["c"]], "c", self.n, self.m)
         mu = positive_scalar(p[self.keys["mu"]], "mu")
         return {"k": k, "c": c, "mu": mu, "eta": c / mu}
@@ -317,7 +317,8 @@ class PPCLaw(StaticPPCLaw):
         return (*self.split(u_in), None)
 
 
-def _gain_k(k, n: int) -> np.ndarray:
+def gain_vector(k, n: int) -> np.ndarray:
+    """The gains k_i as a checked (n,) array (a scalar applies to every step)."""
     arr = finite_array(k, "k")
     if arr.ndim == 0:
         arr = np.full(n, float(arr))
@@ -328,7 +329,8 @@ def _gain_k(k, n: int) -> np.ndarray:
     return arr
 
 
-def _infer_m(c, rho, m):
+def channel_count(c, rho, m) -> int:
+    """The number of channels m, from `m` or the per-channel values of `c` and `rho`."""
     found = {}
     c_arr = np.asarray(c, dtype=float) if not callable(c) else None
     if c_arr is not None and c_arr.ndim == 2:
@@ -349,7 +351,8 @@ def _infer_m(c, rho, m):
     return sizes.pop()
 
 
-def _check_rho(rho, m: int) -> list:
+def checked_rho(rho, m: int) -> list:
+    """`rho` as a list of performance functions, each checked positive for m channels."""
     if isinstance(rho, (str, bytes)) or not isinstance(rho, Sequence) or len(rho) == 0:
         raise TypeError("rho must be a list with one performance function per step "
                         "(e.g. [ExponentialPerformance(2.01, 0.01, 1.0)] * n)")
@@ -427,10 +430,10 @@ def ppc_law(
     n = len(rho)
     if n == 0:
         raise ValueError("rho must hold at least one performance function (n >= 1)")
-    m = _infer_m(c, rho, m)
-    rho = _check_rho(rho, m)
+    m = channel_count(c, rho, m)
+    rho = checked_rho(rho, m)
     mapping = get_mapping(mapping)
-    k = _gain_k(k, n)
+    k = gain_vector(k, n)
     c = step_channel_array(c, "c", n, m)
     mu = positive_scalar(mu, "mu")
     keys = {"k": param_key(name, "k"), "c": param_key(name, "c"), "mu": param_key(name, "mu")}

@@ -61,6 +61,12 @@ class Mapping:
         object.__setattr__(self, "_t_c", float(self.value(np.float64(s_c))))
         object.__setattr__(self, "_d_c", float(self.derivative(np.float64(s_c))))
 
+    @property
+    def guard(self) -> tuple[float, float, float]:
+        """``(s_c, T(s_c), T'(s_c))``: beyond ``|s| = s_c`` the guarded map continues
+        linearly (see :func:`guarded`)."""
+        return self._s_c, self._t_c, self._d_c
+
     def __call__(self, s: np.ndarray | float) -> np.ndarray:
         """Guarded T(s): exact inside ``|s| <= 1 - edge``, linear beyond."""
         return guarded(np.asarray(s, dtype=float), self.value, self._s_c, self._t_c, self._d_c)

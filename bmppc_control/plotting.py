@@ -198,7 +198,7 @@ def plot_comparison(
     """
     import matplotlib.pyplot as plt
 
-    named = _named(results)
+    named = named_results(results)
     scenarios = dict(scenarios or {})
     if nominal_rho is None:
         nominal_rho = first_funnel_rho(scenarios)
@@ -289,7 +289,7 @@ def first_funnel_rho(scenarios: dict):
     return None
 
 
-def _named(results) -> dict[str, TimeResponseData]:
+def named_results(results) -> dict[str, TimeResponseData]:
     if isinstance(results, Mapping):
         named = dict(results)
     elif isinstance(results, Sequence) and not isinstance(results, (str, bytes)):

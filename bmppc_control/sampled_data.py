@@ -24,7 +24,7 @@ from numpy.typing import ArrayLike
 
 from ._signals import vector
 from .analysis import check_conditions, merge_params
-from .closed_loop import ReferenceSignal, _require, reference_signal
+from .closed_loop import ReferenceSignal, reference_signal, require_signals
 from .diagram import OrderedDiagram
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
@@ -152,12 +152,12 @@ def sampled_controller(
     if reference is None or not callable(reference):
         raise TypeError("reference must be a callable yd(t) -> (m,) (the sampled controller "
                         "reads its reference itself)")
-    _require(law, "law", outputs=vector("u", law.noutputs))
+    require_signals(law, "law", outputs=vector("u", law.noutputs))
     m = law.noutputs
-    _require(sat, "sat", inputs=vector("u", m), outputs=vector("usat", m))
+    require_signals(sat, "sat", inputs=vector("u", m), outputs=vector("usat", m))
     blocks = [law, sat, reference_signal(reference, m)]
     if sigma is not None:
-        _require(sigma, "sigma", inputs=vector("u", m) + vector("usat", m))
+        require_signals(sigma, "sigma", inputs=vector("u", m) + vector("usat", m))
         blocks.append(sigma)
         if isinstance(law, PPCLaw) and isinstance(sigma, SigmaGenerator):
             check_conditions(law, sigma)
@@ -193,8 +193,8 @@ class SampledLoop:
     """
 
     def __init__(self, plant: NonlinearIOSystem, controller: NonlinearIOSystem) -> None:
-        _require(plant, "plant")
-        _require(controller, "controller")
+        require_signals(plant, "plant")
+        require_signals(controller, "controller")
         if not plant.isctime(strict=True):
             raise ValueError(f"plant {plant.name!r} must be continuous-time (dt = 0), "
                              f"got dt = {plant.dt}")
