@@ -15,12 +15,27 @@ from ._validation import check_int
 
 
 class ReferenceSignal(NonlinearIOSystem):
-    """Static block ``yd[j] = yd(t)[j]``; created by :func:`reference_signal`."""
+    """Static block ``yd[j] = yd(t)[j]``; created by :func:`reference_signal`.
 
-    #: The desired trajectory ``yd(t) -> (m,)``.
-    yd: Callable[[float], np.ndarray]
-    m: int
+    Parameters
+    ----------
+    yd : callable
+        The desired trajectory ``yd(t) -> (m,)`` (checked at t = 0), kept as
+        :attr:`yd`.
+    m : int
+        Channels.
+    name : str
+        Block name.
+    """
+
     feedthrough = False
+
+    def __init__(self, yd: Callable[[float], np.ndarray], m: int, name: str) -> None:
+        super().__init__(None, self._output, inputs=0, outputs=vector("yd", m), name=name)
+        self.yd, self.m = yd, m
+
+    def _output(self, t, x, u, params):
+        return checked_call(self.yd, f"reference {self.name!r}", "yd", t, None, (self.m,))
 
 
 def reference_signal(yd: Callable[[float], np.ndarray], m: int,
@@ -59,14 +74,7 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
     if not np.all(np.isfinite(val)):
         raise ValueError(f"reference yd(0) is not finite: {val.tolist()}")
 
-    block = f"reference {name!r}"
-
-    def outfcn(t, x, u, params):
-        return checked_call(yd, block, "yd", t, None, (m,))
-
-    sys = ReferenceSignal(None, outfcn, inputs=0, outputs=vector("yd", m), name=name)
-    sys.yd, sys.m = yd, m
-    return sys
+    return ReferenceSignal(yd, m, name)
 
 
 #: python-control's default signal names (``u[i]``, ``y[i]``, ``x[i]``), which a block

@@ -43,13 +43,37 @@ def sigma_rate(
 
 
 class SigmaGenerator(NonlinearIOSystem):
-    """First-order block generating sigma; created by :func:`sigma_generator`."""
+    """First-order block generating sigma, eq. (8); created by :func:`sigma_generator`.
 
-    m: int
-    norm: str
-    keys: dict[str, str]
+    Parameters
+    ----------
+    m : int
+        Channels.
+    norm : {"l1", "l2"}
+    keys : dict
+        The names of beta, mu, gamma and uhat in ``params``.
+    params : dict
+        Their values, under `keys`.
+    name : str
+        Block name.
+    """
+
     #: The output is the state sigma: no direct feedthrough.
     feedthrough = False
+
+    def __init__(self, m: int, norm: str, keys: dict[str, str], params: dict,
+                 name: str) -> None:
+        super().__init__(self._rate, self._output, inputs=vector("u", m) + vector("usat", m),
+                         states=["sigma"], outputs=["sigma"], params=params, name=name)
+        self.m, self.norm, self.keys = m, norm, keys
+
+    def _rate(self, t, x, u, params):
+        k, m = self.keys, self.m
+        return np.array([sigma_rate(x[0], u[:m], u[m:], params[k["beta"]], params[k["mu"]],
+                                    params[k["gamma"]], params[k["uhat"]], self.norm)])
+
+    def _output(self, t, x, u, params):
+        return x[:1]
 
     def values(self, params: dict | None = None) -> dict[str, float]:
         """The parameters beta, mu, gamma, uhat under `params` (checked)."""
@@ -122,20 +146,4 @@ def sigma_generator(
     vals = {"beta": beta, "mu": mu, "gamma": gamma, "uhat": uhat}
     _check(vals)
     keys = {k: param_key(name, k) for k in vals}
-    params = {keys[k]: float(v) for k, v in vals.items()}
-
-    def updfcn(t, x, u, params):
-        return np.array([sigma_rate(
-            x[0], u[:m], u[m:], params[keys["beta"]], params[keys["mu"]],
-            params[keys["gamma"]], params[keys["uhat"]], norm,
-        )])
-
-    def outfcn(t, x, u, params):
-        return x[:1]
-
-    sys = SigmaGenerator(
-        updfcn, outfcn, inputs=vector("u", m) + vector("usat", m),
-        states=["sigma"], outputs=["sigma"], params=params, name=name,
-    )
-    sys.m, sys.norm, sys.keys = m, norm, keys
-    return sys
+    return SigmaGenerator(m, norm, keys, {keys[k]: float(v) for k, v in vals.items()}, name)

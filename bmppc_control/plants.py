@@ -18,17 +18,44 @@ GainFunction = Callable[[float, np.ndarray], np.ndarray]
 
 
 class StrictFeedbackPlant(NonlinearIOSystem):
-    """Plant of eq. (1); created by :func:`strict_feedback_plant`."""
+    """Plant of eq. (1); created by :func:`strict_feedback_plant`.
 
-    n: int
-    m: int
-    #: The paper's f_i and g_i, as given.
-    f: list
-    g: list
-    #: True when the plant has disturbance inputs d{i}[j].
-    disturbance: bool = False
+    Parameters
+    ----------
+    n, m : int
+        Steps and channels.
+    f, g : list of callables
+        The paper's f_i and g_i (checked), kept as given in :attr:`f`, :attr:`g`.
+    disturbance : bool
+        Whether the plant has disturbance inputs ``d{i}[j]``.
+    input, output : str
+        Names of the input vector and the prefix of the outputs.
+    name : str
+        Block name.
+    """
+
     #: Outputs are the states: no direct feedthrough (see bmppc_control.diagram).
     feedthrough = False
+
+    def __init__(self, n: int, m: int, f: list, g: list, disturbance: bool, input: str,
+                 output: str, name: str) -> None:
+        inputs = vector(input, m) + (state_names(n, m, "d") if disturbance else [])
+        super().__init__(self._rate, None, inputs=inputs, states=state_names(n, m),
+                         outputs=state_names(n, m, output), name=name)
+        self.n, self.m, self.f, self.g, self.disturbance = n, m, f, g, bool(disturbance)
+
+    def _rate(self, t, x, u, params):
+        n, m, block = self.n, self.m, f"plant {self.name!r}"
+        dx = np.empty(n * m)
+        for i in range(n):  # eq. (1), step i + 1
+            xbar = x[: m * (i + 1)]
+            drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
+            fi = checked_call(self.f[i], block, f"f[{i}]", t, xbar, (m,))
+            gi = checked_call(self.g[i], block, f"g[{i}]", t, xbar, (m, m))
+            dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive)
+        if self.disturbance:
+            dx += u[m:]
+        return dx
 
 
 def strict_feedback_step(f_i, g_i, drive):
@@ -125,24 +152,4 @@ def strict_feedback_plant(
         if not isinstance(val, str) or not val.isidentifier():
             raise ValueError(f"{label} must be a signal name such as 'usat' or 'x', got {val!r}")
 
-    block = f"plant {name!r}"
-
-    def updfcn(t, x, u, params):
-        dx = np.empty(n * m)
-        for i in range(n):  # eq. (1), step i + 1
-            xbar = x[: m * (i + 1)]
-            drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
-            fi = checked_call(f[i], block, f"f[{i}]", t, xbar, (m,))
-            gi = checked_call(g[i], block, f"g[{i}]", t, xbar, (m, m))
-            dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive)
-        if disturbance:
-            dx += u[m:]
-        return dx
-
-    names = state_names(n, m)
-    inputs = vector(input, m) + (state_names(n, m, "d") if disturbance else [])
-    sys = StrictFeedbackPlant(
-        updfcn, None, inputs=inputs, states=names, outputs=state_names(n, m, output), name=name,
-    )
-    sys.n, sys.m, sys.f, sys.g, sys.disturbance = n, m, f, g, bool(disturbance)
-    return sys
+    return StrictFeedbackPlant(n, m, f, g, bool(disturbance), input, output, name)

@@ -19,10 +19,27 @@ def saturate(u: np.ndarray, ubar: np.ndarray) -> np.ndarray:
 
 
 class Saturation(NonlinearIOSystem):
-    """Static block ``usat = sat(u)``; created by :func:`saturation`."""
+    """Static block ``usat = sat(u)``, eq. (2); created by :func:`saturation`.
 
-    m: int
-    level_key: str
+    Parameters
+    ----------
+    m : int
+        Channels.
+    level_key : str
+        The name of the level ubar in ``params``.
+    level : ndarray or callable
+        ubar (checked): a length-m vector of levels > 0, or ``ubar(t)``.
+    name : str
+        Block name.
+    """
+
+    def __init__(self, m: int, level_key: str, level, name: str) -> None:
+        super().__init__(None, self._output, inputs=vector("u", m), outputs=vector("usat", m),
+                         params={level_key: level}, name=name)
+        self.m, self.level_key = m, level_key
+
+    def _output(self, t, x, u, params):
+        return saturate(u, _level(params[self.level_key], t, self.m))
 
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as :func:`saturation` checks
@@ -97,14 +114,4 @@ def saturation(ubar: SaturationLevel, *, m: int | None = None, name: str = "sat"
         m = None if m is None else check_int(m, "m")
         level = positive_vector(ubar, "ubar", m)
         m = level.shape[0]
-    key = param_key(name, "ubar")
-
-    def outfcn(t, x, u, params):
-        return saturate(u, _level(params[key], t, m))
-
-    sys = Saturation(
-        None, outfcn, inputs=vector("u", m), outputs=vector("usat", m),
-        params={key: level}, name=name,
-    )
-    sys.m, sys.level_key = m, key
-    return sys
+    return Saturation(m, param_key(name, "ubar"), level, name)
