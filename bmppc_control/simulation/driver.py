@@ -20,17 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import (
-    BOUNDARY,
-    BUDGET,
-    EVENT,
-    FAILED,
-    Budget,
-    CompiledRadauStepper,
-    RK4Stepper,
-    Stepper,
-    stepper_class,
-)
+from .steppers import BOUNDARY, BUDGET, EVENT, FAILED, Budget, RK4Stepper, Stepper, stepper_class
 
 #: A funnel margin 1 - max |xi| at or below this is the funnel boundary (see
 #: :data:`.steppers.BOUNDARY`).
@@ -136,14 +126,6 @@ class _Rows:
         return self.t[-1] if self.t else -np.inf
 
 
-def _clip(fn, top):
-    """`fn` reading time at most `top`: inside [a, b) every block holds its pre-jump value,
-    so a solver stage at t = b (Radau's last node) reads it one bit before the jump."""
-    if fn is None:
-        return None
-    return lambda tt, xx: fn(min(tt, top), xx)
-
-
 def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.ndarray,
               method, rtol: float, atol: float, max_step: float | None = None,
               first_step: float | None = None, substeps: int = 1,
@@ -197,11 +179,10 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
             if seg.size and seg[0] == a:
                 rows.add(a, x, y, u)
             pending = [float(tg) for tg in seg if tg > a]
+            # inside [a, b) every block holds its pre-jump value: the stepper reads time at
+            # most one bit before the cut (a stage at t = b, Radau's last node, included)
             top = b if last else float(np.nextafter(b, -np.inf))
-            if cls is CompiledRadauStepper:     # it reads time at most `top` itself
-                opts["top"] = top
-            st = cls(_clip(problem.rhs, top), _clip(margin, top), a, x, b, grid=seg,
-                     budget=budget, **opts)
+            st = cls(problem.rhs, margin, a, x, b, grid=seg, budget=budget, top=top, **opts)
             while st.t < b:
                 kind, msg = st.step()
                 if kind == BUDGET:

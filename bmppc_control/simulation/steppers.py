@@ -78,6 +78,11 @@ class Budget:
 class Stepper:
     """One integration segment [t0, t_bound], advanced by :meth:`step`.
 
+    Every stepper takes ``rhs(t, x)``, ``margin(t, x)`` (or None: no funnels)
+    and ``top``, the latest time it evaluates them at: one bit before a cut,
+    where the blocks jump, so a stage at ``t_bound`` reads the values held
+    before the jump (:func:`clipped`).
+
     Attributes
     ----------
     t, x : float, ndarray
@@ -105,6 +110,13 @@ class Stepper:
         raise NotImplementedError
 
 
+def clipped(fn, top: float | None):
+    """`fn(t, x)` reading time at most `top` (None: as it is)."""
+    if fn is None or top is None:
+        return fn
+    return lambda tt, xx: fn(min(tt, top), xx)
+
+
 class _Stop(Exception):
     """Raised inside CVODE's root function to end the integration at a budget."""
 
@@ -122,8 +134,9 @@ class CvodeStepper(Stepper):
     def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
                  t_bound: float, *, budget: Budget, rtol: float, atol: float,
                  max_step: float | None = None, first_step: float | None = None,
-                 grid: np.ndarray | None = None) -> None:
+                 grid: np.ndarray | None = None, top: float | None = None) -> None:
         super().__init__(t0, x0, budget)
+        rhs, margin = clipped(rhs, top), clipped(margin, top)
         try:
             from sksundae.cvode import CVODE as _CVODE
         except ImportError:  # pragma: no cover - a dependency of the package
@@ -192,8 +205,9 @@ class ScipyStepper(Stepper):
     def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
                  t_bound: float, *, budget: Budget, solver: type[OdeSolver], rtol: float,
                  atol: float, max_step: float | None = None, first_step: float | None = None,
-                 grid: np.ndarray | None = None) -> None:
+                 grid: np.ndarray | None = None, top: float | None = None) -> None:
         super().__init__(t0, x0, budget)
+        rhs, margin = clipped(rhs, top), clipped(margin, top)
         extra = {k: v for k, v in (("max_step", max_step), ("first_step", first_step))
                  if v is not None}
         self._solver = solver(rhs, self.t, self.x, t_bound, rtol=rtol, atol=atol, **extra)
@@ -257,7 +271,7 @@ class CompiledRadauStepper(Stepper):
                  max_step: float | None = None, first_step: float | None = None,
                  grid: np.ndarray | None = None, top: float | None = None) -> None:
         super().__init__(t0, x0, budget)
-        self._loop, self._rhs, self._watched = loop, rhs, margin is not None
+        self._loop, self._rhs, self._watched = loop, clipped(rhs, top), margin is not None
         self.t_bound = float(t_bound)
         self._top = self.t_bound if top is None else float(top)
         self._tol = (float(rtol), float(atol), np.inf if max_step is None else float(max_step))
@@ -341,8 +355,9 @@ class RK4Stepper(Stepper):
 
     def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
                  t_bound: float, *, budget: Budget, substeps: int = 1,
-                 grid: np.ndarray | None = None, **_) -> None:
+                 grid: np.ndarray | None = None, top: float | None = None, **_) -> None:
         super().__init__(t0, x0, budget)
+        rhs, margin = clipped(rhs, top), clipped(margin, top)
         nodes = np.linspace(self.t, t_bound, substeps + 1)
         if grid is not None and grid.size:
             nodes = np.union1d(nodes, grid[(grid >= self.t) & (grid <= t_bound)])
