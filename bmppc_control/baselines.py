@@ -45,9 +45,13 @@ class StandardPPCLaw(StaticPPCLaw):
         """This block's ``params`` under `params`, checked as at construction."""
         return {self.keys["k"]: self.gains(params)["k"]}
 
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self._eta = np.zeros((self.n, self.m))      # sigma = 0: the funnels do not move
+
     def recursion_gains(self, params=None, *, checked=True):
         k = self.gains(params)["k"] if checked else params[self.keys["k"]]
-        return np.broadcast_to(k, (self.n,)), np.zeros((self.n, self.m))
+        return np.broadcast_to(k, (self.n,)), self._eta
 
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """The recursion's x (n, m), yd (m,) and funnel centers (None: unshifted)."""
