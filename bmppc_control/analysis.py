@@ -11,10 +11,18 @@ from numpy.typing import ArrayLike
 
 from ._display import text_html
 from ._validation import finite_array, step_channel_array
-from .law import FunnelExit, FunnelLaw, PPCLaw, exit_at, funnel_margin, ppc_signals
+from .law import (
+    FunnelExit,
+    FunnelLaw,
+    PPCLaw,
+    exit_at,
+    funnel_margin,
+    ppc_signals,
+    signals_at,
+)
 from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, input_norm, saturation_deficiency
-from .performance import steady_state_time
+from .performance import rho_grid, steady_state_time
 
 
 def check_conditions(law: PPCLaw, sigma: SigmaGenerator, params: dict | None = None) -> None:
@@ -322,8 +330,7 @@ class ResponseCheck:
 def _grid_signals(resp: TimeResponseData, law: FunnelLaw, params: dict | None):
     t = np.asarray(resp.time, dtype=float)
     U = law_inputs(resp, law)
-    evaluate = law.prepare(params)  # parameters checked once, not at every point
-    return t, [evaluate(t[kk], U[:, kk]) for kk in range(t.size)]
+    return t, law.prepare_grid(params)(t, U)  # parameters checked once, not at every point
 
 
 def _check(resp, law, t, sig, final_time) -> ResponseCheck:
@@ -333,10 +340,13 @@ def _check(resp, law, t, sig, final_time) -> ResponseCheck:
     if exit_ is not None:
         return ResponseCheck("exit", t0, t1, exit_, exit_.time,
                              f"{span}: {exit_}; the run is invalid from there")
-    # not (margin > 0): an exit, and a NaN xi too
-    kk = next((kk for kk, s in enumerate(sig) if not funnel_margin(s.xi, s.funnel) > 0), None)
+    # not (margin > 0): an exit, and a NaN xi too; the margin over the whole grid is
+    # positive exactly when it is at every instant
+    kk = None if funnel_margin(sig.xi, sig.funnel) > 0 else next(
+        kk for kk in range(t.size)
+        if not funnel_margin(sig.xi[..., kk], sig.funnel[..., kk]) > 0)
     if kk is not None:
-        ex = exit_at(t[kk], law, sig[kk])
+        ex = exit_at(t[kk], law, signals_at(sig, kk))
         before = float(t[kk - 1]) if kk else t0
         return ResponseCheck(
             "exit", t0, t1, ex, before,
@@ -572,15 +582,13 @@ def constraint_report(resp: TimeResponseData, law: FunnelLaw,
     """
     t, sig = _grid_signals(_response(resp), _funnel_law(law), resp.params)
     chk = _check(resp, law, t, sig, final_time)
-    xi = np.stack([s.xi for s in sig], axis=-1)          # (n, m, N)
-    funnel = np.stack([s.funnel for s in sig], axis=-1)  # (n, m, N)
-    center = np.stack([np.zeros_like(s.funnel) if s.center is None else s.center
-                       for s in sig], axis=-1)
+    xi, funnel = sig.xi, sig.funnel                      # (n, m, N)
+    center = np.zeros_like(funnel) if sig.center is None else sig.center
     e = vector_signal(resp, "e", law.m)
     margin = np.min(funnel[0] - np.abs(e - center[0]), axis=1)
     rho1 = law.rho[0]
     t_star = np.broadcast_to(steady_state_time(rho1, t, band), (law.m,))
-    eta1_sigma = funnel[0] - np.array([np.broadcast_to(rho1(tk), (law.m,)) for tk in t]).T
+    eta1_sigma = funnel[0] - rho_grid(rho1, t, law.m).T
     ss_e, ss_es, ss_b = (np.full(law.m, np.nan), np.full((law.m, 2), np.nan),
                          np.full(law.m, np.nan))
     for j in range(law.m):

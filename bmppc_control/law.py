@@ -18,7 +18,7 @@ from numpy.typing import ArrayLike
 from ._signals import param_key, state_names, vector
 from ._validation import check_int, finite_array, positive_scalar, step_channel_array
 from .mappings import Mapping, get_mapping
-from .performance import PerformanceFunction
+from .performance import PerformanceFunction, rho_grid
 
 #: Floor on a modified funnel size; reached only by solver probes, since (c1)
 #: keeps rho + eta sigma >= rho_inf + eta sigma_lower > 0 on true solutions (50).
@@ -146,6 +146,23 @@ def exit_at(t: float, law: NonlinearIOSystem, sig: PPCSignals) -> FunnelExit:
     return FunnelExit(float(t), int(i) + 1, int(j), float(sig.xi[i, j]), law.name)
 
 
+def stack_signals(signals: Sequence[PPCSignals]) -> PPCSignals:
+    """The signals of N instants as one :class:`PPCSignals` of (n, m, N) arrays (a missing
+    center is 0 where another instant has one)."""
+    centers = [s.center for s in signals]
+    center = None if all(c is None for c in centers) else np.stack(
+        [np.zeros_like(s.funnel) if s.center is None else s.center for s in signals], axis=-1)
+    return PPCSignals(np.stack([s.xi for s in signals], axis=-1),
+                      np.stack([s.alpha for s in signals], axis=-1),
+                      np.stack([s.funnel for s in signals], axis=-1), center)
+
+
+def signals_at(sig: PPCSignals, kk: int) -> PPCSignals:
+    """Instant `kk` of grid signals (from :meth:`FunnelLaw.prepare_grid`)."""
+    return PPCSignals(sig.xi[..., kk], sig.alpha[..., kk], sig.funnel[..., kk],
+                      None if sig.center is None else sig.center[..., kk])
+
+
 def split_law_input(u_in, n: int, m: int):
     """``[x1[..], ..., xn[..], yd[..], sigma]`` -> x (n, m), yd (m,), sigma."""
     nm = n * m
@@ -216,6 +233,25 @@ class FunnelLaw(NonlinearIOSystem):
             raise NotImplementedError(f"{type(self).__name__} must define prepare or signals")
         return lambda t, u_in: self.signals(t, u_in, params)
 
+    def prepare_grid(self, params: dict | None = None):
+        """``(t, U) -> PPCSignals`` at every instant of a grid, with `params` checked once.
+
+        The returned callable takes times `t` (N,) and the block's input
+        vectors as the columns of `U` (ninputs, N), and gives signals of shape
+        (n, m, N). This base calls :meth:`prepare`'s callable at each instant.
+
+        Parameters
+        ----------
+        params : dict, optional
+            Parameter overrides, fixed for the life of the returned callable.
+
+        Returns
+        -------
+        callable
+        """
+        evaluate = self.prepare(params)
+        return lambda t, U: stack_signals([evaluate(tk, U[:, kk]) for kk, tk in enumerate(t)])
+
 
 class StaticPPCLaw(FunnelLaw):
     """Template of the static PPC laws: u = alpha_n of the recursion (12)-(18).
@@ -270,10 +306,39 @@ class StaticPPCLaw(FunnelLaw):
         sig = ppc_signals(t, x, yd, sigma, k, eta, self.rho, self.mapping)
         return sig if center is None else sig._replace(center=center)
 
+    def evaluate_grid(self, t: np.ndarray, U: np.ndarray, k: np.ndarray, eta: np.ndarray
+                      ) -> PPCSignals:
+        """:meth:`evaluate` at every column of `U` (the times `t`), as (n, m, N) arrays.
+
+        The recursion (12)-(18) acts elementwise on the pairs (i, j), so the
+        N instants are folded into the channel axis and :func:`recursion` runs
+        once over all of them.
+        """
+        t = np.asarray(t, dtype=float).reshape(-1)
+        n, m, N = self.n, self.m, t.size
+        parts = [self.recursion_inputs(np.asarray(U[:, kk], dtype=float)) for kk in range(N)]
+        x = np.stack([p[0] for p in parts], axis=1).reshape(n, N * m)   # (n, N, m) folded
+        yd = np.stack([p[1] for p in parts]).reshape(N * m)
+        sigma = np.repeat(np.array([p[2] for p in parts], dtype=float), m)
+        base = [rho_grid(r, t, m).reshape(N * m) for r in self.rho]
+        xi, alpha, funnel = recursion(x, yd, base, sigma, k, np.tile(eta, (1, N)), self.mapping)
+
+        def unfold(a):
+            return a.reshape(n, N, m).transpose(0, 2, 1)
+
+        center = None if parts[0][3] is None else np.stack([p[3] for p in parts], axis=-1)
+        return PPCSignals(unfold(xi), unfold(alpha), unfold(funnel), center)
+
     def prepare(self, params: dict | None = None):
         """:meth:`FunnelLaw.prepare`: the gains are checked once."""
         k, eta = self.recursion_gains(params)
         return lambda t, u_in: self.evaluate(t, u_in, k, eta)
+
+    def prepare_grid(self, params: dict | None = None):
+        """:meth:`FunnelLaw.prepare_grid`: the gains are checked once, and the grid is
+        evaluated by :meth:`evaluate_grid`."""
+        k, eta = self.recursion_gains(params)
+        return lambda t, U: self.evaluate_grid(t, U, k, eta)
 
     def _output(self, t, x, u, params):
         return self.evaluate(t, u, *self.recursion_gains(params, checked=False)).alpha[-1]

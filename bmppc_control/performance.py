@@ -112,6 +112,18 @@ class ExponentialPerformance:
         )
 
 
+def rho_grid(rho: PerformanceFunction, t: np.ndarray, m: int) -> np.ndarray:
+    """rho(t_k) at every time of the grid `t`, shape (N, m).
+
+    An :class:`ExponentialPerformance` is evaluated in one call; any other
+    performance function is called at each t_k (its protocol takes a float).
+    """
+    t = np.asarray(t, dtype=float).reshape(-1)
+    if isinstance(rho, ExponentialPerformance):
+        return np.broadcast_to(rho(t[:, None]), (t.size, m))
+    return np.array([np.broadcast_to(rho(tk), (m,)) for tk in t]).reshape(t.size, m)
+
+
 def steady_state_time(rho: PerformanceFunction, t: np.ndarray, band: float = 1.02) -> np.ndarray:
     """t_j^* of Remark 2 for any performance function, sampled on the grid `t`.
 
@@ -120,7 +132,7 @@ def steady_state_time(rho: PerformanceFunction, t: np.ndarray, band: float = 1.0
     """
     if hasattr(rho, "t_star"):
         return np.atleast_1d(rho.t_star(band))
-    vals = np.array([np.atleast_1d(rho(tk)) for tk in t])  # (N, m)
+    vals = rho_grid(rho, t, np.atleast_1d(rho(t[0])).size)  # (N, m)
     inside = vals <= band * np.atleast_1d(rho.rho_inf)
     out = np.full(vals.shape[1], np.inf)
     for j in range(vals.shape[1]):

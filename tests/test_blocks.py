@@ -135,3 +135,38 @@ def test_feasible_rho0_by_hand():
     np.testing.assert_allclose(rho0[1], [abs(0 - a1[0]) / 0.5, abs(0 - a1[1]) / 0.5])
     # a state on the reference gets the floor 1.01 rho_inf
     np.testing.assert_allclose(feasible_rho0([0.0], [0.0], 1.0, 0.2), [[0.202]])
+
+
+class _Callable:
+    """A performance function that is not an ExponentialPerformance (called per instant)."""
+
+    rho_inf = np.array([0.2, 0.3])
+
+    def __call__(self, t):
+        return np.array([0.2 + 1.0 / (1.0 + t), 0.3 + 2.0 / (1.0 + t * t)])
+
+
+@pytest.mark.parametrize("kind", ["bmppc", "standard", "refmod"])
+def test_grid_evaluation_is_the_instant_evaluation_at_every_instant(kind):
+    from bmppc_control import refmod_ppc_law, standard_ppc_law
+
+    rho = [ExponentialPerformance([3.0, 2.5], 0.1, 1.0), _Callable()]
+    if kind == "bmppc":
+        law = ppc_law([1.0, 2.0], [[0.5, 0.6], [0.7, 0.8]], 2.5, rho, name="L")
+    else:
+        law = (standard_ppc_law if kind == "standard" else refmod_ppc_law)([1.0, 2.0], rho,
+                                                                          name="L")
+    rng = np.random.default_rng(3)
+    t = np.linspace(0.0, 4.0, 9)
+    U = rng.uniform(-0.4, 0.4, (law.ninputs, t.size))
+    grid = law.prepare_grid()(t, U)
+    assert grid.xi.shape == grid.alpha.shape == grid.funnel.shape == (2, 2, t.size)
+    for kk, tk in enumerate(t):
+        one = law.signals(tk, U[:, kk])
+        for name in ("xi", "alpha", "funnel"):
+            np.testing.assert_allclose(getattr(grid, name)[..., kk], getattr(one, name),
+                                       rtol=1e-14, atol=1e-15)
+        if one.center is None:
+            assert grid.center is None
+        else:
+            np.testing.assert_allclose(grid.center[..., kk], one.center, rtol=0, atol=0)
