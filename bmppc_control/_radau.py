@@ -23,7 +23,8 @@ the last accepted step readable:
 - ``S`` (floats): t, t_old, h_abs, h_abs_old, error_norm_old, margin at t,
   exit time, exit margin, last step h;
 - ``K`` (ints): accepted steps, rhs calls, Jacobians, LU decompositions,
-  whether the Jacobian is current, whether a previous step exists;
+  whether the Jacobian is current, whether a previous step exists, output
+  times recorded;
 - ``y, y_old, f, J, Q``: the state, the state at t_old, dz/dt at t, the
   Jacobian and the dense output's coefficients, 3 x n:
   y(t_old + s h) = y_old + s Q[0] + s^2 Q[1] + s^3 Q[2].
@@ -268,14 +269,16 @@ def _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
     K[5] = 0
 
 
-def radau_advance(S, K, y, y_old, f, J, Q, P, t_target, t_bound, top, rtol, atol, max_step,
+def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, t_bound, top, rtol, atol, max_step,
                   steps_left, watched):
-    """Take accepted steps until t >= t_target, an exit, a failure or `steps_left` steps.
+    """Take accepted steps until t = t_bound, an exit, a failure or `steps_left` steps.
 
-    A state from :func:`radau_state` is begun first. Returns RADAU_TARGET,
-    RADAU_EXIT (S[6] the exit time, the state there is the dense
-    output's), RADAU_FAILED or RADAU_PAUSE (steps_left used: the caller checks its budgets
-    and calls again).
+    A state from :func:`radau_state` is begun first. The output times `G`
+    (increasing, inside the run) that a step passes are recorded from its
+    dense output into the rows of `X`, K[6] of them so far. Returns
+    RADAU_TARGET, RADAU_EXIT (S[6] the exit time, the state there is the
+    dense output's), RADAU_FAILED or RADAU_PAUSE (steps_left used: the
+    caller checks its budgets and calls again).
     """
     n = y.size
     if K[5] < 0:
@@ -287,7 +290,7 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, t_target, t_bound, top, rtol, atol
     lu_h = 0.0
     scale = np.empty(n)
     Z0 = np.zeros((3, n))
-    while S[0] < t_target and S[0] < t_bound:
+    while S[0] < t_bound:
         if taken >= steps_left:
             return RADAU_PAUSE
         t = S[0]
@@ -373,6 +376,9 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, t_target, t_bound, top, rtol, atol
         S[1] = t
         S[0] = t_new
         S[8] = h
+        while K[6] < G.size and G[K[6]] <= t_new:
+            X[K[6]] = _radau_dense(Q, y_old, (G[K[6]] - t) / h)
+            K[6] += 1
         S[3] = h_abs
         S[4] = error_norm
         S[2] = h_abs * factor
@@ -435,7 +441,7 @@ def radau_state(t0: float, y0: np.ndarray, first_step: float = 0.0) -> tuple:
     n = y0.size
     S = np.zeros(9)
     S[0], S[1], S[2] = t0, t0, first_step
-    K = np.zeros(6, dtype=np.int64)
+    K = np.zeros(7, dtype=np.int64)
     K[5] = -1
     y = np.array(y0, dtype=float)
     return S, K, y, y.copy(), np.zeros(n), np.zeros((n, n)), np.zeros((3, n))
@@ -443,4 +449,5 @@ def radau_state(t0: float, y0: np.ndarray, first_step: float = 0.0) -> tuple:
 
 def warm_up(advance, nx: int, P: np.ndarray) -> None:
     """Compile (or load) `advance` for its only signature: a zero-length run from 0."""
-    advance(*radau_state(0.0, np.zeros(nx)), P, 0.0, 0.0, 0.0, 1e-6, 1e-8, np.inf, 1, True)
+    advance(*radau_state(0.0, np.zeros(nx)), P, np.zeros(0), np.zeros((0, nx)), 0.0, 0.0,
+            1e-6, 1e-8, np.inf, 1, True)

@@ -49,15 +49,15 @@ def _integrator(core):
     return ns["radau_advance"]
 
 
-def _run(advance, y0, t_end, rtol, atol, watched=False, targets=None):
+def _no_grid(n):
+    return np.zeros(0), np.zeros((0, n))
+
+
+def _run(advance, y0, t_end, rtol, atol, watched=False):
     state = _radau.radau_state(0.0, np.asarray(y0, dtype=float))
-    codes = []
-    for target in (targets if targets is not None else [t_end]):
-        codes.append(advance(*state, np.zeros(0), target, t_end, t_end, rtol, atol, np.inf,
-                             10**6, watched))
-        if codes[-1] != _radau.RADAU_TARGET:
-            break
-    return state, codes
+    code = advance(*state, np.zeros(0), *_no_grid(state[2].size), t_end, t_end, rtol, atol,
+                   np.inf, 10**6, watched)
+    return state, [code]
 
 
 @pytest.mark.parametrize("rtol", [1e-6, 1e-9])
@@ -76,17 +76,17 @@ def test_stiff_linear_system_matches_the_matrix_exponential(rtol):
     assert abs(K[0] - (ref.t.size - 1)) <= 0.1 * ref.t.size
 
 
-def test_dense_output_between_output_times_is_accurate():
+def test_output_times_are_recorded_from_the_dense_output():
     M = np.array([[0.0, 1.0], [-1.0, 0.0]])          # a rotation: y = (cos t, -sin t)
     advance = _integrator(lambda t, z, P: (M @ z, z.copy(), 1.0))
     state = _radau.radau_state(0.0, np.array([1.0, 0.0]))
-    for target in np.linspace(0.5, 6.0, 12):
-        assert advance(*state, np.zeros(0), target, 6.0, 6.0, 1e-10, 1e-12, np.inf, 10**6,
-                       False) == _radau.RADAU_TARGET
-        S, _, _, y_old, _, _, Q = state
-        s = (target - S[1]) / S[8]
-        y = y_old + s * (Q[0] + s * (Q[1] + s * Q[2]))
-        assert np.allclose(y, [np.cos(target), -np.sin(target)], atol=1e-8)
+    G = np.linspace(0.005, 5.995, 600)                # more output times than steps
+    X = np.full((G.size, 2), np.nan)
+    assert advance(*state, np.zeros(0), G, X, 6.0, 6.0, 1e-10, 1e-12, np.inf, 10**6,
+                   False) == _radau.RADAU_TARGET
+    S, K = state[0], state[1]
+    assert S[0] == 6.0 and K[6] == G.size and K[0] < G.size
+    np.testing.assert_allclose(X, np.column_stack([np.cos(G), -np.sin(G)]), atol=1e-8)
 
 
 def test_the_margin_crossing_is_located_inside_a_step():
@@ -115,7 +115,7 @@ def test_steps_left_pauses_and_the_run_goes_on_unchanged():
     state = _radau.radau_state(0.0, y0)
     codes = []
     while not codes or codes[-1] == _radau.RADAU_PAUSE:
-        codes.append(advance(*state, np.zeros(0), 5.0, 5.0, 5.0, 1e-8, 1e-10, np.inf, 3,
-                             False))
+        codes.append(advance(*state, np.zeros(0), *_no_grid(2), 5.0, 5.0, 1e-8, 1e-10,
+                             np.inf, 3, False))
     assert codes[-1] == _radau.RADAU_TARGET and len(codes) > 2
     assert state[0][0] == 5.0 and np.allclose(state[2], y1, rtol=1e-6, atol=1e-12)

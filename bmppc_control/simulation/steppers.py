@@ -88,7 +88,7 @@ class Stepper:
     t, x : float, ndarray
         Where the last advance ended (an accepted step, or an output time).
     t_old : float
-        Where it started.
+        Where its last step started.
     exit : tuple or None
         ``(t_e, x_e)`` after an advance that returned ``"event"``.
     nfev, njev, nlu : int
@@ -106,7 +106,8 @@ class Stepper:
         raise NotImplementedError
 
     def at(self, tq: float) -> np.ndarray:
-        """The state at `tq` in [t_old, t] (interpolated within the last advance)."""
+        """The state at `tq` within the last advance: in [t_old, t], or an output time
+        of `grid` the advance passed (interpolated on the step that passed it)."""
         raise NotImplementedError
 
 
@@ -253,14 +254,16 @@ class ScipyStepper(Stepper):
 
 
 class CompiledRadauStepper(Stepper):
-    """Radau IIA compiled with the loop: the steps up to the next output time in one call.
+    """Radau IIA compiled with the loop: up to :attr:`PAUSE` accepted steps in one call.
 
     The integrator's state lives in arrays this stepper owns and the compiled
     code updates at each accepted step, so a budget is checked between calls
-    (at most :attr:`PAUSE` steps each) and a user function's fault inside a
-    step leaves the last accepted step in place. Such a fault is replayed from
-    there by scipy's Radau on the same compiled right-hand side, whose call
-    raises the user's error with the block, time and state.
+    and a user function's fault inside a step leaves the last accepted step
+    in place. Such a fault is replayed from there by scipy's Radau on the same
+    compiled right-hand side, whose call raises the user's error with the
+    block, time and state. The output times the steps of a call pass are
+    recorded by the compiled code from each step's dense output, so
+    :meth:`at` serves any output time since the previous call.
     """
 
     #: Accepted steps per call at most (the wall-time budget is checked between calls).
@@ -275,46 +278,41 @@ class CompiledRadauStepper(Stepper):
         self.t_bound = float(t_bound)
         self._top = self.t_bound if top is None else float(top)
         self._tol = (float(rtol), float(atol), np.inf if max_step is None else float(max_step))
-        grid = np.zeros(0) if grid is None else grid
-        self._targets = [float(v) for v in grid if self.t < v < self.t_bound] + [self.t_bound]
+        grid = np.zeros(0) if grid is None else np.asarray(grid, dtype=float)
+        self._grid = np.ascontiguousarray(grid[(grid > self.t) & (grid < self.t_bound)])
+        self._at_grid = np.zeros((self._grid.size, self.x.size))
         self._advance = loop.radau
         self._state = _radau.radau_state(self.t, self.x, float(first_step or 0.0))
 
     def step(self) -> tuple[str, str]:
         S, K, y, y_old, f, J, Q = self._state
         rtol, atol, max_step = self._tol
-        while True:
-            why = self.budget.left(self.t)
-            if why is not None:
-                return BUDGET, why
-            left = self.PAUSE
-            if self.budget.max_steps is not None:
-                left = min(left, self.budget.max_steps - self.budget.steps)
-            before = int(K[0])
-            try:
-                code = self._advance(S, K, y, y_old, f, J, Q, self._loop.P, self._targets[0],
-                                     self.t_bound, self._top, rtol, atol, max_step, left,
-                                     self._watched)
-            except Exception as exc:  # noqa: BLE001 - a user function's fault: replayed
-                self._sync(before)
-                self._replay()
-                self._loop.raise_user_fault(exc, self.t, self.x)
+        why = self.budget.left(self.t)
+        if why is not None:
+            return BUDGET, why
+        left = self.PAUSE
+        if self.budget.max_steps is not None:
+            left = min(left, self.budget.max_steps - self.budget.steps)
+        before = int(K[0])
+        try:
+            code = self._advance(S, K, y, y_old, f, J, Q, self._loop.P, self._grid,
+                                 self._at_grid, self.t_bound, self._top, rtol, atol, max_step,
+                                 left, self._watched)
+        except Exception as exc:  # noqa: BLE001 - a user function's fault: replayed
             self._sync(before)
-            if code == _radau.RADAU_PAUSE:
-                continue
-            if code == _radau.RADAU_FAILED:
-                return FAILED, ("Radau: required step size is less than spacing between "
-                                f"numbers (t = {self.t:.9g} s)")
-            if code == _radau.RADAU_EXIT:
-                te = float(S[6])
-                self.exit = (te, self.at(te))
-                if S[7] > 0:
-                    return EVENT, ("a funnel was left (its margin reached the boundary at a "
-                                   "step end)")
-                return EVENT, "a funnel was left"
-            if self.t >= self._targets[0]:
-                self._targets.pop(0)
-            return OK, ""
+            self._replay()
+            self._loop.raise_user_fault(exc, self.t, self.x)
+        self._sync(before)
+        if code == _radau.RADAU_FAILED:
+            return FAILED, ("Radau: required step size is less than spacing between "
+                            f"numbers (t = {self.t:.9g} s)")
+        if code == _radau.RADAU_EXIT:
+            te = float(S[6])
+            self.exit = (te, self.at(te))
+            if S[7] > 0:
+                return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
+            return EVENT, "a funnel was left"
+        return OK, ""       # t_bound reached, or PAUSE steps taken
 
     def _sync(self, before: int) -> None:
         S, K, y = self._state[0], self._state[1], self._state[2]
@@ -334,9 +332,12 @@ class CompiledRadauStepper(Stepper):
                 return
 
     def at(self, tq: float) -> np.ndarray:
-        S, y, y_old, Q = self._state[0], self._state[2], self._state[3], self._state[6]
+        S, K, y, y_old, Q = (self._state[k] for k in (0, 1, 2, 3, 6))
         if tq == self.t:
             return y.copy()
+        k = int(np.searchsorted(self._grid, tq))
+        if k < K[6] and self._grid[k] == tq:       # an output time a step passed
+            return self._at_grid[k].copy()
         s = (tq - S[1]) / S[8]
         return y_old + s * (Q[0] + s * (Q[1] + s * Q[2]))
 
