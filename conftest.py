@@ -14,7 +14,7 @@ SLOW = (
     "notebooks/04_parameter_tuning.ipynb",
     "notebooks/05_robustness.ipynb",
     "tests/test_studies.py::test_study_command_writes_consistent_outputs",
-    "tests/test_tuning.py::",
+    "tests/test_tune.py::",
     "tests/test_compile_cache.py::",
     "tests/test_simulation_paths.py::test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path",
 )

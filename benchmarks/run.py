@@ -126,7 +126,7 @@ def fresh() -> dict:
 
 
 def _paper_case(dx):
-    sc = bm.paper_example(X0=bm.examples.PAPER_X0 + np.asarray(dx))
+    sc = bm.paper_example(X0=bm.paper.example.PAPER_X0 + np.asarray(dx))
     return sc.closed_loop, sc.X0
 
 
@@ -150,8 +150,8 @@ def sweep(n_runs: int, n_jobs: int) -> dict:
 
 
 def fault(repeats: int) -> dict:
-    from bmppc_control.examples import paper_plant, paper_reference
-    from bmppc_control.scenarios import actuator_effectiveness, sensor_noise, step_change
+    from bmppc_control.blocks.faults import actuator_effectiveness, sensor_noise, step_change
+    from bmppc_control.paper.example import paper_plant, paper_reference
 
     sc = bm.paper_example()
     loop = bm.closed_loop(paper_plant(input="ua", output="xp"), sc.law, sc.saturation, sc.sigma,
@@ -170,8 +170,8 @@ def fault(repeats: int) -> dict:
 
 def _compilable(loop) -> bool:
     try:
-        bm.compiled.compile_loop(loop, wait=False)
-    except bm.compiled.NotCompilable:
+        bm.simulation.compiled.compile_loop(loop, wait=False)
+    except bm.simulation.compiled.NotCompilable:
         return False
     return True
 

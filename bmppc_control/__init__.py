@@ -5,127 +5,137 @@ A python-control extension implementing Ni, Huang, Rovithakis and Yan,
 A Bidirectional Modification Scheme". Each block is a
 `control.NonlinearIOSystem` with named signals; wire them with
 :func:`closed_loop` or `control.interconnect` and run :func:`simulate`.
+
+The package is layered; each layer imports only from those before it:
+
+- :mod:`bmppc_control.blocks`: the plant, saturation, sigma-generator,
+  performance functions, mappings, the law, the baselines, faults, wiring,
+  sampled blocks and the checks before a run;
+- :mod:`bmppc_control.simulation`: the one integration driver, its steppers,
+  the compiled loops, :func:`simulate` and :func:`simulate_sampled`;
+- :mod:`bmppc_control.analysis`: checks and reports after a run,
+  comparisons and plots;
+- :mod:`bmppc_control.design`: :func:`tune`, :func:`sweep` and
+  :func:`largest_safe_period`;
+- :mod:`bmppc_control.paper`: the Section V example, the studies and the CLI.
+
+Here are the names a user calls, and the types they return.
 """
 
+from . import _moved
 from ._errors import UserFunctionError
-from .adapters import error_feedback, state_feedback
 from .analysis import (
+    ComparisonTable,
     ConstraintReport,
     ResponseCheck,
     Theorem2Bounds,
-    check_conditions,
     check_response,
+    compare,
     constraint_report,
-    feasible_rho0,
+    plot_comparison,
+    plot_monte_carlo,
+    plot_response,
     theorem2_bounds,
 )
-from .baselines import (
+from .blocks import (
+    ActuatorEffectiveness,
+    ExponentialPerformance,
+    FunnelExit,
+    FunnelLaw,
+    Mapping,
+    PerformanceFunction,
+    PIDController,
+    PPCLaw,
+    PPCSignals,
+    ReferenceModification,
+    ReferenceSignal,
+    RefModPPCLaw,
+    SampledLoop,
+    Saturation,
+    SensorNoise,
+    SigmaGenerator,
+    StandardPPCLaw,
+    StrictFeedbackPlant,
+    actuator_effectiveness,
+    check_conditions,
+    closed_loop,
+    disturbance,
+    error_feedback,
+    feasible_rho0,
+    get_mapping,
     lqr_controller,
     pid_controller,
+    ppc_law,
     reference_modification,
+    reference_signal,
     refmod_ppc_law,
-    standard_ppc_law,
-)
-from .closed_loop import ReferenceSignal, closed_loop, reference_signal
-from .comparison import ComparisonTable, compare
-from .examples import Scenario, paper_example, paper_plant, paper_reference
-from .law import FunnelLaw, PPCLaw, PPCSignals, ppc_law, ppc_signals
-from .mappings import Mapping, get_mapping
-from .modification import SigmaGenerator, sigma_generator
-from .performance import ExponentialPerformance, PerformanceFunction
-from .plants import StrictFeedbackPlant, strict_feedback_plant
-from .plotting import plot_comparison, plot_monte_carlo, plot_response
-from .sampled_data import (
-    PeriodSearch,
-    SampledLoop,
-    largest_safe_period,
     sampled,
     sampled_controller,
     sampled_loop,
-    simulate_sampled,
+    saturation,
+    sensor_noise,
+    sigma_generator,
+    standard_ppc_law,
+    state_feedback,
+    step_change,
+    strict_feedback_plant,
 )
-from .saturation import Saturation, saturation
+from .design import (
+    CaseTimeout,
+    Design,
+    PeriodSearch,
+    SweepInterrupted,
+    SweepResult,
+    Trial,
+    TuneResult,
+    largest_safe_period,
+    sweep,
+    tune,
+)
+from .paper import MonteCarloTable, Scenario, paper_example, paper_plant, paper_reference
 from .simulation import (
     BMPPCWarning,
     CacheWarning,
-    FunnelExit,
     FunnelExitError,
     FunnelExitWarning,
     SampledReferenceWarning,
+    SampledStats,
+    SimulationResponse,
     SolverStats,
     SolverWarning,
     simulate,
+    simulate_sampled,
 )
-from .sweep import CaseTimeout, SweepInterrupted, SweepResult, sweep
-from .tuning import Trial, TuneResult, tune
 
 __version__ = "0.1.0"
 
+_moved.install()
+
+
+def __getattr__(name: str):
+    # a module of release 0.1's flat layout, read as an attribute (bmppc_control.examples)
+    if name in _moved.MOVED:
+        _moved.warn_moved(name, _moved.MOVED[name])
+        return _moved.resolve(name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
 __all__ = [
-    "BMPPCWarning",
-    "CacheWarning",
-    "CaseTimeout",
-    "check_conditions",
-    "check_response",
-    "closed_loop",
-    "compare",
-    "ComparisonTable",
-    "constraint_report",
-    "ConstraintReport",
-    "error_feedback",
-    "ExponentialPerformance",
-    "feasible_rho0",
-    "FunnelExit",
-    "FunnelExitError",
-    "FunnelExitWarning",
-    "FunnelLaw",
-    "get_mapping",
-    "largest_safe_period",
-    "lqr_controller",
-    "Mapping",
-    "paper_example",
-    "paper_plant",
-    "paper_reference",
-    "PerformanceFunction",
-    "PeriodSearch",
-    "pid_controller",
-    "plot_comparison",
-    "plot_monte_carlo",
-    "plot_response",
-    "ppc_law",
-    "ppc_signals",
-    "PPCLaw",
-    "PPCSignals",
-    "reference_modification",
-    "reference_signal",
-    "ReferenceSignal",
-    "refmod_ppc_law",
-    "ResponseCheck",
-    "sampled",
-    "sampled_controller",
-    "sampled_loop",
-    "SampledLoop",
-    "SampledReferenceWarning",
-    "Saturation",
-    "saturation",
-    "Scenario",
-    "sigma_generator",
-    "SigmaGenerator",
-    "simulate",
-    "simulate_sampled",
-    "SolverStats",
-    "SolverWarning",
-    "standard_ppc_law",
-    "state_feedback",
-    "strict_feedback_plant",
-    "StrictFeedbackPlant",
-    "sweep",
-    "SweepInterrupted",
-    "SweepResult",
-    "theorem2_bounds",
-    "Theorem2Bounds",
-    "Trial",
-    "tune",
-    "TuneResult",
-    "UserFunctionError",
+    "ActuatorEffectiveness", "BMPPCWarning", "CacheWarning", "CaseTimeout", "ComparisonTable",
+    "ConstraintReport", "Design", "ExponentialPerformance", "FunnelExit", "FunnelExitError",
+    "FunnelExitWarning", "FunnelLaw", "Mapping", "MonteCarloTable", "PIDController", "PPCLaw",
+    "PPCSignals", "PerformanceFunction", "PeriodSearch", "RefModPPCLaw",
+    "ReferenceModification", "ReferenceSignal", "ResponseCheck", "SampledLoop",
+    "SampledReferenceWarning", "SampledStats", "Saturation", "Scenario", "SensorNoise",
+    "SigmaGenerator", "SimulationResponse", "SolverStats", "SolverWarning", "StandardPPCLaw",
+    "StrictFeedbackPlant", "SweepInterrupted", "SweepResult", "Theorem2Bounds", "Trial",
+    "TuneResult", "UserFunctionError", "actuator_effectiveness", "check_conditions",
+    "check_response", "closed_loop", "compare", "constraint_report", "disturbance",
+    "error_feedback", "feasible_rho0", "get_mapping", "largest_safe_period", "lqr_controller",
+    "paper_example", "paper_plant", "paper_reference", "pid_controller", "plot_comparison",
+    "plot_monte_carlo", "plot_response", "ppc_law", "reference_modification",
+    "reference_signal", "refmod_ppc_law", "sampled", "sampled_controller", "sampled_loop",
+    "saturation", "sensor_noise", "sigma_generator", "simulate", "simulate_sampled",
+    "standard_ppc_law", "state_feedback", "step_change", "strict_feedback_plant", "sweep",
+    "theorem2_bounds", "tune",
 ]

@@ -17,7 +17,7 @@ from bmppc_control import (
     simulate,
     state_feedback,
 )
-from bmppc_control.examples import PAPER_X0
+from bmppc_control.paper.example import PAPER_X0
 
 
 def test_error_feedback_is_C_of_yd_minus_x1():

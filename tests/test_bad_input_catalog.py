@@ -8,9 +8,15 @@ import numpy as np
 import pytest
 
 import bmppc_control as bm
-from bmppc_control.examples import PAPER_X0, paper_plant, paper_reference
-from bmppc_control.sampled_data import SampledLoop, sampled, sampled_controller, simulate_sampled
-from bmppc_control.scenarios import actuator_effectiveness, disturbance, sensor_noise, step_change
+from bmppc_control.blocks.faults import (
+    actuator_effectiveness,
+    disturbance,
+    sensor_noise,
+    step_change,
+)
+from bmppc_control.blocks.sampled import SampledLoop, sampled, sampled_controller
+from bmppc_control.paper.example import PAPER_X0, paper_plant, paper_reference
+from bmppc_control.simulation.sampled import simulate_sampled
 
 PAGE = Path(__file__).resolve().parents[1] / "docs" / "bad_inputs.md"
 ROW = re.compile(r"^\| `(?P<call>.+)` \| (?P<exc>ValueError|TypeError|KeyError) "

@@ -10,7 +10,7 @@ from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
 from bmppc_control import FunnelExitWarning, paper_example, simulate
-from bmppc_control.examples import CONTROLLERS
+from bmppc_control.paper.example import CONTROLLERS
 
 T = np.linspace(0.0, 20.0, 2001)
 T_STAR = math.log(2.0 / (0.02 * 0.01))
@@ -103,7 +103,7 @@ def test_baselines_drop_into_interconnect_by_name():
     import control as ct
 
     from bmppc_control import paper_plant, reference_signal, saturation
-    from bmppc_control.examples import paper_reference
+    from bmppc_control.paper.example import paper_reference
 
     for name in ("lqr", "pid"):
         law = paper_example(name).law

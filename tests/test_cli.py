@@ -3,7 +3,7 @@
 import subprocess
 import sys
 
-from bmppc_control.cli import main
+from bmppc_control.paper.cli import main
 
 
 def test_paper_job_writes_figure_and_report(tmp_path, capsys):
@@ -25,7 +25,7 @@ def test_module_entry_point_help():
 def test_bad_arguments_are_refused_before_any_simulation(tmp_path, capsys, monkeypatch):
     import pytest
 
-    from bmppc_control import cli
+    from bmppc_control.paper import cli
 
     def must_not_run(*args):
         raise AssertionError("the simulation ran")
@@ -47,7 +47,7 @@ def test_bad_arguments_are_refused_before_any_simulation(tmp_path, capsys, monke
 
 
 def test_ctrl_c_exits_with_one_line(tmp_path, capsys, monkeypatch):
-    from bmppc_control import cli
+    from bmppc_control.paper import cli
 
     def interrupted(*args):
         raise KeyboardInterrupt

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from bmppc_control import FunnelExitWarning, compare, paper_example, plot_comparison, simulate
-from bmppc_control.comparison import COLUMNS
-from bmppc_control.examples import CONTROLLERS
+from bmppc_control.analysis.comparison import COLUMNS
+from bmppc_control.paper.example import CONTROLLERS
 
 T = np.linspace(0.0, 12.0, 1201)
 

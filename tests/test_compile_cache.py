@@ -18,7 +18,8 @@ import numpy as np
 import pytest
 
 import bmppc_control as bm
-from bmppc_control import CacheWarning, compiled
+from bmppc_control import CacheWarning
+from bmppc_control.simulation import compiled
 
 pytest.importorskip("numba")
 

@@ -7,9 +7,9 @@ import pytest
 from independent import GenericLoop
 
 import bmppc_control as bm
-from bmppc_control import compiled
-from bmppc_control.diagram import OrderedDiagram
-from bmppc_control.examples import PAPER_X0
+from bmppc_control.paper.example import PAPER_X0
+from bmppc_control.simulation import compiled
+from bmppc_control.simulation.diagram import OrderedDiagram
 
 pytest.importorskip("numba")
 
@@ -124,11 +124,16 @@ def test_loops_without_a_compiled_form_are_refused_with_the_reason():
 
 
 def test_same_structure_compiles_once():
-    compiled.compile_loop(bm.paper_example().closed_loop)
-    size = len(compiled._CACHE)
+    first = compiled.compile_loop(bm.paper_example().closed_loop)
     other = bm.paper_example(X0=PAPER_X0 + 0.01).closed_loop
-    compiled.compile_loop(other, {"sigma.gamma": 0.05})  # new values, same structure
-    assert len(compiled._CACHE) == size
+    second = compiled.compile_loop(other, {"sigma.gamma": 0.05})  # new values, same structure
+    # the same compiled integrator serves both; only the parameter vector differs
+    assert second.radau is first.radau
+    assert not np.array_equal(second.P, first.P)
+    z = np.array([0.0, 1.0, 0.0, 0.0, 0.0])     # on the reference: u = 0, ||u||_1 < uhat
+    # gamma enters (8) through the enhancement term -uhat: d sigma/dt = -gamma uhat
+    assert first.rhs(0.0, z)[-1] == pytest.approx(-0.02 * 20.0)
+    assert second.rhs(0.0, z)[-1] == pytest.approx(-0.05 * 20.0)
 
 
 def test_stable_descriptions_follow_code_and_closure_values():

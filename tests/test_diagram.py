@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from bmppc_control import paper_example, paper_plant, reference_signal, simulate
-from bmppc_control.diagram import OrderedDiagram, feedthrough_inputs
-from bmppc_control.examples import CONTROLLERS, PAPER_X0, paper_reference
+from bmppc_control.paper.example import CONTROLLERS, PAPER_X0, paper_reference
+from bmppc_control.simulation.diagram import OrderedDiagram, feedthrough_inputs
 
 
 def lag_loop():

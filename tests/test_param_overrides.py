@@ -5,7 +5,7 @@ import pytest
 
 import bmppc_control as bm
 from bmppc_control import paper_example, simulate
-from bmppc_control.analysis import merge_params
+from bmppc_control.blocks.conditions import merge_params
 
 T = np.linspace(0.0, 1.0, 11)
 

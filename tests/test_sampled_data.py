@@ -13,14 +13,9 @@ import numpy as np
 import pytest
 
 import bmppc_control as bm
-from bmppc_control.examples import PAPER_X0, paper_reference
-from bmppc_control.sampled_data import (
-    SampledLoop,
-    sampled,
-    sampled_controller,
-    sampled_loop,
-    simulate_sampled,
-)
+from bmppc_control.blocks.sampled import SampledLoop, sampled, sampled_controller, sampled_loop
+from bmppc_control.paper.example import PAPER_X0, paper_reference
+from bmppc_control.simulation.sampled import simulate_sampled
 
 T1 = np.linspace(0.0, 1.0, 101)
 
@@ -55,7 +50,7 @@ def test_sampled_static_blocks_keep_their_function_and_class():
 
 
 def test_forward_euler_for_other_dynamic_blocks_and_zoh_for_lti():
-    pid = bm.baselines.pid_controller(25.0, 27.0, 8.0, m=1)
+    pid = bm.pid_controller(25.0, 27.0, 8.0, m=1)
     d = sampled(pid, 0.01)
     x, u = np.array([0.2]), np.array([0.1, 0.0, 0.3, 0.1])
     want = x + 0.01 * pid.dynamics(0.0, x, u)
@@ -154,7 +149,7 @@ def test_bad_inputs():
     with pytest.raises(ValueError, match="must be continuous-time"):
         SampledLoop(sampled(sc.plant, 0.1), ctrl)
     with pytest.raises(ValueError, match="does not output"):
-        SampledLoop(bm.examples.paper_plant(output="xp"), ctrl)
+        SampledLoop(bm.paper_plant(output="xp"), ctrl)
     loop = SampledLoop(sc.plant, ctrl)
     with pytest.raises(ValueError, match="method must be one of"):
         simulate_sampled(loop, T1, sc.X0, method="euler")

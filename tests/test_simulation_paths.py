@@ -62,8 +62,8 @@ def test_an_exit_is_found_at_the_same_instant_on_every_path():
 
 
 def test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path():
-    from bmppc_control.examples import paper_plant, paper_reference
-    from bmppc_control.scenarios import actuator_effectiveness, sensor_noise, step_change
+    from bmppc_control.blocks.faults import actuator_effectiveness, sensor_noise, step_change
+    from bmppc_control.paper.example import paper_plant, paper_reference
 
     sc = paper_example()
 

@@ -7,8 +7,9 @@ import numpy as np
 import pytest
 
 from bmppc_control import closed_loop, paper_example, simulate
-from bmppc_control.sampled_data import sampled_loop, simulate_sampled
+from bmppc_control.blocks.sampled import sampled_loop
 from bmppc_control.simulation import SUCCESS_MESSAGE
+from bmppc_control.simulation.sampled import simulate_sampled
 
 matplotlib.use("Agg")
 

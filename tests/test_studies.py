@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 
 from bmppc_control import plot_monte_carlo
-from bmppc_control.cli import main
-from bmppc_control.examples import paper_reference
-from bmppc_control.studies import (
+from bmppc_control.paper.cli import main
+from bmppc_control.paper.example import paper_reference
+from bmppc_control.paper.studies import (
     DESIGNS,
     GROUPS,
     NOISE,

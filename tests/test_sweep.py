@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from bmppc_control import paper_example, simulate, sweep
-from bmppc_control.examples import PAPER_X0
+from bmppc_control.paper.example import PAPER_X0
 
 T = np.linspace(0.0, 2.0, 201)
 
@@ -141,7 +141,7 @@ def test_a_hanging_case_times_out_as_a_failed_row(n_jobs):
 
 
 def test_ctrl_c_raises_with_the_rows_finished_so_far():
-    from bmppc_control.sweep import SweepInterrupted
+    from bmppc_control.design.sweep import SweepInterrupted
 
     with pytest.raises(SweepInterrupted) as info:
         sweep(faulty, ["ok", "stop", "ok"], [0.0, 0.5], n_jobs=1, progress=False)

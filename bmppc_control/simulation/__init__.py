@@ -1,16 +1,17 @@
 """The simulation layer: one driver for every kind of run.
 
-- :mod:`.steppers`: SUNDIALS CVODE (default), scipy's solvers and fixed-step RK4,
-  one accepted step at a time, each locating its own funnel exit;
+- :mod:`.steppers`: scipy's solvers, SUNDIALS CVODE and fixed-step RK4, and
+  the Radau IIA compiled with a loop (:mod:`._radau`), one advance at a
+  time, each locating its own funnel exit;
 - :mod:`.driver`: the integration loop over the segments between cut instants,
   the funnel watch on the output grid, budgets, and the :class:`Trajectory`;
 - :mod:`.watch`: one margin, one initial check and one exit record;
+- :mod:`.diagram`: a block diagram evaluated in one ordered pass;
+- :mod:`.compiled`: the same loop generated and compiled with numba, cached;
 - :mod:`.continuous`: :func:`simulate` (a continuous loop, numpy or compiled);
+- :mod:`.sampled`: :func:`simulate_sampled`, with the sample instants as cuts;
 - :mod:`.options`: the options every run takes, checked at the boundary;
 - :mod:`.results`: :class:`SimulationResponse` and :class:`SolverStats`.
-
-The sampled-data runs (:func:`~bmppc_control.simulate_sampled`) go through
-the same driver, with the sample instants as cuts.
 """
 
 from .._warnings import (
@@ -20,8 +21,8 @@ from .._warnings import (
     SampledReferenceWarning,
     SolverWarning,
 )
-from ..law import FunnelExit
-from .continuous import simulate
+from ..blocks.law import FunnelExit
+from .continuous import simulate, simulate_keywords
 from .driver import EXIT_MARGIN, STATUS, Trajectory, integrate
 from .options import (
     ALIASES,
@@ -32,7 +33,6 @@ from .options import (
     SOLVE_IVP_KEYS,
     check_run_options,
     run_options,
-    simulate_keywords,
 )
 from .results import (
     SUCCESS_MESSAGE,
@@ -41,13 +41,14 @@ from .results import (
     SolverStats,
     finish,
 )
+from .sampled import SAMPLED_METHODS, SampledStats, simulate_sampled
 from .steppers import CVODE, SCIPY_METHODS
 
 __all__ = [
     "ALIASES", "BMPPCWarning", "CVODE", "CacheWarning", "DEFAULT_ATOL", "DEFAULT_METHOD",
     "DEFAULT_RTOL", "EXIT_MARGIN", "FunnelExit", "FunnelExitError", "FunnelExitWarning",
-    "MAX_GRID_POINTS", "SCIPY_METHODS", "SOLVE_IVP_KEYS", "STATUS", "SUCCESS_MESSAGE",
-    "SampledReferenceWarning", "SimulationResponse", "SolverStats", "SolverWarning",
-    "Trajectory", "check_run_options", "finish", "integrate", "run_options", "simulate",
-    "simulate_keywords",
+    "MAX_GRID_POINTS", "SAMPLED_METHODS", "SCIPY_METHODS", "SOLVE_IVP_KEYS", "STATUS",
+    "SUCCESS_MESSAGE", "SampledReferenceWarning", "SampledStats", "SimulationResponse",
+    "SolverStats", "SolverWarning", "Trajectory", "check_run_options", "finish", "integrate",
+    "run_options", "simulate", "simulate_keywords", "simulate_sampled",
 ]

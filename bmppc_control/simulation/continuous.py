@@ -6,11 +6,12 @@ the driver (:mod:`.driver`) watches 1 - max ``|xi_{i,j}|`` with a root-finding
 event, so that a real exit stops the run at the exit instant and is reported,
 never hidden. This module says only what evaluates the loop: the blocks' own
 functions in one ordered numpy pass (:class:`LoopProblem`), or their compiled
-form (:class:`CompiledProblem`, from :mod:`bmppc_control.compiled`).
+form (:class:`CompiledProblem`, from :mod:`bmppc_control.simulation.compiled`).
 """
 
 from __future__ import annotations
 
+import inspect
 import time as _time
 import warnings
 from dataclasses import dataclass
@@ -20,13 +21,14 @@ from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
 from scipy.integrate import OdeSolver
 
-from .. import compiled as _compiled
 from .._warnings import SampledReferenceWarning
-from ..analysis import merge_params
-from ..diagram import OrderedDiagram
-from ..law import FunnelLaw
+from ..blocks.conditions import merge_params
+from ..blocks.law import FunnelLaw
+from . import compiled as _compiled
+from .diagram import OrderedDiagram
 from .driver import Problem, integrate
 from .options import (
+    ALIASES,
     check_run_options,
     initial_state,
     input_array,
@@ -82,7 +84,7 @@ def _breakpoints(blocks, eff: dict, t0: float, t1: float, user) -> np.ndarray:
 class LoopProblem(Problem):
     """A loop evaluated by its blocks' own numpy functions.
 
-    One dependency-ordered pass (:class:`~bmppc_control.diagram.OrderedDiagram`)
+    One dependency-ordered pass (:class:`~bmppc_control.simulation.diagram.OrderedDiagram`)
     where the diagram allows it, python-control's repeated passes for a
     diagram with an algebraic loop, or the system itself when it is one block.
     """
@@ -187,7 +189,7 @@ def simulate(
     ----------
     sys : NonlinearIOSystem
         Usually from :func:`closed_loop`; any `control.interconnect` of
-        python-control systems works. Every :class:`~bmppc_control.law.FunnelLaw`
+        python-control systems works. Every :class:`~bmppc_control.blocks.law.FunnelLaw`
         block in it is watched.
     T : array_like or float
         Time points of the response, or a final time (then a grid of 100
@@ -224,7 +226,7 @@ def simulate(
         ``success=False``, a message naming the budget and a
         :class:`SolverWarning`, so that a stiff run cannot grind for minutes.
     compiled : bool or None, optional
-        Evaluate the loop with numba (:mod:`bmppc_control.compiled`). None
+        Evaluate the loop with numba (:mod:`bmppc_control.simulation.compiled`). None
         (default): use the compiled form when it is ready (built earlier in
         this process, or found in the disk cache), else run on numpy, so that
         no run waits on a compiler. True: build the compiled form if needed,
@@ -233,7 +235,7 @@ def simulate(
     breakpoints : array_like, optional
         Instants where the loop's right-hand side jumps, added to those the
         blocks declare (a ``breakpoints(t0, t1)`` method or attribute, as
-        :func:`~bmppc_control.scenarios.sensor_noise`, ``step_change``
+        :func:`~bmppc_control.blocks.faults.sensor_noise`, ``step_change``
         schedules and the fault blocks have). Every path restarts the solver
         at each, instead of stepping across a discontinuity.
     max_step, first_step : float, optional
@@ -278,7 +280,7 @@ def simulate(
         raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
     opts = run_options(dict(inputs=inputs, method=method, rtol=rtol, atol=atol,
                             max_step=max_step, first_step=first_step, return_x=return_x),
-                       kwargs, solve_ivp_kwargs)
+                       kwargs, solve_ivp_kwargs, simulate_keywords())
     check_run_options(on_exit, opts["rtol"], opts["atol"], max_wall_time, max_steps)
     t = time_grid(T)
     method_name = stepper_class(opts["method"])[2]
@@ -341,3 +343,15 @@ def simulate(
     failure = None if traj.status == 0 or exit_ is not None else \
         f"{message} (at t = {traj.t[-1]:.6g} s)"
     return finish(resp, on_exit, failure)
+
+
+def simulate_keywords() -> list[str]:
+    """The keywords :func:`simulate` honours (its own, then python-control's aliases)."""
+    own = [p for p in inspect.signature(simulate).parameters if p not in ("sys", "T", "X0",
+                                                                            "kwargs")]
+    return own + list(ALIASES)
+
+
+__all__ = [
+    "CompiledProblem", "LoopProblem", "simulate", "simulate_keywords",
+]

@@ -1,6 +1,6 @@
 """The one integration loop every run goes through.
 
-:func:`integrate` advances a stepper (:mod:`.steppers`) one accepted step at a
+:func:`integrate` advances a stepper (:mod:`.steppers`) one advance (a step, or a batch) at a
 time over the segments between cut instants (declared breakpoints, sample
 instants), records the output times, watches the funnel margin and stops at
 the first exit, at a solver failure or when a budget runs out. Runs differ
@@ -236,3 +236,8 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
         np.array(rows.u).reshape(n, nu).T, status, message, exit_point, budget.steps, nfev, njev,
         nlu,
         solver_failed, error)
+
+
+__all__ = [
+    "EXIT_MARGIN", "integrate", "Problem", "STATUS", "Trajectory",
+]

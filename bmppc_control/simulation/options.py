@@ -3,11 +3,9 @@ loop inputs, tolerances, budgets and python-control's keyword aliases."""
 
 from __future__ import annotations
 
-import inspect
-
 import numpy as np
 
-from ..plants import StrictFeedbackPlant
+from ..blocks.plants import StrictFeedbackPlant
 
 #: Most points a scalar T (a final time) may turn into: 100 per second up to 10,000 s.
 #: Beyond it the grid alone would take over 8 MB of times and a loop's outputs ten
@@ -108,14 +106,16 @@ ALIASES = {"U": "inputs", "solve_ivp_method": "method", "return_states": "return
 SOLVE_IVP_KEYS = ("method", "rtol", "atol", "max_step", "first_step")
 
 
-def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None) -> dict:
+def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None,
+                honoured: list[str]) -> dict:
     """simulate's options with python-control's aliases and `solve_ivp_kwargs` folded in.
 
     `given` holds the keywords simulate names (None where not given). Every
     other keyword must be an alias in :data:`ALIASES`, and every key of
     `solve_ivp_kwargs` one of :data:`SOLVE_IVP_KEYS`: anything else is a
     TypeError naming it, so that no option reaches the solver unchecked or is
-    dropped. Returns the options with the defaults filled in.
+    dropped (the error lists `honoured`, simulate's keywords). Returns the options
+    with the defaults filled in.
     """
     opts = dict(given)
 
@@ -128,7 +128,7 @@ def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None) -> dic
         if key not in ALIASES:
             raise TypeError(
                 f"simulate() got the keyword {key!r}, which it does not honour. It takes "
-                f"{', '.join(simulate_keywords())}; T is the evaluation grid")
+                f"{', '.join(honoured)}; T is the evaluation grid")
         put(ALIASES[key], value, f"{key}=")
     if solve_ivp_kwargs is not None:
         if not isinstance(solve_ivp_kwargs, dict):
@@ -148,18 +148,9 @@ def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None) -> dic
     return {**opts, **{k: v for k, v in defaults.items() if opts.get(k) is None}}
 
 
-def simulate_keywords() -> list[str]:
-    """The keywords :func:`simulate` honours (its own, then python-control's aliases)."""
-    from .continuous import simulate
-
-    own = [p for p in inspect.signature(simulate).parameters if p not in ("sys", "T", "X0",
-                                                                            "kwargs")]
-    return own + list(ALIASES)
-
-
 def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None) -> None:
     """The checks of the options :func:`simulate` and ``simulate_sampled`` share (their
-    ``params`` are checked by :func:`~bmppc_control.analysis.merge_params`)."""
+    ``params`` are checked by :func:`~bmppc_control.blocks.conditions.merge_params`)."""
     if on_exit not in ("warn", "raise", "quiet"):
         raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
     for tol, label in ((rtol, "rtol"), (atol, "atol")):
@@ -173,3 +164,8 @@ def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None) -> Non
         raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
 
 
+__all__ = [
+    "ALIASES", "check_run_options", "DEFAULT_ATOL", "DEFAULT_METHOD", "DEFAULT_RTOL",
+    "initial_state", "input_array", "MAX_GRID_POINTS", "run_options",
+    "SOLVE_IVP_KEYS", "time_grid",
+]

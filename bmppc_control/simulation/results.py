@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from control import TimeResponseData
 
 from .._warnings import FunnelExitWarning, SolverWarning
-from ..law import FunnelExit
+from ..blocks.law import FunnelExit
 
 #: The message of a run that reached its final time (on every path and method).
 SUCCESS_MESSAGE = "The solver successfully reached the end of the integration interval."
@@ -25,7 +25,7 @@ class SolverStats:
     nsteps: int
     wall_time: float
     #: How the right-hand side was evaluated: "compiled" (numba, see
-    #: bmppc_control.compiled), "ordered" (one dependency-ordered numpy pass) or
+    #: bmppc_control.simulation.compiled), "ordered" (one dependency-ordered numpy pass) or
     #: "python-control" (its repeated passes, for a diagram with an algebraic loop).
     path: str = "ordered"
     #: Why the compiled path was not taken, when it was tried.
@@ -108,3 +108,9 @@ def finish(out: SimulationResponse, on_exit: str, failure: str | None) -> Simula
     elif failure:
         warnings.warn(failure, SolverWarning, stacklevel=3)
     return out
+
+
+__all__ = [
+    "finish", "FunnelExitError", "outcome", "SimulationResponse", "SolverStats",
+    "SUCCESS_MESSAGE",
+]

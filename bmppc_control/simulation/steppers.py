@@ -1,8 +1,8 @@
 """Step controllers: one accepted step at a time, each locating its own funnel exit.
 
-The driver (:mod:`bmppc_control.simulation.driver`) advances a stepper one
-accepted step at a time, reads the state at the output times inside the last
-step through :meth:`at`, and stops at the first event. Where the exit is
+The driver (:mod:`bmppc_control.simulation.driver`) advances a stepper (one
+accepted step at a time, or a batch of them), reads the state at the output
+times inside the last advance through :meth:`at`, and stops at the first event. Where the exit is
 located belongs to the stepper, as a step controller owns its jumps:
 
 - :class:`CvodeStepper`: SUNDIALS CVODE (BDF) through scikit-sundae, with
@@ -10,8 +10,9 @@ located belongs to the stepper, as a step controller owns its jumps:
 - :class:`ScipyStepper`: any ``scipy.integrate.OdeSolver``, the crossing
   found by Brent's method on the step's dense output (as ``solve_ivp`` does);
 - :class:`CompiledRadauStepper`: Radau IIA compiled with a compiled loop
-  (:mod:`bmppc_control._radau`), which takes the steps up to each output
-  time in one call and bisects the crossing on its dense output;
+  (:mod:`bmppc_control.simulation._radau`), which takes up to 256 steps in one
+  call, records the output times they pass from their dense output, and
+  bisects the crossing on it;
 - :class:`RK4Stepper`: classical fixed-step RK4 through the output times
   (the sampled-data default), the crossing found by bisection of re-steps.
 
@@ -28,7 +29,7 @@ import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
 from scipy.optimize import brentq
 
-from .. import _radau
+from . import _radau
 
 Rhs = Callable[[float, np.ndarray], np.ndarray]
 Margin = Callable[[float, np.ndarray], float]
@@ -416,3 +417,9 @@ def stepper_class(method) -> tuple[type[Stepper], dict, str]:
     if isinstance(method, type) and issubclass(method, OdeSolver):
         return ScipyStepper, {"solver": method}, method.__name__
     raise TypeError("method must be a solver name or a scipy.integrate.OdeSolver subclass")
+
+
+__all__ = [
+    "BOUNDARY", "Budget", "clipped", "CompiledRadauStepper", "CVODE", "CvodeStepper", "Margin",
+    "Rhs", "RK4Stepper", "SCIPY_METHODS", "ScipyStepper", "Stepper", "stepper_class",
+]

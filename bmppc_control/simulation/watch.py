@@ -1,6 +1,6 @@
 """The funnel watch: one margin, one initial check, one exit record for every run.
 
-A law's margin is 1 - max ``|xi_{i,j}|`` (:func:`~bmppc_control.law.funnel_margin`,
+A law's margin is 1 - max ``|xi_{i,j}|`` (:func:`~bmppc_control.blocks.law.funnel_margin`,
 after (12)/(15)); a loop's is the smallest over its funnel laws, so the
 run stops at the first law to leave its funnel.
 """
@@ -11,8 +11,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..analysis import initial_violations
-from ..law import FunnelExit, FunnelLaw, exit_at, funnel_margin
+from ..blocks.conditions import initial_violations
+from ..blocks.law import FunnelExit, FunnelLaw, exit_at, funnel_margin
 
 
 class FunnelWatch:
@@ -46,7 +46,8 @@ class FunnelWatch:
         return worst
 
     def exit(self, t: float, inputs: np.ndarray) -> FunnelExit:
-        """The :class:`~bmppc_control.law.FunnelExit` at `t` (the worst law's worst (i, j))."""
+        """The :class:`~bmppc_control.blocks.law.FunnelExit` at `t` (the worst law's worst
+        (i, j))."""
         _, law, sig = self.worst(t, inputs)
         return exit_at(t, law, sig)
 
@@ -60,3 +61,8 @@ class FunnelWatch:
                 "the initial state is outside the funnels (|xi(0)| >= 1) at "
                 + "; ".join(problems) + ". Increase rho_{i,j}(0) (see feasible_rho0) "
                 "or start closer to the reference")
+
+
+__all__ = [
+    "FunnelWatch",
+]

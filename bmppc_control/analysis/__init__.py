@@ -1,0 +1,46 @@
+"""After a run: funnel checks and reports, comparison tables, plots.
+
+- :mod:`.reports`: :func:`check_response`, :func:`constraint_report`,
+  Theorem 2's bounds;
+- :mod:`.comparison`: BM-PPC against other controllers on one plant;
+- :mod:`.plotting`: the paper's figures.
+
+The checks before a run moved to :mod:`bmppc_control.blocks.conditions`;
+their old names here still work for one release, with a DeprecationWarning.
+"""
+
+from .comparison import ComparisonTable, compare
+from .plotting import plot_comparison, plot_monte_carlo, plot_response
+from .reports import (
+    STATUS,
+    ConstraintReport,
+    ResponseCheck,
+    Theorem2Bounds,
+    check_response,
+    constraint_report,
+    law_inputs,
+    theorem2_bounds,
+    vector_signal,
+)
+
+_MOVED = ("check_conditions", "feasible_rho0", "initial_violations", "merge_params")
+
+
+def __getattr__(name: str):
+    if name in _MOVED:       # bmppc_control.analysis was one module in release 0.1
+        import warnings
+
+        from ..blocks import conditions
+
+        warnings.warn(f"bmppc_control.analysis.{name} moved to bmppc_control.blocks."
+                      "conditions; the old path goes in the next release",
+                      DeprecationWarning, stacklevel=2)
+        return getattr(conditions, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+__all__ = [
+    "STATUS", "ComparisonTable", "ConstraintReport", "ResponseCheck", "Theorem2Bounds",
+    "check_response", "compare", "constraint_report", "law_inputs", "plot_comparison",
+    "plot_monte_carlo", "plot_response", "theorem2_bounds", "vector_signal",
+]

@@ -1,0 +1,58 @@
+"""The blocks: each equation of the paper in one place, as python-control systems.
+
+- :mod:`.plants`: the strict-feedback plant (1); :mod:`.saturation`: (2);
+- :mod:`.modification`: the sigma-generator (8)-(10);
+- :mod:`.performance`: performance functions (19); :mod:`.mappings`: T;
+- :mod:`.law`: the PPC recursion (12)-(18) and the law block;
+- :mod:`.baselines`: standard PPC, reference modification, LQR and PID;
+- :mod:`.faults`: actuator faults, disturbances and sensor noise;
+- :mod:`.wiring`: the reference and :func:`closed_loop`;
+  :mod:`.adapters`: python-control controllers on the same signals;
+- :mod:`.sampled`: blocks made discrete, and sampled loops;
+- :mod:`.conditions`: the checks before a run ((c1), feasible rho_0, (PC) at t0).
+
+Nothing here integrates; :mod:`bmppc_control.simulation` does.
+"""
+
+from .adapters import error_feedback, state_feedback
+from .baselines import (
+    PIDController,
+    ReferenceModification,
+    RefModPPCLaw,
+    StandardPPCLaw,
+    lqr_controller,
+    pid_controller,
+    reference_modification,
+    refmod_ppc_law,
+    standard_ppc_law,
+)
+from .conditions import check_conditions, feasible_rho0, initial_violations
+from .faults import (
+    ActuatorEffectiveness,
+    SensorNoise,
+    actuator_effectiveness,
+    disturbance,
+    sensor_noise,
+    step_change,
+)
+from .law import FunnelExit, FunnelLaw, PPCLaw, PPCSignals, StaticPPCLaw, ppc_law
+from .mappings import Mapping, get_mapping
+from .modification import SigmaGenerator, sigma_generator
+from .performance import ExponentialPerformance, PerformanceFunction
+from .plants import StrictFeedbackPlant, strict_feedback_plant
+from .sampled import SampledLoop, sampled, sampled_controller, sampled_loop
+from .saturation import Saturation, saturation
+from .wiring import ReferenceSignal, closed_loop, reference_signal
+
+__all__ = [
+    "ActuatorEffectiveness", "ExponentialPerformance", "FunnelExit", "FunnelLaw", "Mapping",
+    "PIDController", "PPCLaw", "PPCSignals", "PerformanceFunction", "RefModPPCLaw",
+    "ReferenceModification", "ReferenceSignal", "SampledLoop", "Saturation", "SensorNoise",
+    "SigmaGenerator", "StandardPPCLaw", "StaticPPCLaw", "StrictFeedbackPlant",
+    "actuator_effectiveness", "check_conditions", "closed_loop", "disturbance",
+    "error_feedback", "feasible_rho0", "get_mapping", "initial_violations", "lqr_controller",
+    "pid_controller", "ppc_law", "reference_modification", "reference_signal",
+    "refmod_ppc_law", "sampled", "sampled_controller", "sampled_loop", "saturation",
+    "sensor_noise", "sigma_generator", "standard_ppc_law", "state_feedback", "step_change",
+    "strict_feedback_plant",
+]

@@ -1,0 +1,351 @@
+"""Fault, disturbance and noise scenarios as blocks with named signals.
+
+Each factory returns a `control.NonlinearIOSystem` (or a level function for
+:func:`~bmppc_control.saturation`) that drops into :func:`~bmppc_control.closed_loop`
+through its ``blocks=`` argument, or into `control.interconnect` directly:
+
+- a time-varying saturation level: ``saturation(step_change(5.0, 5.0, 3.0), m=2)``;
+- an actuator losing effectiveness, ``ua = lambda(t) usat``, between the
+  saturation and a plant built with ``input="ua"`` (the sigma-generator
+  still measures ``usat``, the command that left the saturation);
+- bounded disturbances ``d{i}[j]`` added to the x_i equations of a plant
+  built with ``disturbance=True``;
+- seeded, reproducible sensor noise, ``x{i}[j] = xp{i}[j] + noise``, between
+  a plant built with ``output="xp"`` and the law.
+
+Plant parameter uncertainty is the plant factory's business: see
+:func:`~bmppc_control.paper.example.paper_plant`'s parameters.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from control import NonlinearIOSystem
+from numpy.typing import ArrayLike
+
+from .._signals import state_names, vector
+from .._validation import check_int, finite_array
+
+Schedule = Callable[[float], np.ndarray]
+
+
+def step_value(t: float, t_step: float, before: np.ndarray, after: np.ndarray) -> np.ndarray:
+    """The value of a step change at t: `before` for t < t_step, else `after`."""
+    return before if t < t_step else after
+
+
+def effective_input(factor: np.ndarray, usat: np.ndarray) -> np.ndarray:
+    """ua = lambda(t) usat, elementwise: the command an actuator of effectiveness
+    lambda delivers."""
+    return factor * usat
+
+
+def hold_index(t: float, dt: float) -> int:
+    """The index k of the sample held at time t, on [k dt, (k+1) dt) (k >= 0)."""
+    return int(np.floor(max(t, 0.0) / dt))
+
+
+def measured(true: np.ndarray, std: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """x = xp + std w: the measurement of `true` with the standard normal sample `w`."""
+    return true + std * w
+
+
+def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
+    """A value that jumps from `before` to `after` at `t_step`: ``v(t)``.
+
+    Parameters
+    ----------
+    t_step : float
+        Jump instant (s).
+    before, after : float or array_like
+        Values before and from `t_step` on (same shape).
+
+    Returns
+    -------
+    callable
+        ``v(t) -> ndarray``, e.g. a saturation level for
+        :func:`~bmppc_control.saturation` or a factor for
+        :func:`actuator_effectiveness`.
+
+    Examples
+    --------
+    >>> from bmppc_control.blocks.faults import step_change
+    >>> level = step_change(5.0, 5.0, 3.0)
+    >>> float(level(4.9)), float(level(5.0))
+    (5.0, 3.0)
+    """
+    t_step = float(finite_array(t_step, "t_step"))
+    b, a = finite_array(before, "before"), finite_array(after, "after")
+    if b.shape != a.shape:
+        raise ValueError(f"before and after must have the same shape, got {b.shape} and {a.shape}")
+
+    def value(t):
+        return step_value(t, t_step, b, a)
+
+    def breakpoints(t0, t1):
+        return np.array([t_step]) if t0 < t_step < t1 else np.zeros(0)
+
+    value.t_step, value.before, value.after = t_step, b, a
+    value.breakpoints = breakpoints   # where simulate restarts its solver
+    return value
+
+
+def _schedule(value, name: str, shape: tuple, low: float | None = None) -> Schedule:
+    """A constant or callable as a checked ``v(t) -> shape`` (checked at t = 0)."""
+    if callable(value):
+        fun = value
+    else:
+        const = finite_array(value, name)
+
+        def fun(t):
+            return const
+
+    def checked(t):
+        v = np.broadcast_to(np.asarray(fun(t), dtype=float), shape)
+        if not np.all(np.isfinite(v)) or (low is not None and np.any(v <= low)):
+            bound = "" if low is None else f" and > {low}"
+            raise ValueError(f"{name}(t) must be finite{bound}; at t = {t} it is {v.tolist()}")
+        return v
+
+    try:
+        checked(0.0)
+    except ValueError as exc:
+        if "broadcast" in str(exc):
+            raise ValueError(f"{name} must give a scalar or shape {shape}, got "
+                             f"{np.shape(fun(0.0))}") from None
+        raise
+    if hasattr(fun, "breakpoints"):
+        checked.breakpoints = fun.breakpoints
+    # a step change or a constant, as (t_step, before, after): what a compiled loop needs
+    if callable(value) and all(hasattr(fun, k) for k in ("t_step", "before", "after")):
+        checked.steps = (fun.t_step, checked(-np.inf), checked(np.inf))
+    elif not callable(value):
+        checked.steps = (np.inf, checked(0.0), checked(0.0))
+    return checked
+
+
+class ActuatorEffectiveness(NonlinearIOSystem):
+    """Static block ``ua = lambda(t) usat``; created by :func:`actuator_effectiveness`.
+
+    Attributes
+    ----------
+    m : int
+        Channels.
+    factor : callable
+        ``lambda(t)``, checked (finite, > 0, shape (m,)).
+    steps : tuple or None
+        ``(t_step, before, after)`` when lambda is a constant or a
+        :func:`step_change` (a compiled loop evaluates it then), else None.
+    """
+
+    #: ua depends on usat at once.
+    feedthrough = True
+
+    def __init__(self, factor: Schedule, m: int, inputs: str, outputs: str, name: str) -> None:
+        super().__init__(None, self._output, inputs=vector(inputs, m),
+                         outputs=vector(outputs, m), name=name)
+        self.m, self.factor = m, factor
+        self.steps = getattr(factor, "steps", None)
+        if hasattr(factor, "breakpoints"):
+            self.breakpoints = factor.breakpoints
+
+    def _output(self, t, x, u, params):
+        return effective_input(self.factor(t), u)
+
+
+def actuator_effectiveness(
+    factor: float | ArrayLike | Schedule, m: int, *, inputs: str = "usat", outputs: str = "ua",
+    name: str = "actuator",
+) -> NonlinearIOSystem:
+    """Create an actuator with time-varying effectiveness: ``ua[j] = lambda_j(t) usat[j]``.
+
+    Parameters
+    ----------
+    factor : float, array_like or callable
+        lambda_j > 0: a constant (scalar or length m) or ``factor(t)``, e.g.
+        ``step_change(5.0, 1.0, 0.6)`` for a 40% loss at t = 5 s.
+    m : int
+        Number of channels.
+    inputs, outputs : str, optional
+        Names of the input and output vectors (defaults ``"usat"``, ``"ua"``);
+        build the plant with ``strict_feedback_plant(..., input="ua")``.
+    name : str, optional
+        Block name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Static block, inputs ``usat[j]``, outputs ``ua[j]``.
+
+    Examples
+    --------
+    >>> from bmppc_control.blocks.faults import actuator_effectiveness, step_change
+    >>> act = actuator_effectiveness(step_change(5.0, 1.0, 0.6), 2)
+    >>> act.output(6.0, [], [5.0, -2.0]).tolist()
+    [3.0, -1.2]
+    """
+    m = check_int(m, "m")
+    return ActuatorEffectiveness(_schedule(factor, "factor", (m,), low=0.0), m, inputs,
+                                 outputs, name)
+
+
+def disturbance(d: ArrayLike | Schedule, n: int, m: int, *, name: str = "disturbance"
+                ) -> NonlinearIOSystem:
+    """Create a source of bounded disturbances ``d{i}[j] = d(t)[i-1, j]``.
+
+    Parameters
+    ----------
+    d : array_like or callable
+        A constant or ``d(t)`` of shape (n, m) (or broadcastable to it): the
+        term added to the x_i equations of a plant built with
+        ``disturbance=True``. Bounded, as the paper's f_i are.
+    n, m : int
+        Steps and channels of the plant.
+    name : str, optional
+        Block name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Static block with no inputs and outputs ``d{i}[j]``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control.blocks.faults import disturbance
+    >>> dist = disturbance(lambda t: [[0.0, 0.0], [np.sin(t), 1.0]], 2, 2)
+    >>> dist.output_labels
+    ['d1[0]', 'd1[1]', 'd2[0]', 'd2[1]']
+    >>> dist.output(0.0, [], []).tolist()
+    [0.0, 0.0, 0.0, 1.0]
+    """
+    n, m = check_int(n, "n"), check_int(m, "m")
+    dd = _schedule(d, "d", (n, m))
+    sys = NonlinearIOSystem(None, lambda t, x, u, params: dd(t).reshape(-1), inputs=0,
+                            outputs=state_names(n, m, "d"), name=name)
+    sys.feedthrough = False
+    if hasattr(dd, "breakpoints"):
+        sys.breakpoints = dd.breakpoints
+    return sys
+
+
+class _HeldNoise:
+    """Gaussian samples held over periods of length dt, generated in order from a seed."""
+
+    def __init__(self, std: np.ndarray, dt: float, seed: int) -> None:
+        self.std, self.dt = std, dt
+        self._rng = np.random.default_rng(seed)
+        self._table = np.zeros((0, std.size))
+
+    def index(self, t: float) -> int:
+        """The sample k held at time t."""
+        return hold_index(t, self.dt)
+
+    def jump(self, k: int) -> float:
+        """The first instant (to the last bit) at which sample k is held."""
+        t = k * self.dt
+        while self.index(t) < k:
+            t = np.nextafter(t, np.inf)
+        while self.index(np.nextafter(t, -np.inf)) >= k:
+            t = np.nextafter(t, -np.inf)
+        return float(t)
+
+    def table(self, t: float) -> np.ndarray:
+        """The samples w_0 .. w_k (rows) held up to time t (at least)."""
+        k = self.index(t)
+        while k >= self._table.shape[0]:  # extend in order: the same seed gives the same noise
+            self._table = np.vstack([self._table, self._rng.standard_normal((256, self.std.size))])
+        return self._table
+
+    def measure(self, t: float, true: np.ndarray) -> np.ndarray:
+        """The measurement of `true` at time t."""
+        return measured(true, self.std, self.table(t)[self.index(t)])
+
+
+class SensorNoise(NonlinearIOSystem):
+    """Static block ``x = xp + std w_k``; created by :func:`sensor_noise`.
+
+    Attributes
+    ----------
+    noise : object
+        The held samples: ``noise.std``, ``noise.dt``, ``noise.table(t)``
+        (the samples held up to t, rows), ``noise.index(t)``.
+    """
+
+    #: x depends on xp at once.
+    feedthrough = True
+
+    def __init__(self, noise: _HeldNoise, n: int, m: int, inputs: str, outputs: str,
+                 name: str) -> None:
+        super().__init__(None, self._output, inputs=state_names(n, m, inputs),
+                         outputs=state_names(n, m, outputs), name=name)
+        self.noise = noise
+
+    def _output(self, t, x, u, params):
+        return self.noise.measure(t, u)
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """The instants in (t0, t1) where the held sample changes (simulate restarts there)."""
+        noise = self.noise
+        if not np.any(noise.std):
+            return np.zeros(0)
+        tk = np.array([noise.jump(k) for k in range(noise.index(t0) + 1, noise.index(t1) + 1)])
+        return tk[(tk > t0) & (tk < t1)] if tk.size else tk
+
+
+def sensor_noise(std: float | ArrayLike, n: int, m: int, *, dt: float, seed: int,
+                 inputs: str = "xp", outputs: str = "x", name: str = "noise"
+                 ) -> NonlinearIOSystem:
+    """Create seeded measurement noise: ``x{i}[j] = xp{i}[j] + std_{i,j} w_k`` on [k dt, (k+1) dt).
+
+    The noise is a zero-order hold of independent standard normal samples
+    w_k, so the closed loop stays an ODE a solver can integrate; the same
+    `seed` gives the same noise in every run and process.
+
+    Parameters
+    ----------
+    std : float or array_like, shape (n, m)
+        Standard deviations (>= 0).
+    n, m : int
+        Steps and channels.
+    dt : float
+        Hold period (s), e.g. the sensor's sample period.
+    seed : int
+        Seed of the noise sequence.
+    inputs, outputs : str, optional
+        Prefixes of the true and measured states (defaults ``"xp"``, ``"x"``);
+        build the plant with ``strict_feedback_plant(..., output="xp")``.
+    name : str, optional
+        Block name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Static block, inputs ``xp{i}[j]``, outputs ``x{i}[j]``.
+
+    Examples
+    --------
+    >>> from bmppc_control.blocks.faults import sensor_noise
+    >>> a = sensor_noise(0.01, 1, 2, dt=0.01, seed=3)
+    >>> b = sensor_noise(0.01, 1, 2, dt=0.01, seed=3)
+    >>> bool((a.output(0.5, [], [1.0, 2.0]) == b.output(0.5, [], [1.0, 2.0])).all())
+    True
+    """
+    n, m = check_int(n, "n"), check_int(m, "m")
+    s = np.broadcast_to(finite_array(std, "std"), (n, m)).reshape(-1).copy()
+    if np.any(s < 0):
+        raise ValueError(f"std must be >= 0, got {s.tolist()}")
+    if not (np.isscalar(dt) and np.isfinite(dt) and dt > 0):
+        raise ValueError(f"dt must be a hold period > 0 (s), got {dt!r}")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
+        raise TypeError(f"seed must be an int (the noise is reproducible), got {seed!r}")
+    return SensorNoise(_HeldNoise(s, float(dt), int(seed)), n, m, inputs, outputs, name)
+
+
+__all__ = [
+    "actuator_effectiveness", "ActuatorEffectiveness", "disturbance", "effective_input",
+    "hold_index", "measured", "Schedule", "sensor_noise", "SensorNoise", "step_change",
+    "step_value",
+]

@@ -1,0 +1,164 @@
+"""One dependency-ordered pass over an interconnected block diagram.
+
+`control.InterconnectedSystem` evaluates every block repeatedly until its
+internal signals stop changing (its code marks a faster method as a TODO).
+:class:`OrderedDiagram` evaluates each block once per call instead: blocks
+whose outputs do not depend on their inputs first, then the feedthrough
+blocks in topological order. It calls the blocks' own update and output
+functions, so every equation still lives in its block; a diagram with an
+algebraic loop is left to python-control.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
+
+
+def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
+    """Which inputs of `sys` its outputs may depend on directly, as a boolean mask.
+
+    Blocks of this package declare it in a ``feedthrough`` attribute (a bool,
+    or the names of the inputs that feed through); an LTI block feeds through
+    the inputs with a nonzero column of D; a block whose output is its state
+    feeds through none; any other block is assumed to feed through all.
+    """
+    declared = getattr(sys, "feedthrough", None)
+    if isinstance(declared, bool):
+        return np.full(sys.ninputs, declared)
+    if declared is not None:
+        return np.array([name in declared for name in sys.input_labels], dtype=bool)
+    if isinstance(sys, StateSpace):
+        return np.any(np.asarray(sys.D) != 0, axis=0).reshape(-1)
+    return np.full(sys.ninputs, sys.outfcn is not None)
+
+
+def _gather(Crows: np.ndarray, Brows: np.ndarray):
+    """``(y, u) -> Crows @ y + Brows @ u``, as an index gather when each row picks one signal."""
+    picks_y = np.count_nonzero(Crows, axis=1)
+    if Brows.size == 0 or not np.any(Brows):
+        if np.all(picks_y == 1) and np.all(Crows[Crows != 0] == 1):
+            idx = np.argmax(Crows != 0, axis=1)
+            return lambda y, u: y[idx]
+        if Crows.shape[0] == 0:
+            empty = np.zeros(0)
+            return lambda y, u: empty
+    return lambda y, u: Crows @ y + Brows @ u
+
+
+class OrderedDiagram:
+    """Evaluate an `InterconnectedSystem` in one dependency-ordered pass.
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+
+    Raises
+    ------
+    ValueError
+        If the feedthrough blocks form an algebraic loop (use
+        python-control's own evaluation then).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control import paper_example
+    >>> from bmppc_control.simulation.diagram import OrderedDiagram
+    >>> loop = paper_example().closed_loop
+    >>> fast = OrderedDiagram(loop)
+    >>> x = np.array([-0.9, 1.5, 0.1, 0.2, 0.01])
+    >>> bool(np.allclose(fast.dynamics(0.3, x, []), loop.dynamics(0.3, x, [])))
+    True
+    """
+
+    def __init__(self, sys: InterconnectedSystem) -> None:
+        if not isinstance(sys, InterconnectedSystem):
+            raise TypeError("OrderedDiagram needs a control.InterconnectedSystem")
+        self.sys = sys
+        C, B = np.asarray(sys.connect_map), np.asarray(sys.input_map)
+        blocks, xi, ui, yi = [], 0, 0, 0
+        for sub in sys.syslist:
+            blocks.append((sub, slice(xi, xi + sub.nstates), slice(ui, ui + sub.ninputs),
+                           slice(yi, yi + sub.noutputs)))
+            xi, ui, yi = xi + sub.nstates, ui + sub.ninputs, yi + sub.noutputs
+        owner = np.concatenate([np.full(b[0].noutputs, k, dtype=int)
+                                for k, b in enumerate(blocks)] or [np.zeros(0, int)])
+        masks = [feedthrough_inputs(b[0]) for b in blocks]
+        through = [bool(np.any(mk)) for mk in masks]
+        deps = []
+        for (sub, _, us, _), mk in zip(blocks, masks, strict=True):
+            rows = C[us][mk] if sub.ninputs else C[:0]
+            src = np.flatnonzero(np.any(rows != 0, axis=0))
+            deps.append({int(owner[s]) for s in src if through[owner[s]]})
+        order = [k for k in range(len(blocks)) if not through[k]]
+        pending = [k for k in range(len(blocks)) if through[k]]
+        done = set(order)
+        while pending:
+            ready = [k for k in pending if deps[k] <= done]
+            if not ready:
+                names = [blocks[k][0].name for k in pending]
+                raise ValueError(f"algebraic loop among the blocks {names}")
+            for k in ready:
+                order.append(k)
+                done.add(k)
+                pending.remove(k)
+        self._order = [blocks[k] + (_gather(C[blocks[k][2]], B[blocks[k][2]]),) for k in order]
+        self._blocks = blocks
+        self._C, self._B = C, B
+        self._ny = yi
+        self._out_map = np.asarray(sys.output_map)
+
+    def signals(self, t: float, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """All block inputs and outputs at (t, x, u), as python-control's ulist, ylist."""
+        x = np.asarray(x, dtype=float)
+        u = np.asarray(u, dtype=float).reshape(-1)
+        y = np.zeros(self._ny)
+        for sub, xs, _, ys, gather in self._order:
+            y[ys] = np.reshape(sub._out(t, x[xs], gather(y, u)), -1)
+        return self._C @ y + self._B @ u, y
+
+    def _blocks_rhs(self, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
+        dx = np.empty(x.size)
+        for sub, xs, us, _ in self._blocks:
+            if sub.nstates:
+                dx[xs] = np.reshape(sub._rhs(t, x[xs], ulist[us]), -1)
+        return dx
+
+    def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """dx/dt of the whole diagram (same as ``sys.dynamics`` with current params).
+
+        For a discrete-time diagram this is the next state x[k+1].
+        """
+        x = np.asarray(x, dtype=float)
+        ulist, _ = self.signals(t, x, u)
+        return self._blocks_rhs(t, x, ulist)
+
+    def evaluate(self, t: float, x: np.ndarray, u: np.ndarray):
+        """``(dynamics, output, ulist)`` from one pass (a sampled controller's step)."""
+        x = np.asarray(x, dtype=float)
+        ulist, y = self.signals(t, x, u)
+        return (self._blocks_rhs(t, x, ulist), self._out_map @ np.concatenate([y, ulist]),
+                ulist)
+
+    def output(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Outputs of the whole diagram (its output map reads block outputs, then inputs)."""
+        ulist, y = self.signals(t, x, u)
+        return self._out_map @ np.concatenate([y, ulist])
+
+    def as_system(self) -> NonlinearIOSystem:
+        """A `NonlinearIOSystem` with the diagram's signals, evaluated by this pass.
+
+        Its blocks keep the parameters last set on the diagram (``sys.params``
+        merged with any overrides, as :func:`~bmppc_control.simulate` sets them).
+        """
+        s = self.sys
+        return NonlinearIOSystem(
+            lambda t, x, u, params: self.dynamics(t, x, u),
+            lambda t, x, u, params: self.output(t, x, u),
+            inputs=s.input_labels, outputs=s.output_labels, states=s.state_labels,
+            name=s.name, dt=s.dt)
+
+
+__all__ = [
+    "feedthrough_inputs", "OrderedDiagram",
+]

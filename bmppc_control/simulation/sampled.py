@@ -1,0 +1,273 @@
+"""simulate_sampled: a sampled loop through the one integration driver.
+
+The driver cuts the run at every sample instant t_k = k dt; there the
+controller updates its held command (:class:`SampledProblem`), and the
+funnels are watched continuously in between.
+"""
+
+from __future__ import annotations
+
+import time as _time
+from dataclasses import dataclass
+
+import numpy as np
+from control import InterconnectedSystem
+from numpy.typing import ArrayLike
+
+from ..blocks.conditions import merge_params
+from ..blocks.sampled import SampledLoop
+from .diagram import OrderedDiagram
+from .driver import Problem, integrate
+from .options import DEFAULT_ATOL, DEFAULT_RTOL, check_run_options, time_grid
+from .results import SimulationResponse, finish, outcome
+from .watch import FunnelWatch
+
+
+@dataclass
+class SampledStats:
+    """Work done by one :func:`simulate_sampled` call.
+
+    Attributes
+    ----------
+    samples : int
+        Controller updates made.
+    nfev : int
+        Plant right-hand-side evaluations.
+    wall_time : float
+        Seconds.
+    method : str
+        Plant integration method.
+    """
+
+    samples: int
+    nfev: int
+    wall_time: float
+    method: str
+
+
+#: Methods of :func:`simulate_sampled` for the plant between samples.
+SAMPLED_METHODS = ("rk4", "CVODE", "RK45", "DOP853", "Radau", "LSODA")
+
+
+class SampledProblem(Problem):
+    """The plant between samples, under the controller's held command.
+
+    The state is the plant's then the controller's; the controller's does not
+    move between samples. At each cut t_k (:meth:`cut`) the controller state
+    takes the value its last step computed, the controller reads the plant
+    outputs, its output is held and its next state computed. The funnels are
+    evaluated on the plant state x(t), with y_d(t) and the held sigma_k, at
+    every node: the stricter reading, since the law itself sees only the
+    samples. The held values are this object's own, replaced at each cut.
+    """
+
+    def __init__(self, loop: SampledLoop, eff: dict) -> None:
+        self.loop, self.plant, self.ctrl = loop, loop.plant, loop.controller
+        self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
+        self._step = _controller_step(self.ctrl)
+        self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
+        self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
+        slices, pos = [], 0
+        for law in loop.laws:
+            slices.append(slice(pos, pos + law.ninputs))
+            pos += law.ninputs
+        self.watch = FunnelWatch(loop.laws, slices, eff)
+        self.watched = bool(self.watch)
+        self._ctrl_slices = None       # each law's inputs among the controller's block inputs
+        if isinstance(self.ctrl, InterconnectedSystem):
+            where, at = {}, 0
+            for sub in self.ctrl.syslist:
+                where[id(sub)] = slice(at, at + sub.ninputs)
+                at += sub.ninputs
+            self._ctrl_slices = [where[id(law)] for law in loop.laws]
+        outs = self.plant.output_labels
+        self._live = [[(q, outs.index(s)) for q, s in enumerate(law.input_labels) if s in outs]
+                      for law in loop.laws]
+        self._refs = [[(q, int(s[3:-1])) for q, s in enumerate(law.input_labels)
+                       if s.startswith("yd[") and s not in outs] for law in loop.laws]
+        self._xc_next = None
+        self.up, self.yc = np.zeros(self.plant.ninputs), np.zeros(self.ctrl.noutputs)
+        self._held = np.zeros(pos)
+
+    def cut(self, t, x):
+        x = np.array(x, dtype=float)
+        if self._xc_next is not None:
+            x[self.n_plant:] = self._xc_next
+        xp, xc = x[:self.n_plant], x[self.n_plant:]
+        uc = np.reshape(self.plant._out(t, xp, self.up), -1)[self._c_in]
+        self._xc_next, self.yc, ulist = self._step(t, xc, uc)
+        self.up = self.yc[self._p_in]
+        if self.loop.laws:
+            parts = [ulist[c] for c in self._ctrl_slices] if self._ctrl_slices is not None \
+                else [uc] * len(self.loop.laws)
+            self._held = np.concatenate([np.asarray(p, dtype=float) for p in parts])
+        return x
+
+    def rhs(self, t, x):
+        dx = np.zeros(self.nx)
+        dx[:self.n_plant] = np.reshape(self.plant._rhs(t, x[:self.n_plant], self.up), -1)
+        return dx
+
+    def law_inputs(self, t, x) -> np.ndarray:
+        """The laws' inputs at (t, x): x(t) and y_d(t) live, the rest held since t_k."""
+        yp = np.reshape(self.plant._out(t, x[:self.n_plant], self.up), -1)
+        u_in = self._held.copy()
+        ref = self.loop.reference
+        yd = None
+        for q, cut in enumerate(self.watch.slices):
+            for pos, idx in self._live[q]:
+                u_in[cut.start + pos] = yp[idx]
+            if self._refs[q] and ref is not None:
+                yd = np.asarray(ref(t), dtype=float) if yd is None else yd
+                for pos, j in self._refs[q]:
+                    u_in[cut.start + pos] = yd[j]
+        return u_in
+
+    def margin(self, t, x) -> float:
+        return self.watch.worst(t, self.law_inputs(t, x))[0]
+
+    def observe(self, t, x):
+        y = np.concatenate([np.reshape(self.plant._out(t, x[:self.n_plant], self.up), -1), self.yc])
+        return y, np.zeros(0), (self.margin(t, x) if self.watched else np.inf)
+
+
+def simulate_sampled(
+    loop: SampledLoop, T: ArrayLike, X0: ArrayLike, *, controller_X0: ArrayLike | None = None,
+    params: dict | None = None, on_exit: str = "warn", method: str = "rk4",
+    substeps: int = 1, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
+    max_steps: int | None = None, max_wall_time: float | None = None,
+) -> SimulationResponse:
+    """Simulate a :class:`SampledLoop`, watching every funnel between the samples too.
+
+    At each t_k = t_0 + k dt the controller reads the plant outputs, its
+    output is held, it updates its state, and the plant is integrated over
+    [t_k, t_k + dt). The run goes through the same driver as
+    :func:`~bmppc_control.simulate`, with the sample instants as its cuts.
+    The funnels of the controller's laws are evaluated on the plant state
+    x(t), with y_d(t) and the held sigma_k, at every node of the plant
+    integration, and the run stops at the first ``|xi_{i,j}|`` = 1 (the
+    stricter reading: the law itself sees only the samples).
+
+    Parameters
+    ----------
+    loop : SampledLoop
+    T : array_like or float
+        Output times, or a final time (then 100 points per second).
+    X0 : array_like
+        Plant initial state.
+    controller_X0 : array_like, optional
+        Controller initial state (default zero: sigma(0) = 0).
+    params : dict, optional
+        Parameter overrides for plant and controller blocks.
+    on_exit : {"warn", "raise", "quiet"}, optional
+        As for :func:`~bmppc_control.simulate`.
+    method : {"rk4", "CVODE", "RK45", "DOP853", "Radau", "LSODA"}, optional
+        Plant integration between samples. "rk4" (default) takes `substeps`
+        classical Runge-Kutta steps per period, with the funnels checked at
+        each node and an exit located by bisection; the others restart an
+        adaptive solver at every sample (with a period of 0.1 ms the
+        restarts dominate: about 4x slower; see ``docs/scenarios.md``).
+    substeps : int, optional
+        RK4 steps per sample period (default 1).
+    rtol, atol : float, optional
+        Tolerances of the adaptive methods (the defaults of ``simulate``).
+    max_steps, max_wall_time : int or float, optional
+        Budgets on plant integration steps and wall time (s); when one runs
+        out the run stops with ``success=False``.
+
+    Returns
+    -------
+    SimulationResponse
+        Outputs: the plant outputs then the controller outputs (held
+        values); states: plant then controller. Declared fields
+        ``funnel_exit`` (:class:`~bmppc_control.simulation.FunnelExit` or
+        None), ``solver_stats`` (:class:`SampledStats`) and ``dt``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad loop, T, X0 or option, or an initial state outside a funnel.
+    FunnelExitError
+        With ``on_exit="raise"``, at a funnel exit.
+    """
+    if not isinstance(loop, SampledLoop):
+        raise TypeError(f"loop must be a SampledLoop (see sampled_loop), got "
+                        f"{type(loop).__name__}")
+    check_run_options(on_exit, rtol, atol, max_wall_time, max_steps)
+    if method not in SAMPLED_METHODS:
+        raise ValueError(f"method must be one of {list(SAMPLED_METHODS)}, got {method!r}")
+    if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+    plant, ctrl, dt = loop.plant, loop.controller, loop.dt
+    t = time_grid(T)
+    xp = _state(X0, plant, "X0")
+    xc = np.zeros(ctrl.nstates) if controller_X0 is None else \
+        _state(controller_X0, ctrl, "controller_X0")
+    eff = merge_params([plant, *getattr(ctrl, "syslist", [ctrl])],
+                       {**plant.params, **ctrl.params}, params)   # (c1) under the overrides
+    plant._update_params(eff)
+    ctrl._update_params(eff)
+    x0 = np.concatenate([xp, xc])
+    first = SampledProblem(loop, eff)
+    if first.watched:
+        first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
+    problem = SampledProblem(loop, eff)
+    n_samples = int(np.ceil((t[-1] - t[0]) / dt - 1e-9))
+    cuts = t[0] + dt * np.arange(1, n_samples)
+    cuts = cuts[cuts < t[-1]]
+    start = _time.perf_counter()
+    traj = integrate(problem, t, x0, cuts=cuts, method=method, rtol=rtol, atol=atol,
+                     substeps=substeps, max_steps=max_steps, max_wall_time=max_wall_time)
+    wall = _time.perf_counter() - start
+    exit_, message = outcome(
+        traj, problem.watch, problem.law_inputs,
+        f"plant integration stopped after t = {traj.t[-1]:.6g}: {traj.message}"
+        if traj.t.size else traj.message)
+    samples = int(np.searchsorted(np.concatenate([[t[0]], cuts]), traj.t[-1], side="right")) \
+        if traj.t.size else 0
+    out = SimulationResponse(
+        traj.t, traj.y, traj.x, np.zeros((0, traj.t.size)), issiso=False,
+        output_labels=list(plant.output_labels) + list(ctrl.output_labels),
+        state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
+        title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
+        params=eff, success=traj.status == 0, message=message, plot_inputs=False,
+        funnel_exit=exit_, solver_stats=SampledStats(samples, traj.nfev, wall, method),
+        dt=dt)
+    if traj.error is not None:
+        traj.error.response = out
+        raise traj.error
+    return finish(out, on_exit, None if traj.status == 0 or exit_ is not None else message)
+
+
+def _state(X0, sys, label) -> np.ndarray:
+    x = np.asarray(X0, dtype=float).reshape(-1)
+    if x.shape != (sys.nstates,):
+        raise ValueError(f"{label} must hold the {sys.nstates} states {sys.state_labels} "
+                         f"of {sys.name!r}, got {x.size} values")
+    if not np.all(np.isfinite(x)):
+        raise ValueError(f"{label} must be finite (no NaN or inf), got {x.tolist()}")
+    return x
+
+
+def _controller_step(ctrl):
+    """``(t, x, u) -> (x_next, outputs, block inputs)`` from one pass over the controller."""
+    if isinstance(ctrl, InterconnectedSystem):
+        try:
+            return OrderedDiagram(ctrl).evaluate
+        except ValueError:
+            pass
+
+        def slow(t, x, u):   # an algebraic loop: python-control's repeated passes
+            ulist, _ = ctrl._compute_static_io(t, x, u)
+            return ctrl._rhs(t, x, u), ctrl._out(t, x, u), ulist
+        return slow
+
+    def single(t, x, u):
+        return (np.reshape(ctrl._rhs(t, x, u), -1), np.reshape(ctrl._out(t, x, u), -1),
+                np.asarray(u, dtype=float))
+    return single
+
+
+__all__ = [
+    "SAMPLED_METHODS", "SampledProblem", "SampledStats", "simulate_sampled",
+]
