@@ -20,6 +20,8 @@ import pytest
 import bmppc_control as bm
 from bmppc_control import CacheWarning
 from bmppc_control.simulation import compiled
+from bmppc_control.simulation.compiled import _cache as disk_cache
+from bmppc_control.simulation.compiled._user import stable
 
 pytest.importorskip("numba")
 
@@ -139,11 +141,11 @@ def test_defaults_and_module_attributes_are_part_of_the_key():
     def from_module(t, x):
         return cfg.c * np.eye(1)
 
-    keys = {compiled._stable(with_default(1.0)), compiled._stable(with_default(0.3))}
+    keys = {stable(with_default(1.0)), stable(with_default(0.3))}
     assert len(keys) == 2 and None not in keys
-    before = compiled._stable(from_module)
+    before = stable(from_module)
     cfg.c = 0.3
-    assert compiled._stable(from_module) not in (before, None)
+    assert stable(from_module) not in (before, None)
     # and the runs differ as the numpy path says they must
     for g in (with_default(1.0), with_default(0.3)):
         fast = bm.simulate(plant_loop(g), T, [0.2], compiled=True)
@@ -154,11 +156,11 @@ def test_defaults_and_module_attributes_are_part_of_the_key():
 def test_key_is_the_same_under_every_hash_seed():
     code = textwrap.dedent("""
         import numpy as np
-        from bmppc_control import compiled
+        from bmppc_control.simulation.compiled._user import stable
         a, b, c = 1.0, 2.0, 3.0
         def f(t, x):
             return np.array([a * x[0], b * x[1], c * x[0]])
-        print(compiled._stable(f))
+        print(stable(f))
     """)
     keys = set()
     for seed in ("1", "2"):
@@ -229,14 +231,14 @@ def test_a_link_at_the_entry_is_replaced_not_followed(tmp_path, monkeypatch):
     directory = tmp_path / "cache"
     monkeypatch.setenv("BMPPC_CACHE_DIR", str(directory))
     src = "def core(t, z, P):\n    return z, z, 1.0\n"
-    digest = compiled._digest(src, {}, "x")
+    digest = disk_cache.cache_key(src, {}, "x")
     directory.mkdir(mode=0o700)
     victim = tmp_path / "victim.txt"
     victim.write_text("precious")
     (directory / f"bmppc_core_{digest}.py").symlink_to(victim)
     (directory / f"bmppc_core_{digest}.{os.getpid()}.tmp").symlink_to(victim)  # old tmp name
     with pytest.warns(CacheWarning, match="did not hold what it must"):
-        module = compiled._cached_module(src, {}, "x")
+        module = disk_cache.cached_module(src, {}, "x")
     assert module is not None and callable(module.core)
     assert victim.read_text() == "precious"
     path = directory / f"bmppc_core_{digest}.py"
@@ -261,7 +263,7 @@ def test_an_untrusted_directory_is_refused(tmp_path, monkeypatch, setup):
         text = "belongs to uid 65534"
     monkeypatch.setenv("BMPPC_CACHE_DIR", str(directory))
     with pytest.warns(CacheWarning, match=text):
-        assert compiled._private_dir() is None
+        assert disk_cache.private_dir() is None
 
 
 def test_the_directory_is_created_private(tmp_path, monkeypatch):
@@ -269,7 +271,7 @@ def test_the_directory_is_created_private(tmp_path, monkeypatch):
     monkeypatch.setenv("BMPPC_CACHE_DIR", str(directory))
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        assert compiled._private_dir() == directory
+        assert disk_cache.private_dir() == directory
     assert directory.stat().st_mode & 0o777 == 0o700
 
 

@@ -9,6 +9,7 @@ from independent import GenericLoop
 import bmppc_control as bm
 from bmppc_control.paper.example import PAPER_X0
 from bmppc_control.simulation import compiled
+from bmppc_control.simulation.compiled._user import stable
 from bmppc_control.simulation.diagram import OrderedDiagram
 
 pytest.importorskip("numba")
@@ -140,9 +141,9 @@ def test_stable_descriptions_follow_code_and_closure_values():
     def make(a):
         return lambda t, x: a * x
 
-    assert compiled._stable(make(np.ones(2))) == compiled._stable(make(np.ones(2)))
-    assert compiled._stable(make(np.ones(2))) != compiled._stable(make(np.zeros(2)))
-    assert compiled._stable(make([1.0])) is None  # a list: compiled in memory, never cached
+    assert stable(make(np.ones(2))) == stable(make(np.ones(2)))
+    assert stable(make(np.ones(2))) != stable(make(np.zeros(2)))
+    assert stable(make([1.0])) is None  # a list: compiled in memory, never cached
 
 
 def test_without_numba_the_numpy_path_runs(monkeypatch):

@@ -1,0 +1,42 @@
+"""An optional compiled closed loop: numba compiles the blocks' own functions.
+
+The equations stay where they are: :func:`~bmppc_control.blocks.law.recursion`,
+:func:`~bmppc_control.blocks.mappings.guarded`,
+:func:`~bmppc_control.blocks.performance.exponential_rho`,
+:func:`~bmppc_control.blocks.saturation.saturate`,
+:func:`~bmppc_control.blocks.modification.sigma_rate` and
+:func:`~bmppc_control.blocks.plants.strict_feedback_step` are plain numpy functions
+that the blocks call, and this module registers the very same functions with
+numba (``register_jitable``). What it writes itself is only the wiring of
+one closed loop: which slice of the signal vector feeds which block, in the
+order of :class:`~bmppc_control.simulation.diagram.OrderedDiagram`. The user's plant
+functions f_i, g_i and reference yd are compiled with ``numba.njit`` as
+they are; a loop that cannot be compiled (a block of another kind, a plant
+function numba cannot type, loop inputs) is reported by
+:class:`NotCompilable` and :func:`~bmppc_control.simulate` keeps the numpy
+path.
+
+Compiled loops are cached per process by their structure and by the code
+(and closure values) of the user's functions, so the many loops of a sweep
+compile once; parameter values are passed at run time.
+
+Install with ``pip install "bmppc_control[compiled]"`` (numba).
+
+The parts, one concern each:
+
+- :mod:`._kernels`: the block kernels and their registration with numba;
+- :mod:`._user`: the user's functions, described stably and compiled as they are;
+- :mod:`._codegen`: the generated wiring of one loop;
+- :mod:`._cache`: numba's disk cache for it (keys, a private directory,
+  verified files);
+- :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`.
+"""
+
+from ._cache import cache_dir
+from ._kernels import NOT_BUILT, USER_FAULT, NotCompilable, available
+from ._loop import CompiledLoop, compile_loop
+
+__all__ = [
+    "available", "cache_dir", "compile_loop", "CompiledLoop", "NOT_BUILT", "NotCompilable",
+    "USER_FAULT",
+]

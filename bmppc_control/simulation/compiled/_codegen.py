@@ -1,0 +1,205 @@
+"""The generated wiring of one closed loop: which slice of the signal vector feeds
+which block, in the order of :class:`~bmppc_control.simulation.diagram.OrderedDiagram`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from control import StateSpace
+
+from ...blocks.faults import (
+    ActuatorEffectiveness,
+    SensorNoise,
+)
+from ...blocks.law import PPCLaw
+from ...blocks.mappings import LOG, TAN
+from ...blocks.modification import (
+    SigmaGenerator,
+)
+from ...blocks.performance import ExponentialPerformance
+from ...blocks.plants import StrictFeedbackPlant
+from ...blocks.saturation import Saturation
+from ...blocks.wiring import ReferenceSignal
+from .. import _radau
+from ._kernels import USER_FAULT, NotCompilable
+from ._user import described
+
+# --- code generation ------------------------------------------------------------------
+
+def const(M) -> np.ndarray:
+    return np.ascontiguousarray(np.asarray(M, dtype=float))
+
+
+@dataclass
+class Builder:
+    """Collects the generated lines, the constants they name and the parameter layout."""
+
+    out: list = field(default_factory=list)
+    rhs: list = field(default_factory=list)
+    margin: list = field(default_factory=list)
+    names: dict = field(default_factory=dict)
+    keys: list = field(default_factory=list)
+    chunks: list = field(default_factory=list)
+    ints: list = field(default_factory=list)
+    #: (block, function label, python function, state slice or None, shape) per checked call
+    calls: list = field(default_factory=list)
+    size: int = 0
+    #: (index in P, array): arrays appended after every block's values, their start
+    #: written at that index (a noise table, whose length depends on the horizon)
+    tails: list = field(default_factory=list)
+
+    def vector(self) -> np.ndarray:
+        """The run-time parameter vector P: the blocks' values, then the tails."""
+        P = np.concatenate(self.chunks + [np.zeros(0)])
+        for where, arr in self.tails:
+            P[where] = P.size
+            P = np.concatenate([P, arr.reshape(-1)])
+        return P
+
+    def checked(self, target: str, call: str, nrows: int, square: bool, origin) -> list[str]:
+        """Lines that evaluate a user function into `target` and raise the code of
+        ``origin`` (see :data:`USER_FAULT`) when it is of the wrong shape or not finite."""
+        self.calls.append(origin)
+        bad = f"{target}.shape[0] != {nrows}"
+        if square:
+            bad += f" or {target}.shape[1] != {nrows}"
+        return [f"{target} = {call}",
+                f"if {bad} or not np.all(np.isfinite({target})): "
+                f"raise ValueError('{USER_FAULT}{len(self.calls) - 1}')"]
+
+    def name(self, prefix: str, value) -> str:
+        label = f"{prefix}{len(self.names)}"
+        self.names[label] = value
+        return label
+
+    def offset(self, value: int) -> str:
+        """An int passed as a run-time value (literals would make numba specialize)."""
+        self.ints.append(int(value))
+        return f"O[{len(self.ints) - 1}]"
+
+    def param(self, values) -> str:
+        """Append `values` to the run-time parameter vector; return its slice."""
+        arr = np.asarray(values, dtype=float).reshape(-1)
+        start = self.size
+        self.chunks.append(arr)
+        self.size += arr.size
+        return f"P[{start}:{self.size}]"
+
+
+def _sl(s: slice) -> str:
+    return f"{s.start}:{s.stop}"
+
+
+def _emit_law(b: Builder, k, sub: PPCLaw, ys, u, params):
+    if sub.mapping not in (LOG, TAN):
+        raise NotCompilable(f"law {sub.name!r} uses the mapping {sub.mapping.name!r}; "
+                            "only the built-in 'log' and 'tan' are compiled")
+    if not all(isinstance(r, ExponentialPerformance) for r in sub.rho):
+        raise NotCompilable(f"law {sub.name!r} has performance functions other than "
+                            "ExponentialPerformance")
+    n, m = sub.n, sub.m
+    g = sub.gains(params)
+    o = b.size
+    for a in ("rho0", "rho_inf", "rate"):
+        b.param(np.array([np.broadcast_to(getattr(r, a), (m,)) for r in sub.rho]))
+    b.param(g["k"])
+    b.param(g["eta"])
+    b.keys.append(("ppc", n, m, sub.mapping.name))
+    b.out += [f"al{k}, mg{k} = _law_{sub.mapping.name}(t, {u}, P, {b.offset(o)}, "
+              f"{b.offset(n)}, {b.offset(m)})",
+              f"y[{_sl(ys)}] = al{k}"]
+    b.margin.append(f"mg = min(mg, mg{k})")
+
+
+def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, params,
+          horizon: float) -> None:
+    if isinstance(sub, StrictFeedbackPlant):
+        n, m = sub.n, sub.m
+        if sub.ninputs != m:
+            raise NotCompilable(f"plant {sub.name!r} has disturbance inputs")
+        fs = [described(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
+        gs = [described(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
+        b.keys.append(("plant", n, m, tuple(f[0] for f in fs), tuple(g[0] for g in gs)))
+        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
+        x0 = xs.start
+        block = f"plant {sub.name!r}"
+        for i in range(n):
+            fi, gi = b.name("F", fs[i][1]), b.name("G", gs[i][1])
+            drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
+                     if i < n - 1 else u)
+            xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
+            cut = slice(x0, x0 + m * (i + 1))
+            b.rhs += b.checked(f"f{k}_{i}", f"{fi}(t, {xbar})", m, False,
+                               (block, f"f[{i}]", sub.f[i], cut, (m,)))
+            b.rhs += b.checked(f"g{k}_{i}", f"{gi}(t, {xbar})", m, True,
+                               (block, f"g[{i}]", sub.g[i], cut, (m, m)))
+            b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = strict_feedback_step("
+                         f"f{k}_{i}, g{k}_{i}, {drive})")
+    elif isinstance(sub, SigmaGenerator):
+        v = sub.values(params)
+        o = b.size
+        b.param([v["beta"], v["mu"], v["gamma"], v["uhat"]])
+        b.keys.append(("sigma", sub.m, sub.norm))
+        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
+        b.names["NORM_" + sub.norm] = sub.norm
+        b.rhs.append(f"dz[{xs.start}] = _sigma(z[{xs.start}], {u}, P, {b.offset(o)}, "
+                     f"{b.offset(sub.m)}, NORM_{sub.norm})")
+    elif isinstance(sub, Saturation):
+        if callable({**sub.params, **(params or {})}[sub.level_key]):
+            raise NotCompilable(f"saturation {sub.name!r} has a time-varying level")
+        b.keys.append(("sat", sub.m))
+        o = b.size
+        b.param(sub.level(0.0, params))
+        b.out.append(f"y[{_sl(ys)}] = _sat({u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+    elif isinstance(sub, PPCLaw):
+        _emit_law(b, k, sub, ys, u, params)
+    elif isinstance(sub, ActuatorEffectiveness):
+        if sub.steps is None:
+            raise NotCompilable(f"actuator {sub.name!r}: only a constant or a step_change "
+                                "factor is compiled")
+        t_step, before, after = sub.steps
+        o = b.size
+        b.param([t_step])
+        b.param(before)
+        b.param(after)
+        b.keys.append(("effectiveness", sub.m))
+        b.out.append(f"y[{_sl(ys)}] = _effect(t, {u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+    elif isinstance(sub, SensorNoise):
+        noise, nm = sub.noise, sub.ninputs
+        o = b.size
+        b.param([noise.dt])
+        b.param(noise.std)
+        table = noise.table(horizon)
+        b.param([0.0, table.shape[0]])
+        b.tails.append((o + 1 + nm, table))
+        b.keys.append(("noise", nm))
+        b.out.append(f"y[{_sl(ys)}] = _noise(t, {u}, P, {b.offset(o)}, {b.offset(nm)})")
+    elif isinstance(sub, ReferenceSignal):
+        key, fn = described(sub.yd, f"reference {sub.name!r}")
+        b.keys.append(("reference", sub.m, key))
+        b.out += b.checked(f"r{k}", f"{b.name('R', fn)}(t)", sub.m, False,
+                           (f"reference {sub.name!r}", "yd", sub.yd, None, (sub.m,)))
+        b.out.append(f"y[{_sl(ys)}] = r{k}")
+    elif isinstance(sub, StateSpace) and sub.isctime():
+        A, B, C, D = (const(M) for M in (sub.A, sub.B, sub.C, sub.D))
+        b.keys.append(("ss",) + tuple((M.shape, M.tobytes()) for M in (A, B, C, D)))
+        terms = []
+        if sub.nstates:
+            terms.append(f"_matvec({b.name('C', C)}, z[{_sl(xs)}])")
+            rhs = [f"_matvec({b.name('A', A)}, z[{_sl(xs)}])"]
+            if sub.ninputs:
+                rhs.append(f"_matvec({b.name('B', B)}, {u})")
+            b.rhs.append(f"dz[{_sl(xs)}] = " + " + ".join(rhs))
+        if sub.ninputs and np.any(D):
+            terms.append(f"_matvec({b.name('D', D)}, {u})")
+        b.out.append(f"y[{_sl(ys)}] = " + (" + ".join(terms) if terms else "0.0"))
+    else:
+        raise NotCompilable(f"block {sub.name!r} ({type(sub).__name__}) has no compiled form")
+
+def source(b: Builder, rhs_gather: list, nx: int, ny: int) -> str:
+    body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
+                           + b.rhs + ["mg = np.inf"] + b.margin)
+    return (f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n\n\n"
+            + _radau.LOOP_SOURCE)

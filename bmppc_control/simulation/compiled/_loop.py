@@ -1,0 +1,238 @@
+"""A closed loop compiled: :func:`compile_loop` builds (or finds) it, once per structure."""
+
+from __future__ import annotations
+
+import functools
+import os
+import threading
+import types
+import warnings
+from concurrent.futures import Future
+
+import numpy as np
+from control import InterconnectedSystem
+
+from ..._errors import UserFunctionError, checked_call
+from ..._warnings import CacheWarning
+from ...blocks.plants import strict_feedback_step
+from .. import _radau
+from ..diagram import OrderedDiagram, feedthrough_inputs
+from ._cache import cached_module, mark_built, on_disk, remove_entry
+from ._codegen import Builder, const, emit, source
+from ._kernels import (
+    BLOCK_KERNELS,
+    LOCK,
+    USER_FAULT,
+    NotCompilable,
+    available,
+    is_typing_error,
+    jit_cached,
+    numba_module,
+)
+from ._user import jitted
+
+_CACHE: dict = {}
+
+
+class CompiledLoop:
+    """A closed loop's right-hand side and signals, compiled by numba.
+
+    One compiled function ``core(t, z) -> (dz/dt, y, margin)`` gives the
+    state derivative, the block outputs ``y`` (ordered as the diagram's
+    signal vector, ``sys.connect_map``'s columns) and the funnel margin:
+    min over the funnel laws of 1 - max ``|xi_{i,j}|`` (see
+    :func:`~bmppc_control.blocks.law.funnel_margin`); <= 0 at an exit.
+    """
+
+    def __init__(self, core, P: np.ndarray, calls: list | None = None,
+                 radau: tuple | None = None) -> None:
+        self._core, self.P, self._calls = core, P, list(calls or [])
+        #: ``radau_advance`` compiled with this loop (:mod:`._radau`), or None.
+        self.radau = radau
+
+    def _eval(self, t: float, z: np.ndarray):
+        # one signature only (C-contiguous float64), so the disk cache always applies
+        z = np.ascontiguousarray(z, dtype=float)
+        try:
+            return self._core(float(t), z, self.P)
+        except ValueError as exc:
+            self.raise_user_fault(exc, t, z)
+
+    def raise_user_fault(self, exc: ValueError, t: float, z: np.ndarray):
+        """Re-raise `exc` from the compiled core at (t, z) as the user's error: the
+        user's own function, called again as the numpy path calls it, says exactly what
+        it returned (UserFunctionError with the block, time and state)."""
+        text = str(exc)
+        if not text.startswith(USER_FAULT):
+            raise exc
+        block, label, fun, cut, shape = self._calls[int(text[len(USER_FAULT):])]
+        state = None if cut is None else z[cut]
+        checked_call(fun, block, label, t, state, shape)
+        raise UserFunctionError(block, label, t, () if state is None else state,
+                                f"returned a value of the wrong shape (not {shape}) or not "
+                                "finite in the compiled loop")
+
+    def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
+        """dz/dt at (t, z)."""
+        return self._eval(t, z)[0]
+
+    def margin(self, t: float, z: np.ndarray) -> float:
+        """Funnel margin at (t, z)."""
+        return self._eval(t, z)[2]
+
+    def grid(self, ts: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Block outputs (rows) and margins at the columns of Z."""
+        Y = np.empty((0, ts.size))
+        M = np.empty(ts.size)
+        for j in range(ts.size):
+            _, y, M[j] = self._eval(ts[j], Z[:, j])
+            if j == 0:
+                Y = np.empty((y.size, ts.size))
+            Y[:, j] = y
+        return Y, M
+
+
+def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
+                 wait: bool = True, horizon: float = 0.0) -> CompiledLoop | None:
+    """Compile `sys` (continuous time, no inputs, blocks of this package or LTI).
+
+    Parameters
+    ----------
+    sys : control.InterconnectedSystem
+    params : dict, optional
+        Parameter overrides (checked by the blocks as in the numpy path).
+    wait : bool, optional
+        True (default): build the compiled form now if it is not ready. False:
+        return it only when it is ready (built earlier in this process, or
+        found in the disk cache, which loads in about a second); otherwise
+        return None without building it.
+    horizon : float, optional
+        The last time the run reaches (s): a sensor-noise block's samples are
+        drawn up to it.
+
+    Returns
+    -------
+    CompiledLoop or None
+
+    Raises
+    ------
+    NotCompilable
+        With the reason; the numpy path of :func:`~bmppc_control.simulate`
+        applies then.
+    """
+    if not isinstance(sys, InterconnectedSystem):
+        raise NotCompilable("only interconnected systems are compiled")
+    if sys.ninputs:
+        raise NotCompilable(f"the loop has inputs {sys.input_labels}; give the reference "
+                            "as a block (closed_loop(..., reference=yd))")
+    if not sys.isctime():
+        raise NotCompilable("the loop is not continuous-time")
+    try:
+        diagram = OrderedDiagram(sys)
+    except ValueError as exc:
+        raise NotCompilable(str(exc)) from None
+    if not available():
+        raise NotCompilable('numba is not installed (pip install "bmppc_control[compiled]")')
+    C = diagram._C
+    b = Builder()
+    gathers = {}
+    for k, (sub, _, us, _) in enumerate(diagram._blocks):
+        rows = C[us]
+        if sub.ninputs == 0:
+            gathers[k] = None
+        elif np.all(np.count_nonzero(rows, axis=1) == 1) and np.all(rows[rows != 0] == 1):
+            gathers[k] = b.name("I", np.argmax(rows != 0, axis=1).astype(np.int64))
+        else:
+            gathers[k] = b.name("M", const(rows))
+    index = {id(blk[0]): k for k, blk in enumerate(diagram._blocks)}
+
+    def gather(k):
+        g = gathers[k]
+        return "" if g is None else (f"y[{g}]" if g.startswith("I") else f"{g} @ y")
+
+    for sub, xs, us, ys, _ in diagram._order:
+        k = index[id(sub)]
+        if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
+            b.out.append(f"u{k} = {gather(k)}")
+        emit(b, k, sub, xs, us, ys, f"u{k}", params, horizon)
+    rhs_gather = [f"u{k} = {gather(k)}" for k, blk in enumerate(diagram._blocks)
+                  if blk[0].nstates and gathers[k] is not None]
+    nx, ny = sys.nstates, diagram._ny
+    key = (tuple(b.keys), C.shape, C.tobytes(), tuple(index[id(o[0])] for o in diagram._order))
+    P = b.vector()
+    with _CACHE_LOCK:
+        future = _CACHE.get(key)
+        mine = future is None and (wait or on_disk(source(b, rhs_gather, nx, ny), b.names))
+        if mine:
+            future = _CACHE[key] = Future()
+    if future is None:
+        return None
+    if mine:
+        _settle(future, b, rhs_gather, nx, ny)
+    elif not wait and not future.done():
+        return None
+    compiled = future.result()
+    if isinstance(compiled, NotCompilable):
+        raise compiled
+    core, radau = compiled
+    return CompiledLoop(core, P, b.calls, radau)
+
+def _settle(future: Future, *args) -> None:
+    """Build a loop into `future` (the core, or the NotCompilable saying why not)."""
+    try:
+        future.set_result(_generate(*args))
+    except BaseException as exc:  # noqa: BLE001 - kept for whoever waits on it
+        future.set_exception(exc)
+
+
+_CACHE_LOCK = threading.Lock()
+
+def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
+    try:
+        numba = numba_module()
+        with LOCK:
+            names = {k: jitted(v) if isinstance(v, types.FunctionType) else v
+                     for k, v in b.names.items()}
+    except NotCompilable as exc:
+        return exc
+    ns = {"np": np, "strict_feedback_step": strict_feedback_step, **BLOCK_KERNELS,
+          **names, "O": np.array(b.ints, dtype=np.int64)}
+    src = source(b, rhs_gather, nx, ny)
+    P = b.vector()
+    for attempt in (0, 1):
+        module = cached_module(src, b.names, numba.__version__)
+        try:
+            if module is None:
+                exec(src, ns)  # noqa: S102 - generated wiring only
+                jit, space = numba.njit, ns
+            else:
+                vars(module).update(ns)
+                jit, space = functools.partial(jit_cached, numba), vars(module)
+            # the loop's functions: the core, then the integrator's, which call it by name
+            for name in _radau.INLINED:
+                space[name] = numba.njit(inline="always")(space[name])
+            core, radau = jit(space["core"]), jit(space["radau_advance"])
+            space["core"] = core
+            # compile (or load) now, so that a function numba cannot type is reported here
+            with LOCK:
+                core(0.0, np.zeros(nx), P)
+                _radau.warm_up(radau, nx, P)
+            if module is not None:
+                mark_built(*module.__bmppc_cache__)
+            return core, radau
+        except NotCompilable:
+            raise
+        except Exception as exc:  # noqa: BLE001 - reported as the reason, or healed
+            if os.environ.get("BMPPC_DEBUG"):
+                raise
+            if module is not None and attempt == 0 and not is_typing_error(numba, exc):
+                # numba's cached files for this entry are damaged (a cut index, say):
+                # remove the entry and build it once more
+                remove_entry(*module.__bmppc_cache__)
+                warnings.warn(f"the cached compiled loop {module.__bmppc_cache__[1]} could not "
+                              f"be loaded ({type(exc).__name__}); it was removed and is built "
+                              "again", CacheWarning, stacklevel=5)
+                continue
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            return NotCompilable(f"numba could not compile the loop: {first}")
+    raise AssertionError("unreachable")  # pragma: no cover
