@@ -6,7 +6,7 @@
 - :mod:`.law`: the PPC recursion (12)-(18) and the law block;
 - :mod:`.baselines`: standard PPC, reference modification, LQR and PID;
 - :mod:`.faults`: actuator faults, disturbances and sensor noise;
-- :mod:`.wiring`: the reference and :func:`closed_loop`;
+- :mod:`.reference`: the reference y_d as a block; :mod:`.wiring`: :func:`closed_loop`;
   :mod:`.adapters`: python-control controllers on the same signals;
 - :mod:`.sampled`: blocks made discrete, and sampled loops;
 - :mod:`.conditions`: the checks before a run ((c1), feasible rho_0, (PC) at t0).
@@ -40,9 +40,10 @@ from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator, sigma_generator
 from .performance import ExponentialPerformance, PerformanceFunction
 from .plants import StrictFeedbackPlant, strict_feedback_plant
+from .reference import ReferenceSignal, reference_signal
 from .sampled import SampledLoop, sampled, sampled_controller, sampled_loop
 from .saturation import Saturation, saturation
-from .wiring import ReferenceSignal, closed_loop, reference_signal
+from .wiring import closed_loop
 
 __all__ = [
     "ActuatorEffectiveness", "ExponentialPerformance", "FunnelExit", "FunnelLaw", "Mapping",

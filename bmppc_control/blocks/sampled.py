@@ -23,7 +23,8 @@ from .._signals import vector
 from .conditions import check_conditions
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
-from .wiring import ReferenceSignal, reference_signal, require_signals
+from .reference import ReferenceSignal, reference_signal
+from .wiring import require_signals
 
 
 def check_dt(dt) -> float:

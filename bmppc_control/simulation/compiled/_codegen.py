@@ -20,8 +20,8 @@ from ...blocks.modification import (
 )
 from ...blocks.performance import ExponentialPerformance
 from ...blocks.plants import StrictFeedbackPlant
+from ...blocks.reference import ReferenceSignal
 from ...blocks.saturation import Saturation
-from ...blocks.wiring import ReferenceSignal
 from .. import _radau
 from ._kernels import USER_FAULT, NotCompilable
 from ._user import described

@@ -1,0 +1,82 @@
+"""The reference y_d(t) as a block: a static system with outputs yd[j]."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from control import NonlinearIOSystem
+
+from .._errors import checked_call
+from .._signals import vector
+from .._validation import check_int
+
+
+class ReferenceSignal(NonlinearIOSystem):
+    """Static block ``yd[j] = yd(t)[j]``; created by :func:`reference_signal`.
+
+    Parameters
+    ----------
+    yd : callable
+        The desired trajectory ``yd(t) -> (m,)`` (checked at t = 0), kept as
+        :attr:`yd`.
+    m : int
+        Channels.
+    name : str
+        Block name.
+    """
+
+    feedthrough = False
+
+    def __init__(self, yd: Callable[[float], np.ndarray], m: int, name: str) -> None:
+        super().__init__(None, self._output, inputs=0, outputs=vector("yd", m), name=name)
+        self.yd, self.m = yd, m
+
+    def _output(self, t, x, u, params):
+        return checked_call(self.yd, f"reference {self.name!r}", "yd", t, None, (self.m,))
+
+
+def reference_signal(yd: Callable[[float], np.ndarray], m: int,
+                     name: str = "reference") -> ReferenceSignal:
+    """Create a static block with no inputs and outputs ``yd[j] = yd(t)[j]``.
+
+    Parameters
+    ----------
+    yd : callable
+        ``yd(t) -> (m,)``: the desired trajectory (Assumption 3). Its
+        derivative is never used by the law.
+    m : int
+        Number of channels.
+    name : str, optional
+        Block name (default ``"reference"``).
+
+    Returns
+    -------
+    ReferenceSignal
+        A static `control.NonlinearIOSystem` with no inputs and outputs ``yd[j]``.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control import reference_signal
+    >>> ref = reference_signal(lambda t: np.array([np.sin(t), np.cos(t)]), 2)
+    >>> ref.output(0.0, [], []).tolist()
+    [0.0, 1.0]
+    """
+    m = check_int(m, "m")
+    if not callable(yd):
+        raise TypeError("reference must be a callable yd(t) -> array of shape (m,)")
+    val = np.asarray(yd(0.0), dtype=float)
+    if val.shape != (m,):
+        raise ValueError(f"reference yd(t) must return shape ({m},), got {val.shape} at t=0")
+    if not np.all(np.isfinite(val)):
+        raise ValueError(f"reference yd(0) is not finite: {val.tolist()}")
+
+    return ReferenceSignal(yd, m, name)
+
+
+#: python-control's default signal names (``u[i]``, ``y[i]``, ``x[i]``), which a block
+#: built without names (``ct.tf2ss(ct.tf(1, [0.02, 1]))``) carries.
+
+
+__all__ = ["ReferenceSignal", "reference_signal"]
