@@ -29,7 +29,9 @@ from .baselines import (
 from .conditions import check_conditions, feasible_rho0, initial_violations
 from .faults import (
     ActuatorEffectiveness,
+    Disturbance,
     SensorNoise,
+    StepChange,
     actuator_effectiveness,
     disturbance,
     sensor_noise,
@@ -46,14 +48,14 @@ from .saturation import Saturation, saturation
 from .wiring import closed_loop
 
 __all__ = [
-    "ActuatorEffectiveness", "ExponentialPerformance", "FunnelExit", "FunnelLaw", "Mapping",
-    "PIDController", "PPCLaw", "PPCSignals", "PerformanceFunction", "RefModPPCLaw",
-    "ReferenceModification", "ReferenceSignal", "SampledLoop", "Saturation", "SensorNoise",
-    "SigmaGenerator", "StandardPPCLaw", "StaticPPCLaw", "StrictFeedbackPlant",
-    "actuator_effectiveness", "check_conditions", "closed_loop", "disturbance",
-    "error_feedback", "feasible_rho0", "get_mapping", "initial_violations", "lqr_controller",
-    "pid_controller", "ppc_law", "reference_modification", "reference_signal",
-    "refmod_ppc_law", "sampled", "sampled_controller", "sampled_loop", "saturation",
-    "sensor_noise", "sigma_generator", "standard_ppc_law", "state_feedback", "step_change",
-    "strict_feedback_plant",
+    "actuator_effectiveness", "ActuatorEffectiveness", "check_conditions", "closed_loop",
+    "Disturbance", "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0",
+    "FunnelExit", "FunnelLaw", "get_mapping", "initial_violations", "lqr_controller",
+    "Mapping", "PerformanceFunction", "pid_controller", "PIDController", "ppc_law", "PPCLaw",
+    "PPCSignals", "reference_modification", "reference_signal", "ReferenceModification",
+    "ReferenceSignal", "refmod_ppc_law", "RefModPPCLaw", "sampled", "sampled_controller",
+    "sampled_loop", "SampledLoop", "Saturation", "saturation", "sensor_noise", "SensorNoise",
+    "sigma_generator", "SigmaGenerator", "standard_ppc_law", "StandardPPCLaw",
+    "state_feedback", "StaticPPCLaw", "step_change", "StepChange", "strict_feedback_plant",
+    "StrictFeedbackPlant",
 ]

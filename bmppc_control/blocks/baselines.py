@@ -312,11 +312,45 @@ def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,
 
 
 class PIDController(NonlinearIOSystem):
-    """Decentralized PID; created by :func:`pid_controller`."""
+    """Decentralized PID with back-calculation anti-windup; created by :func:`pid_controller`.
 
-    m: int
-    keys: dict[str, str]
-    use_d: bool
+    Parameters
+    ----------
+    kp, ki, kd, tt : ndarray, shape (m,)
+        Checked gains and tracking time constants.
+    m : int
+        Channels.
+    name : str
+        Block name; the gains are ``params["<name>.kp"]`` etc.
+    """
+
+    def __init__(self, kp: np.ndarray, ki: np.ndarray, kd: np.ndarray, tt: np.ndarray, m: int,
+                 name: str) -> None:
+        self.m, self.use_d = m, bool(np.any(kd > 0))
+        self.keys = {k: param_key(name, k) for k in ("kp", "ki", "kd", "tt")}
+        x2 = vector("x2", m) if self.use_d else []
+        self._off = 2 * m if self.use_d else m      # where yd starts in the inputs
+        #: u depends at once on x1, x2 and yd; usat enters z' only.
+        self.feedthrough = frozenset(vector("x1", m) + x2 + vector("yd", m))
+        super().__init__(self._rate, self._output,
+                         inputs=vector("x1", m) + x2 + vector("yd", m) + vector("usat", m),
+                         states=vector("z", m), outputs=vector("u", m),
+                         params={self.keys["kp"]: kp, self.keys["ki"]: ki,
+                                 self.keys["kd"]: kd, self.keys["tt"]: tt}, name=name)
+
+    def _signal(self, u, z, p):
+        """(e, v): the error yd - x1 and the unsaturated command kp e + z - kd x2."""
+        m, off, k = self.m, self._off, self.keys
+        e = u[off:off + m] - u[:m]
+        d = p[k["kd"]] * u[m:2 * m] if self.use_d else 0.0
+        return e, p[k["kp"]] * e + z - d
+
+    def _rate(self, t, z, u, params):
+        e, v = self._signal(u, z, params)
+        return params[self.keys["ki"]] * e + (u[self._off + self.m:] - v) / params[self.keys["tt"]]
+
+    def _output(self, t, z, u, params):
+        return self._signal(u, z, params)[1]
 
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as at construction (kd keeps
@@ -388,30 +422,7 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
     kd = _pid_gain(kd, "kd", m, allow_zero=True)
     ti = kp / ki
     tt = np.where(kd > 0, np.sqrt(ti * kd / kp), ti) if tt is None else _pid_gain(tt, "tt", m)
-    use_d = bool(np.any(kd > 0))
-    keys = {k: param_key(name, k) for k in ("kp", "ki", "kd", "tt")}
-    x2 = vector("x2", m) if use_d else []
-    off = 2 * m if use_d else m
-
-    def control_signal(u, z, p):
-        e = u[off:off + m] - u[:m]
-        d = p[keys["kd"]] * u[m:2 * m] if use_d else 0.0
-        return e, p[keys["kp"]] * e + z - d
-
-    def updfcn(t, z, u, params):
-        e, v = control_signal(u, z, params)
-        return params[keys["ki"]] * e + (u[off + m:] - v) / params[keys["tt"]]
-
-    def outfcn(t, z, u, params):
-        return control_signal(u, z, params)[1]
-
-    sys = PIDController(updfcn, outfcn, inputs=vector("x1", m) + x2 + vector("yd", m)
-                        + vector("usat", m), states=vector("z", m), outputs=vector("u", m),
-                        params={keys["kp"]: kp, keys["ki"]: ki, keys["kd"]: kd, keys["tt"]: tt},
-                        name=name)
-    sys.m, sys.keys, sys.use_d = m, keys, use_d
-    sys.feedthrough = frozenset(vector("x1", m) + x2 + vector("yd", m))  # usat enters z' only
-    return sys
+    return PIDController(kp, ki, kd, tt, m, name)
 
 
 __all__ = [

@@ -52,7 +52,31 @@ def measured(true: np.ndarray, std: np.ndarray, w: np.ndarray) -> np.ndarray:
     return true + std * w
 
 
-def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
+class StepChange:
+    """``v(t)``: `before` for t < `t_step`, else `after`; created by :func:`step_change`.
+
+    Attributes
+    ----------
+    t_step : float
+    before, after : ndarray
+    """
+
+    def __init__(self, t_step: float, before: np.ndarray, after: np.ndarray) -> None:
+        self.t_step, self.before, self.after = t_step, before, after
+
+    def __call__(self, t: float) -> np.ndarray:
+        return step_value(t, self.t_step, self.before, self.after)
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """Where simulate restarts its solver: `t_step`, when it lies in (t0, t1)."""
+        return np.array([self.t_step]) if t0 < self.t_step < t1 else np.zeros(0)
+
+    def __repr__(self) -> str:
+        return (f"step_change({self.t_step!r}, {self.before.tolist()!r}, "
+                f"{self.after.tolist()!r})")
+
+
+def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> StepChange:
     """A value that jumps from `before` to `after` at `t_step`: ``v(t)``.
 
     Parameters
@@ -64,7 +88,7 @@ def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
 
     Returns
     -------
-    callable
+    StepChange
         ``v(t) -> ndarray``, e.g. a saturation level for
         :func:`~bmppc_control.saturation` or a factor for
         :func:`actuator_effectiveness`.
@@ -80,50 +104,57 @@ def step_change(t_step: float, before: ArrayLike, after: ArrayLike) -> Schedule:
     b, a = finite_array(before, "before"), finite_array(after, "after")
     if b.shape != a.shape:
         raise ValueError(f"before and after must have the same shape, got {b.shape} and {a.shape}")
-
-    def value(t):
-        return step_value(t, t_step, b, a)
-
-    def breakpoints(t0, t1):
-        return np.array([t_step]) if t0 < t_step < t1 else np.zeros(0)
-
-    value.t_step, value.before, value.after = t_step, b, a
-    value.breakpoints = breakpoints   # where simulate restarts its solver
-    return value
+    return StepChange(t_step, b, a)
 
 
-def _schedule(value, name: str, shape: tuple, low: float | None = None) -> Schedule:
-    """A constant or callable as a checked ``v(t) -> shape`` (checked at t = 0)."""
-    if callable(value):
-        fun = value
-    else:
-        const = finite_array(value, name)
+class CheckedSchedule:
+    """A constant or a callable ``v(t)``, checked at every call: finite, of one shape
+    (and above `low`). Checked at t = 0 when built.
 
-        def fun(t):
-            return const
+    Attributes
+    ----------
+    steps : tuple or None
+        ``(t_step, before, after)`` for a constant or a :class:`StepChange`
+        (what a compiled loop evaluates), else None.
+    """
 
-    def checked(t):
-        v = np.broadcast_to(np.asarray(fun(t), dtype=float), shape)
-        if not np.all(np.isfinite(v)) or (low is not None and np.any(v <= low)):
-            bound = "" if low is None else f" and > {low}"
-            raise ValueError(f"{name}(t) must be finite{bound}; at t = {t} it is {v.tolist()}")
+    def __init__(self, value, name: str, shape: tuple, low: float | None = None) -> None:
+        self._fun = value if callable(value) else _Constant(finite_array(value, name))
+        self.name, self.shape, self.low = name, shape, low
+        try:
+            self(0.0)
+        except ValueError as exc:
+            if "broadcast" in str(exc):
+                raise ValueError(f"{name} must give a scalar or shape {shape}, got "
+                                 f"{np.shape(self._fun(0.0))}") from None
+            raise
+        if isinstance(value, StepChange):
+            self.steps = (value.t_step, self(-np.inf), self(np.inf))
+        elif not callable(value):
+            self.steps = (np.inf, self(0.0), self(0.0))
+        else:
+            self.steps = None
+
+    def __call__(self, t: float) -> np.ndarray:
+        v = np.broadcast_to(np.asarray(self._fun(t), dtype=float), self.shape)
+        if not np.all(np.isfinite(v)) or (self.low is not None and np.any(v <= self.low)):
+            bound = "" if self.low is None else f" and > {self.low}"
+            raise ValueError(f"{self.name}(t) must be finite{bound}; at t = {t} it is "
+                             f"{v.tolist()}")
         return v
 
-    try:
-        checked(0.0)
-    except ValueError as exc:
-        if "broadcast" in str(exc):
-            raise ValueError(f"{name} must give a scalar or shape {shape}, got "
-                             f"{np.shape(fun(0.0))}") from None
-        raise
-    if hasattr(fun, "breakpoints"):
-        checked.breakpoints = fun.breakpoints
-    # a step change or a constant, as (t_step, before, after): what a compiled loop needs
-    if callable(value) and all(hasattr(fun, k) for k in ("t_step", "before", "after")):
-        checked.steps = (fun.t_step, checked(-np.inf), checked(np.inf))
-    elif not callable(value):
-        checked.steps = (np.inf, checked(0.0), checked(0.0))
-    return checked
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """The jumps the schedule declares in (t0, t1) (its ``breakpoints``, if any)."""
+        bp = getattr(self._fun, "breakpoints", None)
+        return np.zeros(0) if not callable(bp) else np.asarray(bp(t0, t1), dtype=float)
+
+
+class _Constant:
+    def __init__(self, value: np.ndarray) -> None:
+        self.value = value
+
+    def __call__(self, t: float) -> np.ndarray:
+        return self.value
 
 
 class ActuatorEffectiveness(NonlinearIOSystem):
@@ -143,13 +174,15 @@ class ActuatorEffectiveness(NonlinearIOSystem):
     #: ua depends on usat at once.
     feedthrough = True
 
-    def __init__(self, factor: Schedule, m: int, inputs: str, outputs: str, name: str) -> None:
+    def __init__(self, factor: CheckedSchedule, m: int, inputs: str, outputs: str,
+                 name: str) -> None:
         super().__init__(None, self._output, inputs=vector(inputs, m),
                          outputs=vector(outputs, m), name=name)
-        self.m, self.factor = m, factor
-        self.steps = getattr(factor, "steps", None)
-        if hasattr(factor, "breakpoints"):
-            self.breakpoints = factor.breakpoints
+        self.m, self.factor, self.steps = m, factor, factor.steps
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """Where the factor jumps in (t0, t1)."""
+        return self.factor.breakpoints(t0, t1)
 
     def _output(self, t, x, u, params):
         return effective_input(self.factor(t), u)
@@ -187,12 +220,31 @@ def actuator_effectiveness(
     [3.0, -1.2]
     """
     m = check_int(m, "m")
-    return ActuatorEffectiveness(_schedule(factor, "factor", (m,), low=0.0), m, inputs,
+    return ActuatorEffectiveness(CheckedSchedule(factor, "factor", (m,), low=0.0), m, inputs,
                                  outputs, name)
 
 
+class Disturbance(NonlinearIOSystem):
+    """Static source ``d{i}[j] = d(t)[i-1, j]``; created by :func:`disturbance`."""
+
+    #: no inputs: nothing feeds through
+    feedthrough = False
+
+    def __init__(self, d: CheckedSchedule, n: int, m: int, name: str) -> None:
+        super().__init__(None, self._output, inputs=0, outputs=state_names(n, m, "d"),
+                         name=name)
+        self.n, self.m, self.d = n, m, d
+
+    def _output(self, t, x, u, params):
+        return self.d(t).reshape(-1)
+
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """Where d jumps in (t0, t1)."""
+        return self.d.breakpoints(t0, t1)
+
+
 def disturbance(d: ArrayLike | Schedule, n: int, m: int, *, name: str = "disturbance"
-                ) -> NonlinearIOSystem:
+                ) -> Disturbance:
     """Create a source of bounded disturbances ``d{i}[j] = d(t)[i-1, j]``.
 
     Parameters
@@ -222,13 +274,7 @@ def disturbance(d: ArrayLike | Schedule, n: int, m: int, *, name: str = "disturb
     [0.0, 0.0, 0.0, 1.0]
     """
     n, m = check_int(n, "n"), check_int(m, "m")
-    dd = _schedule(d, "d", (n, m))
-    sys = NonlinearIOSystem(None, lambda t, x, u, params: dd(t).reshape(-1), inputs=0,
-                            outputs=state_names(n, m, "d"), name=name)
-    sys.feedthrough = False
-    if hasattr(dd, "breakpoints"):
-        sys.breakpoints = dd.breakpoints
-    return sys
+    return Disturbance(CheckedSchedule(d, "d", (n, m)), n, m, name)
 
 
 class _HeldNoise:
@@ -345,7 +391,7 @@ def sensor_noise(std: float | ArrayLike, n: int, m: int, *, dt: float, seed: int
 
 
 __all__ = [
-    "actuator_effectiveness", "ActuatorEffectiveness", "disturbance", "effective_input",
-    "hold_index", "measured", "Schedule", "sensor_noise", "SensorNoise", "step_change",
-    "step_value",
+    "actuator_effectiveness", "ActuatorEffectiveness", "CheckedSchedule", "disturbance",
+    "Disturbance", "effective_input", "hold_index", "measured", "Schedule", "sensor_noise",
+    "SensorNoise", "step_change", "StepChange", "step_value",
 ]
