@@ -61,7 +61,8 @@ def test_imports_run_down_the_layers():
 
 
 def test_the_modules_import_no_cycle():
-    graph = {m: {t for t in ts if t in _imports()} for m, ts in _imports().items()}
+    imports = _imports()
+    graph = {m: {t for t in ts if t in imports} for m, ts in imports.items()}
     # a package imports its own modules (its __init__ re-exports them): not a cycle
     graph = {m: {t for t in ts if not m.startswith(t + ".")} for m, ts in graph.items()}
     state: dict[str, int] = {}
