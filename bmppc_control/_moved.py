@@ -64,11 +64,14 @@ def resolve(old: str) -> types.ModuleType:
     new = MOVED[old]
     if len(new) == 1:
         return importlib.import_module(f"{_ROOT}.{new[0]}")
+    if f"{_ROOT}.{old}" in sys.modules:       # merged once, by an import or a read
+        return sys.modules[f"{_ROOT}.{old}"]
     merged = types.ModuleType(f"{_ROOT}.{old}", f"Moved to {', '.join(new)}.")
     for name in new:
         mod = importlib.import_module(f"{_ROOT}.{name}")
         for key in getattr(mod, "__all__", ()):
             setattr(merged, key, getattr(mod, key))
+    sys.modules[merged.__name__] = merged
     return merged
 
 

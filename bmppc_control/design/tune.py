@@ -282,27 +282,24 @@ def tune(
                  2.0 * float(np.sum(sat.level(0.0))), window[0])
     goal = _Goal(plant, x0, reference, sat, checks, np.linspace(0.0, T, int(100 * T) + 1),
                  window, band, max_wall_time)
-    trials: list[Trial] = []
-
-    def verified(step: str, design: Design) -> Trial:
-        trials.append(goal.verify(step, design))
-        return trials[-1]
-
     # steps 1-4: the first candidate of the ladders that passes
     step = "4: rho_n, c_n" if spec.n > 1 else "2: c_1, beta"
-    best = next((tr for tr in (verified(step, d) for d in spec.step4(
-        rho_n_factors, c_n_values, k_n_values)) if tr.passed), None)
-    if best is None:
+    trials: list[Trial] = []
+    for design in spec.step4(rho_n_factors, c_n_values, k_n_values):
+        trials.append(goal.verify(step, design))
+        if trials[-1].passed:
+            break
+    else:
         return TuneResult(False, trials[-1].design, trials, band)
     # step 5: the largest enhancement fraction that still passes
-    bound = best.design.enhancement_bound()
+    best = trials[-1]
+    bound, d = best.design.enhancement_bound(), best.design
     for frac in enhancement:
-        d = best.design
-        tr = verified(f"5: gamma uhat/mu = {frac:g} of its bound",
-                      d.replace(gamma=float(frac * bound * d.mu / d.uhat)))
-        if not tr.passed:
+        trials.append(goal.verify(f"5: gamma uhat/mu = {frac:g} of its bound",
+                                  d.replace(gamma=float(frac * bound * d.mu / d.uhat))))
+        if not trials[-1].passed:
             break
-        best = tr
+        best = trials[-1]
     return TuneResult(True, best.design, trials, band)
 
 
