@@ -42,16 +42,17 @@ MOVED: dict[str, tuple[str, ...]] = {
 }
 
 _ROOT = __name__.rsplit(".", 1)[0]
-_INIT = __file__.rsplit("_moved.py", 1)[0] + "__init__.py"
+_HERE = __file__.rsplit("_moved.py", 1)[0]     # the package's directory
 
 
 def warn_moved(old: str, new: tuple[str, ...]) -> None:
-    """The DeprecationWarning of an old path, attributed to the line that used it."""
+    """The DeprecationWarning of an old path (``old`` under the package, e.g. ``"law"`` or
+    ``"analysis.check_conditions"``), attributed to the first line outside the package."""
     where = " and ".join(f"{_ROOT}.{n}" for n in new)
     # warnings skips importlib's frames when it counts; count this package's own
     frame, level = sys._getframe(1), 2
     while frame is not None and (frame.f_code.co_filename.startswith("<frozen importlib")
-                                 or frame.f_code.co_filename in (__file__, _INIT)):
+                                 or frame.f_code.co_filename.startswith(_HERE)):
         if not frame.f_code.co_filename.startswith("<frozen importlib"):
             level += 1
         frame = frame.f_back

@@ -128,3 +128,14 @@ def test_importing_old_paths_leaves_the_top_level_functions_in_place():
             importlib.import_module(f"bmppc_control.{old}")
     for name in bmppc_control.__all__:
         assert not isinstance(getattr(bmppc_control, name), type(importlib)), name
+
+
+def test_the_checks_read_from_analysis_warn_at_the_callers_line():
+    import bmppc_control.analysis as analysis
+    from bmppc_control.blocks import conditions
+
+    with pytest.warns(DeprecationWarning, match="analysis.check_conditions moved to "
+                                                "bmppc_control.blocks.conditions") as rec:
+        fn = analysis.check_conditions
+    assert fn is conditions.check_conditions
+    assert rec[0].filename == __file__

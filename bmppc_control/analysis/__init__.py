@@ -28,13 +28,10 @@ _MOVED = ("check_conditions", "feasible_rho0", "initial_violations", "merge_para
 
 def __getattr__(name: str):
     if name in _MOVED:       # bmppc_control.analysis was one module in release 0.1
-        import warnings
-
+        from .._moved import warn_moved
         from ..blocks import conditions
 
-        warnings.warn(f"bmppc_control.analysis.{name} moved to bmppc_control.blocks."
-                      "conditions; the old path goes in the next release",
-                      DeprecationWarning, stacklevel=2)
+        warn_moved(f"analysis.{name}", ("blocks.conditions",))
         return getattr(conditions, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
