@@ -23,7 +23,7 @@ def _module(path: Path) -> str:
 
 def _layer(module: str) -> str:
     parts = module.split(".")
-    if len(parts) == 1 or parts[1] in ("__main__", "_moved"):
+    if len(parts) == 1 or parts[1] == "__main__":
         return "_top"
     return parts[1] if parts[1] in LAYERS else "_private"
 
