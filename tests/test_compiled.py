@@ -180,3 +180,71 @@ def test_plant_functions_that_call_module_helpers_compile():
     slow = bm.simulate(loop, t, [0.2], compiled=False)
     assert fast.solver_stats.path == "compiled" and fast.success
     np.testing.assert_allclose(fast.x, slow.x, atol=1e-6)
+
+
+def _drawn_plant(a, w):
+    """A plant whose coefficients are closure floats, as paper_plant(stiffness=...) is."""
+    def f2(t, xb):
+        return -a * xb[1:2] - w * np.sin(xb[0:1]) + 0.1 * np.cos(t) * np.ones(1)
+
+    def g2(t, xb):
+        return (1.0 + 0.2 * w * np.cos(xb[0:1])).reshape(1, 1)
+
+    return [lambda t, xb: np.zeros(1), f2], [lambda t, xb: np.eye(1), g2]
+
+
+def test_plants_differing_in_closure_floats_share_one_compiled_loop():
+    """A closure's floats are read at run time (a Monte Carlo draw does not compile
+    again), and each draw's run equals an independent loop with its own numbers."""
+    rho0, rho_inf, c = np.full((2, 1), 2.0), np.full((2, 1), 0.05), np.full((2, 1), 0.5)
+    rho = [bm.ExponentialPerformance(rho0[i], rho_inf[i], 1.0) for i in range(2)]
+    t = np.linspace(0.0, 3.0, 151)
+    loops = []
+    for a, w in ((1.0, 2.0), (1.7, 0.6)):
+        f, g = _drawn_plant(a, w)
+        loop = bm.closed_loop(bm.strict_feedback_plant(f, g, 1),
+                              bm.ppc_law(1.0, c, 2.0, rho, m=1), bm.saturation(1.5, m=1),
+                              bm.sigma_generator(1, 5.0, 2.0, 0.05, 3.0),
+                              reference=lambda t: np.array([0.5 * np.sin(t)]))
+        ref = GenericLoop(2, 1, f, g, lambda t: [0.5 * np.sin(t)], rho0, rho_inf, 1.0,
+                          [1.0, 1.0], c, 2.0, 5.0, 0.05, 3.0, 1.5)
+        want = ref.solve([0.3, 0.0, 0.0], t)
+        resp = bm.simulate(loop, t, [0.3, 0.0], rtol=1e-9, atol=1e-11, compiled=True)
+        assert resp.solver_stats.path == "compiled" and resp.success and want.status == 0
+        assert np.max(np.abs(resp.x - want.y) / (1.0 + np.abs(want.y))) < 1e-5
+        loops.append(compiled.compile_loop(loop))
+    assert loops[1].radau is loops[0].radau            # one compiled integrator for both
+    assert np.isin([1.7, 0.6], loops[1].P).all() and not np.isin([1.7], loops[0].P).any()
+
+
+def test_a_closure_float_is_lifted_only_where_its_source_is_the_code():
+    from bmppc_control.simulation.compiled._user import described, lifted
+
+    a = 2.5
+    two = [lambda t, x: a * x, lambda t, x: -a * x]    # two lambdas on one line
+    for fn, sign in zip(two, (1.0, -1.0), strict=True):
+        out, values = lifted(fn)
+        assert values.tolist() == [2.5] and out(0.0, np.ones(2), values).tolist() == \
+            [sign * 2.5] * 2
+    assert described(two[0], "f").key != described(two[1], "f").key
+    # no source to recompile (made by exec): compiled as it is, its value in the key
+    ns = {}
+    exec("def make(a):\n    return lambda t, x: a * x\n", ns)  # noqa: S102
+    assert lifted(ns["make"](1.0)) is None
+    assert described(ns["make"](1.0), "f").key != described(ns["make"](2.0), "f").key
+    # ints (shapes, indices) and arrays stay constants; only the floats are lifted
+    m, w = 2, np.ones(2)
+    out, values = lifted(lambda t, x: a * w * np.zeros(m))
+    assert values.tolist() == [2.5] and out(0.0, None, values).shape == (2,)
+
+
+def test_outputs_recorded_by_the_compiled_integrator_are_the_loops_outputs():
+    """The compiled Radau records the signals at each output time it passes; they are
+    what python-control's own output map gives at the recorded (t, x)."""
+    sc = bm.paper_example()
+    t = np.linspace(0.0, 5.0, 501)
+    resp = bm.simulate(sc.closed_loop, t, sc.X0, compiled=True)
+    assert resp.solver_stats.path == "compiled" and resp.t.size == t.size
+    for k in range(0, t.size, 25):
+        want = sc.closed_loop.output(resp.t[k], resp.x[:, k], [])
+        np.testing.assert_allclose(resp.outputs[:, k], want, rtol=1e-12, atol=1e-12)

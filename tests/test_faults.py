@@ -112,7 +112,9 @@ def test_sensor_noise_is_seeded_and_zero_noise_is_no_noise():
     quiet = sensor_noise(0.0, 2, 2, dt=0.01, seed=1)
     loop = bm.closed_loop(paper_plant(output="xp"), law, sat, gen, reference=paper_reference,
                           blocks=[quiet])
-    resp = bm.simulate(loop, T8, PAPER_X0)
+    # both on the numpy path (whether the noisy loop's compiled form is ready depends on
+    # what ran before in this process)
+    resp = bm.simulate(loop, T8, PAPER_X0, compiled=False)
     want = bm.simulate(bm.paper_example().closed_loop, T8, PAPER_X0, compiled=False)
     assert np.max(np.abs(resp.x - want.x)) < 1e-9
 

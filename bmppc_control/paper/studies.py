@@ -136,9 +136,11 @@ def monte_carlo(runs_per_group: int = 50, *, seed: int = 0, T: float = 20.0,
     """The Monte Carlo robustness study of ``docs/scenarios.md``, through :func:`sweep`.
 
     Both designs ("paper": Section V's parameters; "tuned": :data:`TUNED_PAPER`)
-    meet the same random draws in three groups (:data:`GROUPS`). Runs use the
-    numpy path (``compiled=False``): each drawn plant is a new closure, which
-    the compiled path would compile again.
+    meet the same random draws in three groups (:data:`GROUPS`). Runs take
+    the compiled path: a drawn plant differs from the nominal one only in the
+    numbers its functions' closures hold, which the compiled loop reads at run
+    time, so the study compiles two loops (without and with sensor noise),
+    both built before the runs.
 
     Parameters
     ----------
@@ -159,8 +161,9 @@ def monte_carlo(runs_per_group: int = 50, *, seed: int = 0, T: float = 20.0,
         The runs (case order as :func:`monte_carlo_cases`) and the table.
     """
     cases = monte_carlo_cases(runs_per_group, seed)
+    _prebuild_noisy(cases)
     res = sweep(build_case, cases, np.linspace(0.0, T, int(50 * T) + 1), n_jobs=n_jobs,
-                progress=progress, compiled=False, max_wall_time=120.0)
+                progress=progress, max_wall_time=120.0)
     rows = []
     for design in DESIGNS:
         for group in GROUPS:
@@ -175,6 +178,19 @@ def monte_carlo(runs_per_group: int = 50, *, seed: int = 0, T: float = 20.0,
                          "median_band": float(np.median(bands)) if bands else None})
     return res, MonteCarloTable(rows)
 
+
+
+def _prebuild_noisy(cases: list[dict]) -> None:
+    """Build the compiled loop of the noisy groups before the sweep (which builds the
+    first case's, noise-free), so that no run of them starts on numpy while it builds."""
+    from ..simulation.compiled import NotCompilable, compile_loop
+
+    noisy = next((c for c in cases if c["noise"] > 0), None)
+    if noisy is not None:
+        try:
+            compile_loop(build_case(noisy)[0], wait=True)
+        except NotCompilable:       # numba is not installed: the runs take numpy
+            pass
 
 
 def fault_study(design: str = "paper", T: float = 20.0) -> list[dict]:

@@ -24,7 +24,7 @@ from ...blocks.reference import ReferenceSignal
 from ...blocks.saturation import Saturation
 from .. import _radau
 from ._kernels import USER_FAULT, NotCompilable
-from ._user import described
+from ._user import UserFunction, described
 
 # --- code generation ------------------------------------------------------------------
 
@@ -74,6 +74,12 @@ class Builder:
         self.names[label] = value
         return label
 
+    def call(self, prefix: str, user: UserFunction, args: str) -> str:
+        """A call of a user function: its lifted closure values (if any) are passed as
+        a slice of the run-time parameter vector, so they are not compiled in."""
+        extra = "" if user.closure is None else f", {self.param(user.closure)}"
+        return f"{self.name(prefix, user.fn)}({args}{extra})"
+
     def offset(self, value: int) -> str:
         """An int passed as a run-time value (literals would make numba specialize)."""
         self.ints.append(int(value))
@@ -121,19 +127,18 @@ def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, param
             raise NotCompilable(f"plant {sub.name!r} has disturbance inputs")
         fs = [described(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
         gs = [described(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
-        b.keys.append(("plant", n, m, tuple(f[0] for f in fs), tuple(g[0] for g in gs)))
+        b.keys.append(("plant", n, m, tuple(f.key for f in fs), tuple(g.key for g in gs)))
         b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
         x0 = xs.start
         block = f"plant {sub.name!r}"
         for i in range(n):
-            fi, gi = b.name("F", fs[i][1]), b.name("G", gs[i][1])
             drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
                      if i < n - 1 else u)
             xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
             cut = slice(x0, x0 + m * (i + 1))
-            b.rhs += b.checked(f"f{k}_{i}", f"{fi}(t, {xbar})", m, False,
+            b.rhs += b.checked(f"f{k}_{i}", b.call("F", fs[i], f"t, {xbar}"), m, False,
                                (block, f"f[{i}]", sub.f[i], cut, (m,)))
-            b.rhs += b.checked(f"g{k}_{i}", f"{gi}(t, {xbar})", m, True,
+            b.rhs += b.checked(f"g{k}_{i}", b.call("G", gs[i], f"t, {xbar}"), m, True,
                                (block, f"g[{i}]", sub.g[i], cut, (m, m)))
             b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = strict_feedback_step("
                          f"f{k}_{i}, g{k}_{i}, {drive})")
@@ -177,9 +182,9 @@ def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, param
         b.keys.append(("noise", nm))
         b.out.append(f"y[{_sl(ys)}] = _noise(t, {u}, P, {b.offset(o)}, {b.offset(nm)})")
     elif isinstance(sub, ReferenceSignal):
-        key, fn = described(sub.yd, f"reference {sub.name!r}")
-        b.keys.append(("reference", sub.m, key))
-        b.out += b.checked(f"r{k}", f"{b.name('R', fn)}(t)", sub.m, False,
+        yd = described(sub.yd, f"reference {sub.name!r}")
+        b.keys.append(("reference", sub.m, yd.key))
+        b.out += b.checked(f"r{k}", b.call("R", yd, "t"), sub.m, False,
                            (f"reference {sub.name!r}", "yd", sub.yd, None, (sub.m,)))
         b.out.append(f"y[{_sl(ys)}] = r{k}")
     elif isinstance(sub, StateSpace) and sub.isctime():

@@ -3,16 +3,24 @@
 :func:`stable` describes a value, or a function with everything its code
 reads, in a form that is the same in every process (sorted, independent of
 the hash seed); the disk cache keys a loop by it. :func:`jitted` compiles a
-user function once per description in a process.
+user function once per description in a process. :func:`lifted` turns the
+numbers a function's closure holds into a run-time argument, so that plants
+that differ only in those numbers (a Monte Carlo over plant coefficients)
+share one compiled loop.
 """
 
 from __future__ import annotations
 
+import ast
+import dis
 import functools
 import hashlib
+import linecache
 import os
 import sys
+import textwrap
 import types
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -23,13 +31,40 @@ from ._kernels import NotCompilable, numba_module
 _USER: dict = {}
 
 
-def described(fn, what: str):
-    """``(stable description, fn)``; `fn` is compiled only when the loop is built."""
+@dataclass(frozen=True)
+class UserFunction:
+    """A user function as the compiled loop calls it.
+
+    Attributes
+    ----------
+    key : str
+        Its stable description (part of the loop's cache key).
+    fn : function
+        What is compiled: the user's function, or its :func:`lifted` form.
+    closure : numpy.ndarray or None
+        The lifted closure values, passed as the last argument (in the loop's
+        run-time parameter vector); None when `fn` is the user's function.
+    """
+
+    key: str
+    fn: types.FunctionType
+    closure: np.ndarray | None = None
+
+
+def described(fn, what: str) -> UserFunction:
+    """`fn` described stably, lifted when its closure holds floats; compiled only when
+    the loop is built."""
+    lift = lifted(fn)
+    if lift is not None:
+        out, values = lift
+        key = stable(out)
+        if key is not None:
+            return UserFunction(f"lifted({len(values)},{key})", out, values)
     key = stable(fn)
     if key is None:
         raise NotCompilable(f"{what} is not a plain function of numbers and arrays (its "
                             "closure, or a global it reads, holds other objects)")
-    return key, fn
+    return UserFunction(key, fn)
 
 
 def jitted(fn):
@@ -155,3 +190,133 @@ def _names(code: types.CodeType) -> set:
         if isinstance(c, types.CodeType):
             out |= _names(c)
     return out
+
+
+# --- closure numbers as run-time values -----------------------------------------------
+
+#: The name of the argument a lifted function reads its closure floats from.
+CLOSURE_ARG = "closure__"
+
+
+def lifted(fn) -> tuple[types.FunctionType, np.ndarray] | None:
+    """`fn` reading the floats of its closure from a last argument, and those floats.
+
+    numba compiles the values a closure holds into the code, so every plant
+    drawn with new coefficients (``paper_plant(stiffness=2.1)``) would compile
+    again. The lifted form is the user's own source, recompiled with one more
+    parameter, :data:`CLOSURE_ARG`, and the float free names bound from it at
+    its top; the other free names (ints, arrays) stay constants. None when
+    `fn` has no float in its closure, takes other than plain positional
+    arguments, is decorated, or its source cannot be found as the code that
+    runs (it is checked instruction by instruction): it is then compiled as
+    it is, with its closure values as constants.
+    """
+    if not isinstance(fn, types.FunctionType) or not fn.__closure__:
+        return None
+    code = fn.__code__
+    try:
+        free = dict(zip(code.co_freevars, (c.cell_contents for c in fn.__closure__),
+                        strict=True))
+    except ValueError:        # an empty cell
+        return None
+    floats = sorted(name for name, v in free.items() if type(v) in (float, np.float64))
+    if not floats or fn.__defaults__ or fn.__kwdefaults__ or code.co_kwonlyargcount \
+            or code.co_flags & (0x04 | 0x08):    # CO_VARARGS | CO_VARKEYWORDS
+        return None
+    source = _lifted_source(fn, tuple(floats))
+    if source is None:
+        return None
+    scope = dict(fn.__globals__)
+    scope.update({v: free[v] for v in free if v not in floats})
+    exec(source, scope)  # noqa: S102 - the user's own function, recompiled
+    name = code.co_name if code.co_name.isidentifier() else "lifted"
+    out = scope.pop(name)
+    if name in fn.__globals__:       # the definition replaced a global of that name
+        scope[name] = fn.__globals__[name]
+    return out, np.array([float(free[v]) for v in floats])
+
+
+#: (code, lifted names) -> the compiled definition of the lifted form, or None
+_LIFTED: dict = {}
+
+
+def _lifted_source(fn: types.FunctionType, floats: tuple) -> types.CodeType | None:
+    """The compiled ``def`` of `fn`'s lifted form (once per code object and names)."""
+    code = fn.__code__
+    key = (code, floats)
+    if key not in _LIFTED:
+        _LIFTED[key] = None
+        node = _source_node(fn)
+        args = [] if node is None else [a.arg for a in node.args.posonlyargs + node.args.args]
+        if node is not None and CLOSURE_ARG not in args + list(code.co_freevars):
+            body = ([ast.unparse(st) for st in node.body] if isinstance(node, ast.FunctionDef)
+                    else [f"return {ast.unparse(node.body)}"])
+            name = code.co_name if code.co_name.isidentifier() else "lifted"
+            lines = [f"def {name}({', '.join(args + [CLOSURE_ARG])}):"]
+            lines += [f"    {v} = {CLOSURE_ARG}[{k}]" for k, v in enumerate(floats)]
+            lines += ["    " + line for st in body for line in st.splitlines()]
+            try:
+                _LIFTED[key] = compile("\n".join(lines) + "\n", f"<lifted {code.co_name}>",
+                                       "exec")
+            except SyntaxError:
+                pass
+    return _LIFTED[key]
+
+
+def _source_node(fn: types.FunctionType) -> ast.FunctionDef | ast.Lambda | None:
+    """The node of `fn`'s source whose compiled code is `fn`'s code, or None."""
+    code = fn.__code__
+    lines = linecache.getlines(code.co_filename, fn.__globals__)
+    if not lines:
+        return None
+    tree = _parsed(code.co_filename, "".join(lines))
+    if tree is None:
+        return None
+    for node in ast.walk(tree):
+        if isinstance(node, (ast.FunctionDef, ast.Lambda)) \
+                and node.lineno == code.co_firstlineno \
+                and not getattr(node, "decorator_list", None) \
+                and _same_code(node, code):
+            return node
+    return None
+
+
+@functools.lru_cache(maxsize=32)
+def _parsed(filename: str, text: str) -> ast.Module | None:
+    try:
+        return ast.parse(text, filename)
+    except SyntaxError:
+        return None
+
+
+def _same_code(node: ast.FunctionDef | ast.Lambda, code: types.CodeType) -> bool:
+    """Whether `node`, compiled with `code`'s free names as enclosing locals, gives
+    `code`'s instructions (jump targets and line markers aside) and names."""
+    inner = ast.unparse(node) if isinstance(node, ast.FunctionDef) else \
+        f"f__ = {ast.unparse(node)}"
+    free = "".join(f"    {v} = None\n" for v in code.co_freevars)
+    try:
+        outer = compile(f"def outer__():\n{free}{textwrap.indent(inner, '    ')}\n",
+                        "<check>", "exec")
+    except SyntaxError:
+        return False
+    found = [c for c in _codes(outer) if c.co_name == code.co_name]
+    return any(_instructions(c) == _instructions(code) and c.co_names == code.co_names
+               and c.co_varnames == code.co_varnames and c.co_freevars == code.co_freevars
+               for c in found)
+
+
+def _codes(code: types.CodeType):
+    for c in code.co_consts:
+        if isinstance(c, types.CodeType):
+            yield c
+            yield from _codes(c)
+
+
+def _instructions(code: types.CodeType) -> list:
+    # a call split over lines compiles its attribute as LOAD_ATTR, not LOAD_METHOD (3.11)
+    jumps = set(dis.hasjrel + dis.hasjabs)
+    return [(i.opname.replace("LOAD_METHOD", "LOAD_ATTR"),
+             None if i.opcode in jumps else
+             i.argval.co_name if isinstance(i.argval, types.CodeType) else i.argval)
+            for i in dis.get_instructions(code) if i.opname not in ("NOP", "CACHE")]
