@@ -50,7 +50,8 @@ def _integrator(core):
 
 
 def _no_grid(n):
-    return np.zeros(0), np.zeros((0, n))
+    G = np.zeros(0)
+    return (G, *_radau.grid_arrays(G, n, n))
 
 
 def _run(advance, y0, t_end, rtol, atol, watched=False):
@@ -78,15 +79,18 @@ def test_stiff_linear_system_matches_the_matrix_exponential(rtol):
 
 def test_output_times_are_recorded_from_the_dense_output():
     M = np.array([[0.0, 1.0], [-1.0, 0.0]])          # a rotation: y = (cos t, -sin t)
-    advance = _integrator(lambda t, z, P: (M @ z, z.copy(), 1.0))
+    advance = _integrator(lambda t, z, P: (M @ z, np.array([t, z[0], z[1]]), 1.0 - z[0] ** 2))
     state = _radau.radau_state(0.0, np.array([1.0, 0.0]))
     G = np.linspace(0.005, 5.995, 600)                # more output times than steps
-    X = np.full((G.size, 2), np.nan)
-    assert advance(*state, np.zeros(0), G, X, 6.0, 6.0, 1e-10, 1e-12, np.inf, 10**6,
+    X, YG, MG = (np.full(shape, np.nan) for shape in ((G.size, 2), (G.size, 3), G.size))
+    assert advance(*state, np.zeros(0), G, X, YG, MG, 6.0, 6.0, 1e-10, 1e-12, np.inf, 10**6,
                    False) == _radau.RADAU_TARGET
     S, K = state[0], state[1]
     assert S[0] == 6.0 and K[6] == G.size and K[0] < G.size
     np.testing.assert_allclose(X, np.column_stack([np.cos(G), -np.sin(G)]), atol=1e-8)
+    # the signals and margin there are the core's at (t, x(t))
+    np.testing.assert_allclose(YG, np.column_stack([G, np.cos(G), -np.sin(G)]), atol=1e-8)
+    np.testing.assert_allclose(MG, 1.0 - np.cos(G) ** 2, atol=1e-8)
 
 
 def test_the_margin_crossing_is_located_inside_a_step():

@@ -165,8 +165,10 @@ def test_step_and_wall_time_budgets_end_the_run_cleanly():
     with pytest.warns(SolverWarning, match="step budget"):
         sparse = simulate(sc.closed_loop, [0.0, 20.0], sc.X0, max_steps=40)
     assert sparse.t[-1] == resp.t[-1] and np.all(sparse.x[:, -1] == resp.x[:, -1])
+    # well below the compiled run's whole time (about 0.05 s; the budget is checked
+    # every 256 steps there)
     with pytest.warns(SolverWarning, match="wall-time budget"):
-        r2 = simulate(sc.closed_loop, T, sc.X0, max_wall_time=0.05)
+        r2 = simulate(sc.closed_loop, T, sc.X0, max_wall_time=0.005)
     assert r2.success is False and r2.t[-1] < 20
     for bad in (dict(max_steps=0), dict(max_steps=2.5), dict(max_wall_time=-1.0)):
         with pytest.raises(ValueError, match="max_"):

@@ -269,13 +269,15 @@ def _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
     K[5] = 0
 
 
-def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, t_bound, top, rtol, atol, max_step,
-                  steps_left, watched):
+def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, atol,
+                  max_step, steps_left, watched):
     """Take accepted steps until t = t_bound, an exit, a failure or `steps_left` steps.
 
     A state from :func:`radau_state` is begun first. The output times `G`
     (increasing, inside the run) that a step passes are recorded from its
-    dense output into the rows of `X`, K[6] of them so far. Returns
+    dense output into the rows of `X`, K[6] of them so far, with the loop's
+    signals and margin there (``core``'s second and third values) in the rows
+    of `YG` and in `MG`. Returns
     RADAU_TARGET, RADAU_EXIT (S[6] the exit time, the state there is the
     dense output's), RADAU_FAILED or RADAU_PAUSE (steps_left used: the
     caller checks its budgets and calls again).
@@ -377,7 +379,13 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, t_bound, top, rtol, atol, ma
         S[0] = t_new
         S[8] = h
         while K[6] < G.size and G[K[6]] <= t_new:
-            X[K[6]] = _radau_dense(Q, y_old, (G[K[6]] - t) / h)
+            # at the step's end, the step's own value (the dense output equals it but
+            # for rounding)
+            xg = y.copy() if G[K[6]] == t_new else _radau_dense(Q, y_old, (G[K[6]] - t) / h)
+            _, yg, mg_g = core(min(G[K[6]], top), xg, P)
+            X[K[6]] = xg
+            YG[K[6]] = yg
+            MG[K[6]] = mg_g
             K[6] += 1
         S[3] = h_abs
         S[4] = error_norm
@@ -447,7 +455,13 @@ def radau_state(t0: float, y0: np.ndarray, first_step: float = 0.0) -> tuple:
     return S, K, y, y.copy(), np.zeros(n), np.zeros((n, n)), np.zeros((3, n))
 
 
-def warm_up(advance, nx: int, P: np.ndarray) -> None:
+def grid_arrays(G: np.ndarray, nx: int, ny: int) -> tuple:
+    """``(X, YG, MG)`` that :func:`radau_advance` records the output times `G` into."""
+    return np.zeros((G.size, nx)), np.zeros((G.size, ny)), np.zeros(G.size)
+
+
+def warm_up(advance, nx: int, ny: int, P: np.ndarray) -> None:
     """Compile (or load) `advance` for its only signature: a zero-length run from 0."""
-    advance(*radau_state(0.0, np.zeros(nx)), P, np.zeros(0), np.zeros((0, nx)), 0.0, 0.0,
+    G = np.zeros(0)
+    advance(*radau_state(0.0, np.zeros(nx)), P, G, *grid_arrays(G, nx, ny), 0.0, 0.0,
             1e-6, 1e-8, np.inf, 1, True)

@@ -155,6 +155,16 @@ class CompiledProblem(Problem):
         _, yb, mg = self.fast._eval(t, x)
         return self._out @ yb, self._u, mg
 
+    def observe_many(self, ts, X, recorded=None):
+        if recorded is None:          # not from the compiled integrator: one call each
+            return super().observe_many(ts, X)
+        Yb, M = recorded              # what the compiled core gave at those times
+        n = M.size
+        if self.watched:
+            bad = np.flatnonzero(M <= 0)
+            n = int(bad[0]) + 1 if bad.size else n
+        return Yb[:n] @ self._out.T, np.zeros((n, 0)), M[:n].copy()
+
 
 def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float) -> tuple:
     """(CompiledLoop or None, why not): the compiled form when it is ready, or when the

@@ -57,6 +57,22 @@ class Problem:
         """``(outputs, inputs, margin)`` at an output time."""
         raise NotImplementedError
 
+    def observe_many(self, ts: np.ndarray, X: np.ndarray, recorded: tuple | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`observe` at the output times `ts` (states: the rows of `X`), in order,
+        up to and including the first one whose margin is <= 0 when watched: rows of
+        ``(outputs, inputs)`` and the margins, possibly fewer than ``len(ts)``.
+        `recorded` is what the stepper evaluated there (:meth:`.Stepper.recorded`),
+        for a problem whose evaluation it is."""
+        out = []
+        for t, x in zip(ts, X, strict=True):
+            out.append(self.observe(float(t), x))
+            if self.watched and out[-1][2] <= 0:
+                break
+        return (np.array([np.asarray(o[0], dtype=float).reshape(-1) for o in out]),
+                np.array([np.asarray(o[1], dtype=float).reshape(-1) for o in out]),
+                np.array([o[2] for o in out], dtype=float))
+
     def cut(self, t: float, x: np.ndarray) -> np.ndarray:
         """The state to go on from at the start of a segment (identity by default)."""
         return x
@@ -109,7 +125,7 @@ class Trajectory:
 
 @dataclass
 class _Rows:
-    """The recorded points (appended in time order, never rewritten)."""
+    """The recorded points, in blocks of rows (appended in time order, never rewritten)."""
 
     t: list = field(default_factory=list)
     x: list = field(default_factory=list)
@@ -117,13 +133,27 @@ class _Rows:
     u: list = field(default_factory=list)
 
     def add(self, t, x, y, u) -> None:
-        self.t.append(float(t))
-        self.x.append(np.asarray(x, dtype=float))
-        self.y.append(np.asarray(y, dtype=float).reshape(-1))
-        self.u.append(np.asarray(u, dtype=float).reshape(-1))
+        self.extend(np.array([float(t)]), np.asarray(x, dtype=float).reshape(1, -1),
+                    np.asarray(y, dtype=float).reshape(1, -1),
+                    np.asarray(u, dtype=float).reshape(1, -1))
+
+    def extend(self, ts: np.ndarray, X: np.ndarray, Y: np.ndarray, U: np.ndarray) -> None:
+        """Rows at the times `ts` (states, outputs and inputs as rows)."""
+        k = len(ts)
+        if k:
+            self.t.append(np.asarray(ts, dtype=float))
+            for store, rows in ((self.x, X), (self.y, Y), (self.u, U)):
+                store.append(np.asarray(rows, dtype=float).reshape(k, -1))
 
     def last_t(self) -> float:
-        return self.t[-1] if self.t else -np.inf
+        return float(self.t[-1][-1]) if self.t else -np.inf
+
+    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(t, x, y, u)`` with one column per point."""
+        if not self.t:
+            return np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
+        return (np.concatenate(self.t),
+                *(np.concatenate(store, axis=0).T for store in (self.x, self.y, self.u)))
 
 
 def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.ndarray,
@@ -178,7 +208,7 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                 break
             if seg.size and seg[0] == a:
                 rows.add(a, x, y, u)
-            pending = [float(tg) for tg in seg if tg > a]
+            pending, done = seg[seg > a], 0
             # inside [a, b) every block holds its pre-jump value: the stepper reads time at
             # most one bit before the cut (a stage at t = b, Radau's last node, included)
             top = b if last else float(np.nextafter(b, -np.inf))
@@ -192,18 +222,19 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                     status, message = -1, msg
                     break
                 limit = st.exit[0] if kind == EVENT else st.t
-                while pending and pending[0] <= limit:
-                    tg = pending.pop(0)
-                    xg = st.at(tg)
-                    y, u, mg = problem.observe(tg, xg)
-                    rows.add(tg, xg, y, u)
-                    if problem.watched and mg <= 0:
+                reached = int(np.searchsorted(pending, limit, side="right"))
+                if reached > done:
+                    ts, done = pending[done:reached], reached
+                    X = st.at_many(ts)
+                    Y, U, M = problem.observe_many(ts, X, st.recorded(ts))
+                    n = M.size
+                    rows.extend(ts[:n], X[:n], Y, U)
+                    if problem.watched and n and M[-1] <= 0:
                         # an excursion within one step, seen on the output grid: the
                         # earliest violation wins over a later event
-                        status, exit_point, message = 1, (tg, xg), "funnel left at an output time"
+                        status, message = 1, "funnel left at an output time"
+                        exit_point = (float(ts[n - 1]), X[n - 1].copy())
                         break
-                if status == 1:
-                    break
                 if kind == EVENT:
                     te, xe = st.exit
                     if te > rows.last_t():
@@ -228,14 +259,9 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
             if status == -1 and problem.watched and mg <= EXIT_MARGIN:
                 # the solver failed on the funnel boundary itself: that is the exit
                 status, exit_point, solver_failed = 1, (st.t, st.x.copy()), True
-    n = len(rows.t)
-    ny = rows.y[0].size if n else 0
-    nu = rows.u[0].size if n else 0
-    return Trajectory(
-        np.array(rows.t), np.array(rows.x).reshape(n, -1).T, np.array(rows.y).reshape(n, ny).T,
-        np.array(rows.u).reshape(n, nu).T, status, message, exit_point, budget.steps, nfev, njev,
-        nlu,
-        solver_failed, error)
+    t, xs, ys, us = rows.arrays()
+    return Trajectory(t, xs, ys, us, status, message, exit_point, budget.steps, nfev, njev, nlu,
+                      solver_failed, error)
 
 
 __all__ = [

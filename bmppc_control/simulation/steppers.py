@@ -111,6 +111,15 @@ class Stepper:
         of `grid` the advance passed (interpolated on the step that passed it)."""
         raise NotImplementedError
 
+    def at_many(self, ts: np.ndarray) -> np.ndarray:
+        """:meth:`at` at each of `ts` (increasing): rows of a (len(ts), nx) array."""
+        return np.array([self.at(float(tq)) for tq in ts]).reshape(len(ts), self.x.size)
+
+    def recorded(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        """What the stepper's own code evaluated at the output times `ts` (the loop's
+        signal vector as rows, and the margins), or None when it evaluates nothing."""
+        return None
+
 
 def clipped(fn, top: float | None):
     """`fn(t, x)` reading time at most `top` (None: as it is)."""
@@ -280,8 +289,9 @@ class CompiledRadauStepper(Stepper):
         self._top = self.t_bound if top is None else float(top)
         self._tol = (float(rtol), float(atol), np.inf if max_step is None else float(max_step))
         grid = np.zeros(0) if grid is None else np.asarray(grid, dtype=float)
-        self._grid = np.ascontiguousarray(grid[(grid > self.t) & (grid < self.t_bound)])
-        self._at_grid = np.zeros((self._grid.size, self.x.size))
+        self._grid = np.ascontiguousarray(grid[(grid > self.t) & (grid <= self.t_bound)])
+        self._at_grid, self._y_grid, self._m_grid = _radau.grid_arrays(
+            self._grid, self.x.size, loop.ny)
         self._advance = loop.radau
         self._state = _radau.radau_state(self.t, self.x, float(first_step or 0.0))
 
@@ -297,8 +307,8 @@ class CompiledRadauStepper(Stepper):
         before = int(K[0])
         try:
             code = self._advance(S, K, y, y_old, f, J, Q, self._loop.P, self._grid,
-                                 self._at_grid, self.t_bound, self._top, rtol, atol, max_step,
-                                 left, self._watched)
+                                 self._at_grid, self._y_grid, self._m_grid, self.t_bound,
+                                 self._top, rtol, atol, max_step, left, self._watched)
         except Exception as exc:  # noqa: BLE001 - a user function's fault: replayed
             self._sync(before)
             self._replay()
@@ -341,6 +351,24 @@ class CompiledRadauStepper(Stepper):
             return self._at_grid[k].copy()
         s = (tq - S[1]) / S[8]
         return y_old + s * (Q[0] + s * (Q[1] + s * Q[2]))
+
+    def _rows(self, ts: np.ndarray) -> slice | None:
+        """The rows of the recorded output times that are exactly `ts`, or None."""
+        if len(ts) == 0:
+            return None
+        k = int(np.searchsorted(self._grid, ts[0]))
+        stop = k + len(ts)
+        if stop <= self._state[1][6] and np.array_equal(self._grid[k:stop], ts):
+            return slice(k, stop)
+        return None
+
+    def at_many(self, ts: np.ndarray) -> np.ndarray:
+        rows = self._rows(ts)
+        return self._at_grid[rows].copy() if rows is not None else super().at_many(ts)
+
+    def recorded(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
+        rows = self._rows(ts)
+        return None if rows is None else (self._y_grid[rows], self._m_grid[rows])
 
 
 def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:

@@ -45,10 +45,12 @@ class CompiledLoop:
     """
 
     def __init__(self, core, P: np.ndarray, calls: list | None = None,
-                 radau: tuple | None = None) -> None:
+                 radau: tuple | None = None, ny: int = 0) -> None:
         self._core, self.P, self._calls = core, P, list(calls or [])
         #: ``radau_advance`` compiled with this loop (:mod:`._radau`), or None.
         self.radau = radau
+        #: Length of the signal vector ``y`` (``core``'s second value).
+        self.ny = int(ny)
 
     def _eval(self, t: float, z: np.ndarray):
         # one signature only (C-contiguous float64), so the disk cache always applies
@@ -175,7 +177,7 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     if isinstance(compiled, NotCompilable):
         raise compiled
     core, radau = compiled
-    return CompiledLoop(core, P, b.calls, radau)
+    return CompiledLoop(core, P, b.calls, radau, ny)
 
 def _settle(future: Future, *args) -> None:
     """Build a loop into `future` (the core, or the NotCompilable saying why not)."""
@@ -216,7 +218,7 @@ def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
             # compile (or load) now, so that a function numba cannot type is reported here
             with LOCK:
                 core(0.0, np.zeros(nx), P)
-                _radau.warm_up(radau, nx, P)
+                _radau.warm_up(radau, nx, ny, P)
             if module is not None:
                 mark_built(*module.__bmppc_cache__)
             return core, radau
