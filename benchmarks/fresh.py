@@ -3,7 +3,9 @@
 Prints JSON: the hand-fused numpy right-hand side on scipy Radau (rtol 1e-6,
 atol 1e-8), timed in this process first (it touches neither numba nor the
 package's cache), then the package's first ``simulate`` call of the same loop,
-with import and everything it loads or compiles included. ``--wait`` then
+with the import of the package (and of python-control, which it imports)
+and everything it loads or compiles included; ``import_s`` is that import
+alone. ``--wait`` then
 builds the compiled form (``compiled=True``), as a session that goes on would,
 so that a later process finds it in the cache. Run by benchmarks/run.py with
 empty or shared cache directories (BMPPC_CACHE_DIR, NUMBA_CACHE_DIR).
@@ -33,8 +35,10 @@ def main() -> None:
     start = time.perf_counter()
     solve_ivp(rhs, (0, 20), z0, method="Radau", t_eval=T, rtol=1e-6, atol=1e-8)
     anchor = time.perf_counter() - start
+    assert "bmppc_control" not in sys.modules and "control" not in sys.modules
     start = time.perf_counter()
     import bmppc_control as bm
+    imported = time.perf_counter() - start
     if case == "paper":
         sc = bm.paper_example()
         loop, x0 = sc.closed_loop, sc.X0
@@ -46,7 +50,9 @@ def main() -> None:
     if wait:       # a session that goes on to build the compiled form for later runs
         bm.simulate(loop, T, x0, on_exit="quiet", compiled=True)
     print(json.dumps({"case": case, "hand_fused_radau_s": anchor, "first_call_s": first,
-                      "ratio": first / anchor, "path": resp.solver_stats.path,
+                      "ratio": first / anchor, "import_s": imported,
+                      "after_import_ratio": (first - imported) / anchor,
+                      "path": resp.solver_stats.path,
                       "note": resp.solver_stats.note, "success": bool(resp.success),
                       "end": float(resp.t[-1])}))
 

@@ -14,8 +14,6 @@ import warnings
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from bmppc_control import paper_example, simulate
-
 
 def monolithic_rhs(t, z):
     """Section V closed loop written out by hand (independent of the package)."""
@@ -34,6 +32,10 @@ def monolithic_rhs(t, z):
 
 
 def main() -> None:
+    # imported here: benchmarks/fresh.py imports monolithic_rhs before timing the package's
+    # import
+    from bmppc_control import paper_example, simulate
+
     t = np.linspace(0.0, 20.0, 2001)
     z0 = np.array([-1.0, 1.6, 0.0, 0.0, 0.0])
     start = time.perf_counter()
