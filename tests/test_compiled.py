@@ -182,39 +182,32 @@ def test_plant_functions_that_call_module_helpers_compile():
     np.testing.assert_allclose(fast.x, slow.x, atol=1e-6)
 
 
-def _drawn_plant(a, w):
-    """A plant whose coefficients are closure floats, as paper_plant(stiffness=...) is."""
-    def f2(t, xb):
-        return -a * xb[1:2] - w * np.sin(xb[0:1]) + 0.1 * np.cos(t) * np.ones(1)
-
-    def g2(t, xb):
-        return (1.0 + 0.2 * w * np.cos(xb[0:1])).reshape(1, 1)
-
-    return [lambda t, xb: np.zeros(1), f2], [lambda t, xb: np.eye(1), g2]
-
-
 def test_plants_differing_in_closure_floats_share_one_compiled_loop():
-    """A closure's floats are read at run time (a Monte Carlo draw does not compile
-    again), and each draw's run equals an independent loop with its own numbers."""
-    rho0, rho_inf, c = np.full((2, 1), 2.0), np.full((2, 1), 0.05), np.full((2, 1), 0.5)
-    rho = [bm.ExponentialPerformance(rho0[i], rho_inf[i], 1.0) for i in range(2)]
+    """paper_plant's coefficients are closure floats: they are read at run time (a Monte
+    Carlo draw does not compile again), and each draw's run equals an independent loop
+    that calls the same plant functions with its own numbers."""
+    from bmppc_control.paper.example import paper_plant, paper_reference
+
+    sc = bm.paper_example()
+    rho0, rho_inf = np.full((2, 2), 2.01), np.full((2, 2), 0.01)
+    c = np.array([[0.8, 0.8], [1.0, 1.0]])
     t = np.linspace(0.0, 3.0, 151)
     loops = []
-    for a, w in ((1.0, 2.0), (1.7, 0.6)):
-        f, g = _drawn_plant(a, w)
-        loop = bm.closed_loop(bm.strict_feedback_plant(f, g, 1),
-                              bm.ppc_law(1.0, c, 2.0, rho, m=1), bm.saturation(1.5, m=1),
-                              bm.sigma_generator(1, 5.0, 2.0, 0.05, 3.0),
-                              reference=lambda t: np.array([0.5 * np.sin(t)]))
-        ref = GenericLoop(2, 1, f, g, lambda t: [0.5 * np.sin(t)], rho0, rho_inf, 1.0,
-                          [1.0, 1.0], c, 2.0, 5.0, 0.05, 3.0, 1.5)
-        want = ref.solve([0.3, 0.0, 0.0], t)
-        resp = bm.simulate(loop, t, [0.3, 0.0], rtol=1e-9, atol=1e-11, compiled=True)
+    for coeff in ({"stiffness": 2.3, "gain": 0.9}, {"stiffness": 1.7, "cubic": 1.2}):
+        plant = paper_plant(**coeff)
+        loop = bm.closed_loop(plant, sc.law, sc.saturation, sc.sigma, reference=paper_reference)
+        ref = GenericLoop(2, 2, plant.f, plant.g, paper_reference, rho0, rho_inf, 1.0,
+                          [1.0, 1.0], c, 4.1, 10.0, 0.02, 20.0, 5.0)
+        want = ref.solve(np.append(PAPER_X0, 0.0), t)
+        resp = bm.simulate(loop, t, PAPER_X0, rtol=1e-9, atol=1e-11, compiled=True)
         assert resp.solver_stats.path == "compiled" and resp.success and want.status == 0
         assert np.max(np.abs(resp.x - want.y) / (1.0 + np.abs(want.y))) < 1e-5
         loops.append(compiled.compile_loop(loop))
-    assert loops[1].radau is loops[0].radau            # one compiled integrator for both
-    assert np.isin([1.7, 0.6], loops[1].P).all() and not np.isin([1.7], loops[0].P).any()
+    nominal = compiled.compile_loop(sc.closed_loop)
+    # one compiled integrator for the nominal plant and both draws
+    assert loops[0].radau is nominal.radau and loops[1].radau is nominal.radau
+    assert np.isin([2.3, 0.9], loops[0].P).all() and np.isin([1.7, 1.2], loops[1].P).all()
+    assert not np.isin([2.3, 1.7], nominal.P).any()
 
 
 def test_a_closure_float_is_lifted_only_where_its_source_is_the_code():
