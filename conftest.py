@@ -1,7 +1,7 @@
 """Suite-wide test configuration: the ``slow`` marker.
 
 The README's test command runs every test but the few long ones
-(``pytest -m "not slow"``), so that a contributor has it back in minutes;
+(``pytest -m "not slow" -n auto``), so that a contributor has it back in minutes;
 CI (``.ci/run``) runs those too, with ``pytest -m slow``. The long ones are
 listed here, in one place: the two study notebooks, the study command, the
 tuning searches, the compile-cache tests, which compile in fresh
