@@ -298,3 +298,24 @@ def test_nobody_without_a_home_runs_compiled(tmp_path):
     res = json.loads(out.stdout.strip().splitlines()[-1])
     assert res["path"] == "compiled"
     np.testing.assert_allclose(res["x"], numpy_reference(1.0), atol=1e-5)
+
+
+def test_an_entry_built_with_numbas_index_elsewhere_is_not_waited_for(tmp_path, monkeypatch):
+    """numba keeps an entry's index in $NUMBA_CACHE_DIR (or beside the entry): built under
+    one location, the entry is compiled again under another, so a run that does not wait
+    for a compile (compiled=None) must not count it as built."""
+    import importlib.metadata
+
+    monkeypatch.setenv("BMPPC_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("NUMBA_CACHE_DIR", raising=False)
+    src, names = "def core(t, z, P):\n    return z, z, 1.0\n", {}
+    directory = disk_cache.private_dir()
+    name = f"bmppc_core_{disk_cache.cache_key(src, names, importlib.metadata.version('numba'))}"
+    (directory / f"{name}.py").write_text(src)
+    assert not disk_cache.on_disk(src, names)            # not built yet
+    disk_cache.mark_built(directory, name)
+    assert disk_cache.on_disk(src, names)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    assert not disk_cache.on_disk(src, names)
+    disk_cache.mark_built(directory, name)               # built again, for that location
+    assert disk_cache.on_disk(src, names)

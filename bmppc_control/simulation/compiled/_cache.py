@@ -137,9 +137,16 @@ def cache_key(src: str, names: dict, numba_version: str) -> str | None:
     return hashlib.sha256("\n".join(parts).encode()).hexdigest()[:24]
 
 
+def _numba_index() -> str:
+    """Where numba keeps its index files for an entry: ``$NUMBA_CACHE_DIR``, or beside the
+    entry ("" then). An entry whose index numba cannot find there is compiled again."""
+    return os.environ.get("NUMBA_CACHE_DIR", "")
+
+
 def on_disk(src: str, names: dict) -> bool:
-    """Whether this loop was built into the disk cache before (then it loads in about a
-    second, and is worth waiting for); decided without importing numba."""
+    """Whether this loop was built into the disk cache before, for numba's present index
+    location (then it loads in about a second, and is worth waiting for); decided
+    without importing numba."""
     try:
         version = importlib.metadata.version("numba")
     except importlib.metadata.PackageNotFoundError:
@@ -148,14 +155,18 @@ def on_disk(src: str, names: dict) -> bool:
     if digest is None:
         return False
     directory = cache_dir()
-    return (directory / f"bmppc_core_{digest}.built").is_file() and \
-        (directory / f"bmppc_core_{digest}.py").is_file()
+    try:
+        index = (directory / f"bmppc_core_{digest}.built").read_text()
+    except (OSError, UnicodeDecodeError):
+        return False
+    return index == _numba_index() and (directory / f"bmppc_core_{digest}.py").is_file()
 
 
 def mark_built(directory: Path, name: str) -> None:
-    """Record that numba compiled (and cached) this entry: later processes wait for it."""
+    """Record that numba compiled (and cached) this entry, and where its index is: later
+    processes with the same index location wait for it."""
     with contextlib.suppress(OSError):
-        (directory / f"{name}.built").touch()
+        (directory / f"{name}.built").write_text(_numba_index())
 
 
 def cached_module(src: str, names: dict, numba_version: str):
