@@ -229,7 +229,7 @@ def lifted(fn) -> tuple[types.FunctionType, np.ndarray] | None:
     scope = dict(fn.__globals__)
     scope.update({v: free[v] for v in free if v not in floats})
     exec(source, scope)  # noqa: S102 - the user's own function, recompiled
-    name = code.co_name if code.co_name.isidentifier() else "lifted"
+    name = _def_name(code)
     out = scope.pop(name)
     if name in fn.__globals__:       # the definition replaced a global of that name
         scope[name] = fn.__globals__[name]
@@ -238,6 +238,11 @@ def lifted(fn) -> tuple[types.FunctionType, np.ndarray] | None:
 
 #: (code, lifted names) -> the compiled definition of the lifted form, or None
 _LIFTED: dict = {}
+
+
+def _def_name(code: types.CodeType) -> str:
+    """The name the lifted form is defined under (a lambda's is not an identifier)."""
+    return code.co_name if code.co_name.isidentifier() else "lifted"
 
 
 def _lifted_source(fn: types.FunctionType, floats: tuple) -> types.CodeType | None:
@@ -251,8 +256,7 @@ def _lifted_source(fn: types.FunctionType, floats: tuple) -> types.CodeType | No
         if node is not None and CLOSURE_ARG not in args + list(code.co_freevars):
             body = ([ast.unparse(st) for st in node.body] if isinstance(node, ast.FunctionDef)
                     else [f"return {ast.unparse(node.body)}"])
-            name = code.co_name if code.co_name.isidentifier() else "lifted"
-            lines = [f"def {name}({', '.join(args + [CLOSURE_ARG])}):"]
+            lines = [f"def {_def_name(code)}({', '.join(args + [CLOSURE_ARG])}):"]
             lines += [f"    {v} = {CLOSURE_ARG}[{k}]" for k, v in enumerate(floats)]
             lines += ["    " + line for st in body for line in st.splitlines()]
             try:
