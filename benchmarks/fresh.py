@@ -5,9 +5,9 @@ atol 1e-8), timed in this process first (it touches neither numba nor the
 package's cache), then the package's first ``simulate`` call of the same loop,
 with the import of the package (and of python-control, which it imports)
 and everything it loads or compiles included; ``import_s`` is that import
-alone. ``--wait`` then
-builds the compiled form (``compiled=True``), as a session that goes on would,
-so that a later process finds it in the cache. Run by benchmarks/run.py with
+alone. ``--wait`` then builds the compiled form (``compiled=True``), as a
+session that goes on would, so that a later process finds it in the cache.
+Run by benchmarks/run.py with
 empty or shared cache directories (BMPPC_CACHE_DIR, NUMBA_CACHE_DIR).
 """
 
