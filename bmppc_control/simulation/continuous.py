@@ -224,10 +224,14 @@ def simulate(
         only in ``success``, ``message`` and ``funnel_exit``, as
         :func:`~bmppc_control.sweep` records them).
     method (or solve_ivp_method) : str or scipy.integrate.OdeSolver subclass, optional
-        ODE method: "CVODE" (default: SUNDIALS' variable-order BDF, through
-        scikit-sundae, with its own root finding on the funnel margin), or a
-        scipy solver ("Radau", "BDF", "LSODA", "RK45", ...), run by the same
-        driver with the exit located on the step's dense output.
+        ODE method: "Radau" (default: Radau IIA of order 5; on the compiled
+        path the one compiled with the loop, else scipy's), another scipy
+        solver ("BDF", "LSODA", "RK45", ...), or "CVODE" (SUNDIALS'
+        variable-order BDF through scikit-sundae, with its own root finding
+        on the funnel margin), all run by the same driver. The default was
+        chosen by measuring errors against a tight reference: the multistep
+        methods stall near 2e-4 on the paper example's velocity states
+        (``docs/solvers.md``).
     rtol, atol : float, optional
         Solver tolerances (defaults 1e-6, 1e-8).
     max_steps, max_wall_time : int or float, optional

@@ -13,7 +13,8 @@ from ..blocks.plants import StrictFeedbackPlant
 MAX_GRID_POINTS = 1_000_001
 
 #: Default solver and tolerances, chosen by measurement on the paper example
-#: (benchmarks/run.py; docs/solvers.md): SUNDIALS CVODE (BDF).
+#: (benchmarks/run.py; docs/solvers.md): Radau IIA, which CVODE, BDF and LSODA
+#: do not match in accuracy on these loops at any tolerance.
 DEFAULT_METHOD = "Radau"
 DEFAULT_RTOL = 1e-6
 DEFAULT_ATOL = 1e-8
