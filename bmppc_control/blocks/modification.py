@@ -14,9 +14,9 @@ _NORMS = {"l1": 1, "l2": 2}
 def input_norm(v: np.ndarray, norm: str = "l1") -> float:
     """||v||_1 (the paper's choice) or ||v||_2 (Remark 3)."""
     if norm == "l1":
-        return float(np.sum(np.abs(v)))
+        return float(np.abs(v).sum())
     if norm == "l2":
-        return float(np.sqrt(np.sum(v * v)))
+        return float(np.sqrt((v * v).sum()))
     raise ValueError("norm must be 'l1' or 'l2'")
 
 

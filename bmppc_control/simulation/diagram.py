@@ -114,14 +114,14 @@ class OrderedDiagram:
         u = np.asarray(u, dtype=float).reshape(-1)
         y = np.zeros(self._ny)
         for sub, xs, _, ys, gather in self._order:
-            y[ys] = np.reshape(sub._out(t, x[xs], gather(y, u)), -1)
-        return self._C @ y + self._B @ u, y
+            y[ys] = sub._out(t, x[xs], gather(y, u))   # python-control's _out: 1-D
+        return (self._C @ y + self._B @ u if u.size else self._C @ y), y
 
     def _blocks_rhs(self, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         dx = np.empty(x.size)
         for sub, xs, us, _ in self._blocks:
             if sub.nstates:
-                dx[xs] = np.reshape(sub._rhs(t, x[xs], ulist[us]), -1)
+                dx[xs] = sub._rhs(t, x[xs], ulist[us])          # python-control's _rhs: 1-D
         return dx
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
