@@ -7,7 +7,8 @@ import pytest
 from independent import GenericLoop
 
 import bmppc_control as bm
-from bmppc_control.paper.example import PAPER_X0
+from bmppc_control.blocks.faults import step_change
+from bmppc_control.paper.example import PAPER_X0, paper_fault_checks, paper_reference
 from bmppc_control.simulation import compiled
 from bmppc_control.simulation.compiled._user import stable
 from bmppc_control.simulation.diagram import OrderedDiagram
@@ -64,6 +65,41 @@ def test_paper_loop_rhs_equals_the_numpy_pass():
                                rtol=1e-12)
 
 
+def _baseline_loop(name):
+    if name == "ubar 5->3":      # the fault study's saturation level drop at 5 s
+        sc = bm.paper_example()
+        return paper_fault_checks()[name](sc.law, sc.saturation, sc.sigma)
+    return bm.paper_example(name).closed_loop
+
+
+@pytest.mark.parametrize(("name", "horizon"), [("standard_ppc", 1.0), ("refmod_ppc", 2.0),
+                                               ("pid", 2.0), ("ubar 5->3", 8.0)])
+def test_baselines_and_the_level_drop_compile_to_the_numpy_pass(name, horizon):
+    """The comparison's baselines and a step in the saturation level run compiled: the same
+    right-hand side as the blocks' numpy pass, the same trajectory and the same exit."""
+    loop = _baseline_loop(name)
+    fast = compiled.compile_loop(loop, horizon=horizon)
+    diagram = OrderedDiagram(loop)
+    loop._update_params({})
+    rng = np.random.default_rng(2)
+    for _ in range(10):
+        z, t = rng.normal(size=loop.nstates) * 0.6, rng.uniform(0, 10)
+        np.testing.assert_allclose(fast.rhs(t, z), diagram.dynamics(t, z, np.zeros(0)),
+                                   rtol=1e-12, atol=1e-12)
+    t = np.linspace(0, horizon, int(100 * horizon) + 1)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        got = bm.simulate(loop, t, PAPER_X0)
+        want = bm.simulate(loop, t, PAPER_X0, compiled=False)
+    assert got.solver_stats.path == "compiled" and want.solver_stats.path == "ordered"
+    assert got.success == want.success and got.t.size == want.t.size
+    np.testing.assert_allclose(got.x, want.x, atol=1e-4)
+    if want.funnel_exit is not None:   # standard PPC leaves at 0.3277 s, the level drop at 7.31 s
+        assert got.funnel_exit.time == pytest.approx(want.funnel_exit.time, abs=1e-6)
+        assert (got.funnel_exit.step, got.funnel_exit.channel) == \
+            (want.funnel_exit.step, want.funnel_exit.channel)
+
+
 def test_paper_example_compiled_matches_numpy_path():
     sc = bm.paper_example()
     t = np.linspace(0, 20, 2001)
@@ -115,10 +151,16 @@ def test_loops_without_a_compiled_form_are_refused_with_the_reason():
     resp = bm.simulate(loop, [0.0, 0.5], [0.3])
     assert resp.solver_stats.path == "ordered"
     assert "closure" in resp.solver_stats.note
-    sc = bm.paper_example("standard_ppc")
-    with pytest.raises(ValueError, match="has no compiled form"):
-        bm.simulate(sc.closed_loop, [0.0, 0.1], sc.X0, compiled=True)
     sc = bm.paper_example()
+    wavy = bm.closed_loop(sc.plant, sc.law, bm.saturation(lambda t: 5.0 + np.sin(t), m=2),
+                          sc.sigma, reference=paper_reference)
+    with pytest.raises(ValueError, match="has no compiled form: .*level other than a step"):
+        bm.simulate(wavy, [0.0, 0.1], sc.X0, compiled=True)
+    # a step to a level the numpy path refuses when the run gets there: not compiled either
+    bad = bm.closed_loop(sc.plant, sc.law, bm.saturation(step_change(1.0, 5.0, -1.0), m=2),
+                         sc.sigma, reference=paper_reference)
+    with pytest.raises(ValueError, match="has no compiled form: .*levels > 0"):
+        bm.simulate(bad, [0.0, 0.1], sc.X0, compiled=True)
     open_loop = bm.closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma)  # yd as inputs
     with pytest.raises(ValueError, match="the loop has inputs"):
         bm.simulate(open_loop, [0.0, 0.1], sc.X0, inputs=[0.0, 1.0], compiled=True)

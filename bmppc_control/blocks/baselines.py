@@ -177,12 +177,7 @@ def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
     beta = positive_scalar(beta, "beta")
 
     def updfcn(t, x, u, params):
-        b = params[key]
-        s = x.reshape(n, m)
-        ds = -b * s
-        ds[:-1] += s[1:]
-        ds[-1] += u[m:] - u[:m]
-        return ds.ravel()
+        return refmod_rate(x.reshape(n, m), u[:m], u[m:], params[key]).reshape(-1)
 
     names = modification_names(n, m)
     sys = ReferenceModification(updfcn, None, inputs=vector("u", m) + vector("usat", m),
@@ -191,16 +186,32 @@ def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
     return sys
 
 
+def refmod_rate(s: np.ndarray, u: np.ndarray, usat: np.ndarray, beta: float) -> np.ndarray:
+    """The filter chain of :func:`reference_modification`, ``s`` (n, m) -> ds/dt (n, m):
+    sigma_i' = -beta sigma_i + sigma_{i+1}, sigma_n' = -beta sigma_n + (usat - u).
+    Written for numpy and numba alike (see :mod:`bmppc_control.simulation.compiled`)."""
+    ds = -beta * s
+    ds[:-1] += s[1:]
+    ds[-1] += usat - u
+    return ds
+
+
 class RefModPPCLaw(StandardPPCLaw):
     """PPC with reference-modified funnels; created by :func:`refmod_ppc_law`."""
 
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x - sigma (n, m), yd (m,) and the centers sigma (n, m), from
         ``[x.., yd.., sigma1.., ..., sigman..]``: the funnels shift by sigma (eq. (74))."""
-        nm = self.n * self.m
-        u_in = np.asarray(u_in, dtype=float)
-        s = u_in[nm + self.m:].reshape(self.n, self.m)
-        return u_in[:nm].reshape(self.n, self.m) - s, u_in[nm:nm + self.m], s
+        return refmod_states(np.asarray(u_in, dtype=float), self.n, self.m)
+
+
+def refmod_states(u_in: np.ndarray, n: int, m: int) -> tuple:
+    """``[x.., yd.., sigma1.., ..., sigman..]`` -> (x - sigma (n, m), yd (m,), sigma (n, m)):
+    the states the standard recursion sees when the funnels are centred on sigma (eq. (74)).
+    Written for numpy and numba alike."""
+    nm = n * m
+    s = u_in[nm + m:].reshape(n, m)
+    return u_in[:nm].reshape(n, m) - s, u_in[nm:nm + m], s
 
 
 def refmod_ppc_law(
@@ -341,13 +352,13 @@ class PIDController(NonlinearIOSystem):
     def _signal(self, u, z, p):
         """(e, v): the error yd - x1 and the unsaturated command kp e + z - kd x2."""
         m, off, k = self.m, self._off, self.keys
-        e = u[off:off + m] - u[:m]
-        d = p[k["kd"]] * u[m:2 * m] if self.use_d else 0.0
-        return e, p[k["kp"]] * e + z - d
+        x2 = u[m:2 * m] if self.use_d else np.zeros(m)
+        return pid_command(u[:m], x2, u[off:off + m], z, p[k["kp"]], p[k["kd"]])
 
     def _rate(self, t, z, u, params):
         e, v = self._signal(u, z, params)
-        return params[self.keys["ki"]] * e + (u[self._off + self.m:] - v) / params[self.keys["tt"]]
+        return pid_rate(e, v, u[self._off + self.m:], params[self.keys["ki"]],
+                        params[self.keys["tt"]])
 
     def _output(self, t, z, u, params):
         return self._signal(u, z, params)[1]
@@ -366,6 +377,19 @@ class PIDController(NonlinearIOSystem):
                              "has a derivative term, which is fixed when the block is built "
                              "(its x2 inputs); build another pid_controller instead")
         return out
+
+
+def pid_command(x1: np.ndarray, x2: np.ndarray, yd: np.ndarray, z: np.ndarray, kp, kd
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """(e, v) of :func:`pid_controller`: e = yd - x1 and v = kp e + z - kd x2 (x2 = 0 with
+    no derivative term). Written for numpy and numba alike."""
+    e = yd - x1
+    return e, kp * e + z - kd * x2
+
+
+def pid_rate(e: np.ndarray, v: np.ndarray, usat: np.ndarray, ki, tt) -> np.ndarray:
+    """z' = ki e + (usat - v) / tt: the integral with back-calculation anti-windup."""
+    return ki * e + (usat - v) / tt
 
 
 def _pid_gain(v, label: str, m: int, allow_zero: bool = False) -> np.ndarray:
@@ -426,7 +450,7 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
 
 
 __all__ = [
-    "lqr_controller", "modification_names", "pid_controller", "PIDController",
-    "reference_modification", "ReferenceModification", "refmod_ppc_law", "RefModPPCLaw",
-    "standard_ppc_law", "StandardPPCLaw",
+    "lqr_controller", "modification_names", "pid_command", "pid_controller", "pid_rate",
+    "PIDController", "reference_modification", "ReferenceModification", "refmod_ppc_law",
+    "refmod_rate", "refmod_states", "RefModPPCLaw", "standard_ppc_law", "StandardPPCLaw",
 ]

@@ -9,9 +9,16 @@ from dataclasses import dataclass, field
 import numpy as np
 from control import StateSpace
 
+from ...blocks.baselines import (
+    PIDController,
+    ReferenceModification,
+    RefModPPCLaw,
+    StandardPPCLaw,
+)
 from ...blocks.faults import (
     ActuatorEffectiveness,
     SensorNoise,
+    StepChange,
 )
 from ...blocks.law import PPCLaw
 from ...blocks.mappings import LOG, TAN
@@ -106,14 +113,18 @@ def _emit_law(b: Builder, k, sub: PPCLaw, ys, u, params):
         raise NotCompilable(f"law {sub.name!r} has performance functions other than "
                             "ExponentialPerformance")
     n, m = sub.n, sub.m
-    g = sub.gains(params)
+    gains, eta = sub.recursion_gains(params)    # eta = 0 for the sigma-free laws
     o = b.size
     for a in ("rho0", "rho_inf", "rate"):
         b.param(np.array([np.broadcast_to(getattr(r, a), (m,)) for r in sub.rho]))
-    b.param(g["k"])
-    b.param(g["eta"])
-    b.keys.append(("ppc", n, m, sub.mapping.name))
-    b.out += [f"al{k}, mg{k} = _law_{sub.mapping.name}(t, {u}, P, {b.offset(o)}, "
+    b.param(gains)
+    b.param(eta)
+    # the baselines run the same kernel on their input laid out as BM-PPC's
+    kind = ("refmod" if isinstance(sub, RefModPPCLaw) else
+            "standard" if isinstance(sub, StandardPPCLaw) else "bmppc")
+    arg = u if kind == "bmppc" else f"_{kind}_input({u}, {b.offset(n)}, {b.offset(m)})"
+    b.keys.append(("ppc", kind, n, m, sub.mapping.name))
+    b.out += [f"al{k}, mg{k} = _law_{sub.mapping.name}(t, {arg}, P, {b.offset(o)}, "
               f"{b.offset(n)}, {b.offset(m)})",
               f"y[{_sl(ys)}] = al{k}"]
     b.margin.append(f"mg = min(mg, mg{k})")
@@ -152,14 +163,45 @@ def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, param
         b.rhs.append(f"dz[{xs.start}] = _sigma(z[{xs.start}], {u}, P, {b.offset(o)}, "
                      f"{b.offset(sub.m)}, NORM_{sub.norm})")
     elif isinstance(sub, Saturation):
-        if callable({**sub.params, **(params or {})}[sub.level_key]):
-            raise NotCompilable(f"saturation {sub.name!r} has a time-varying level")
+        level = {**sub.params, **(params or {})}[sub.level_key]
+        if isinstance(level, StepChange):
+            try:            # both levels checked as the numpy path checks them
+                before, after = sub.level(-np.inf, params), sub.level(np.inf, params)
+            except ValueError as exc:   # the numpy path reports it when the run gets there
+                raise NotCompilable(str(exc)) from None
+            o = b.size
+            b.param([level.t_step])
+            b.param(before)
+            b.param(after)
+            b.keys.append(("sat-step", sub.m))
+            b.out.append(f"y[{_sl(ys)}] = _sat_step(t, {u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+            return
+        if callable(level):
+            raise NotCompilable(f"saturation {sub.name!r} has a time-varying level other than "
+                                "a step_change")
         b.keys.append(("sat", sub.m))
         o = b.size
         b.param(sub.level(0.0, params))
         b.out.append(f"y[{_sl(ys)}] = _sat({u}, P, {b.offset(o)}, {b.offset(sub.m)})")
-    elif isinstance(sub, PPCLaw):
+    elif isinstance(sub, (PPCLaw, StandardPPCLaw)):
         _emit_law(b, k, sub, ys, u, params)
+    elif isinstance(sub, ReferenceModification):
+        o = b.size
+        b.param([sub.checked_params(params)[sub.beta_key]])
+        b.keys.append(("refmod", sub.n, sub.m))
+        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
+        b.rhs.append(f"dz[{_sl(xs)}] = _refmod(z[{_sl(xs)}], {u}, P, {b.offset(o)}, "
+                     f"{b.offset(sub.n)}, {b.offset(sub.m)})")
+    elif isinstance(sub, PIDController):
+        v, names = sub.checked_params(params), sub.keys
+        o = b.size
+        for gain in ("kp", "ki", "kd", "tt"):
+            b.param(v[names[gain]])
+        b.keys.append(("pid", sub.m, sub.use_d))
+        args = (f"z[{_sl(xs)}], {u}, P, {b.offset(o)}, {b.offset(sub.m)}, "
+                f"{b.offset(int(sub.use_d))}")
+        b.out.append(f"y[{_sl(ys)}] = _pid_out({args})")
+        b.rhs.append(f"dz[{_sl(xs)}] = _pid({args})")
     elif isinstance(sub, ActuatorEffectiveness):
         if sub.steps is None:
             raise NotCompilable(f"actuator {sub.name!r}: only a constant or a step_change "

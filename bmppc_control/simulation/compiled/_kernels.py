@@ -13,6 +13,7 @@ import threading
 
 import numpy as np
 
+from ...blocks.baselines import pid_command, pid_rate, refmod_rate, refmod_states
 from ...blocks.faults import (
     effective_input,
     hold_index,
@@ -54,7 +55,8 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
 #: The blocks' own functions that compiled code calls (registered with numba as they are).
 _KERNELS = (guarded, log_value, tan_value, exponential_rho, recursion, split_law_input,
             funnel_margin, saturate, input_norm, saturation_deficiency, enhancement_term,
-            sigma_rate, strict_feedback_step, step_value, effective_input, hold_index, measured)
+            sigma_rate, strict_feedback_step, step_value, effective_input, hold_index, measured,
+            refmod_rate, refmod_states, pid_command, pid_rate)
 
 # Block kernels: the wiring of one block's functions to the run-time parameter
 # vector P (its slice starts at o). They are compiled once per machine (numba's
@@ -91,6 +93,52 @@ def _law_tan(t, u, P, o, n, m):
     x, yd, base, sigma, k, eta = _law_parts(t, u, P, o, n, m)
     xi, alpha, funnel = recursion(x, yd, base, sigma, k, eta, _map_tan)
     return alpha[n - 1].copy(), funnel_margin(xi, funnel)
+
+
+def _standard_input(u, n, m):
+    """A sigma-free law's input ``[x, yd]`` laid out as BM-PPC's, with sigma = 0 (its
+    eta are zeros in P): the standard PPC law is (12)-(18) with sigma = 0."""
+    out = np.zeros(n * m + m + 1)
+    out[:n * m + m] = u[:n * m + m]
+    return out
+
+
+def _refmod_input(u, n, m):
+    """The reference-modified law's input as BM-PPC's: x - sigma_i, yd, and sigma = 0."""
+    x, yd, _ = refmod_states(u, n, m)
+    out = np.zeros(n * m + m + 1)
+    out[:n * m] = x.reshape(n * m)
+    out[n * m:n * m + m] = yd
+    return out
+
+
+def _refmod(z, u, P, o, n, m):
+    return refmod_rate(np.ascontiguousarray(z).reshape(n, m), u[:m], u[m:2 * m],
+                       P[o]).reshape(n * m)
+
+
+def _pid_parts(z, u, P, o, m, d):
+    # P[o:]: kp, ki, kd, tt (m each); inputs x1, (x2 when d), yd, usat
+    off = 2 * m if d else m
+    x2 = np.zeros(m)
+    if d:
+        x2[:] = u[m:2 * m]
+    return pid_command(u[:m], x2, u[off:off + m], z, P[o:o + m], P[o + 2 * m:o + 3 * m])
+
+
+def _pid_out(z, u, P, o, m, d):
+    return _pid_parts(z, u, P, o, m, d)[1]
+
+
+def _pid(z, u, P, o, m, d):
+    e, v = _pid_parts(z, u, P, o, m, d)
+    off = 2 * m if d else m
+    return pid_rate(e, v, u[off + m:off + 2 * m], P[o + m:o + 2 * m], P[o + 3 * m:o + 4 * m])
+
+
+def _sat_step(t, u, P, o, m):
+    # P[o]: the instant of the level's step, then the levels before and after it
+    return saturate(u, step_value(t, P[o], P[o + 1:o + 1 + m], P[o + 1 + m:o + 1 + 2 * m]))
 
 
 def _sigma(s, u, P, o, m, norm):
@@ -137,9 +185,10 @@ def _numba_locked():
         raise NotCompilable(
             'numba is not installed (pip install "bmppc_control[compiled]")') from None
     if not _registered:
-        for fn in _KERNELS + (_law_parts, _map_log, _map_tan):
+        for fn in _KERNELS + (_law_parts, _map_log, _map_tan, _pid_parts):
             register_jitable(fn)
-        for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise):
+        for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise, _standard_input,
+                   _refmod_input, _refmod, _pid_out, _pid, _sat_step):
             BLOCK_KERNELS[fn.__name__] = jit_cached(numba, fn)
         # the integrator's loop-independent helpers: compiled once, cached by numba
         for name, fn in _radau.helpers().items():

@@ -96,7 +96,8 @@ class CompiledLoop:
 
 def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
                  wait: bool = True, horizon: float = 0.0) -> CompiledLoop | None:
-    """Compile `sys` (continuous time, no inputs, blocks of this package or LTI).
+    """Compile `sys` (continuous time, no inputs; blocks of this package, the baselines
+    included, or LTI).
 
     Parameters
     ----------
