@@ -161,9 +161,35 @@ def test_loops_without_a_compiled_form_are_refused_with_the_reason():
                          sc.sigma, reference=paper_reference)
     with pytest.raises(ValueError, match="has no compiled form: .*levels > 0"):
         bm.simulate(bad, [0.0, 0.1], sc.X0, compiled=True)
-    open_loop = bm.closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma)  # yd as inputs
-    with pytest.raises(ValueError, match="the loop has inputs"):
-        bm.simulate(open_loop, [0.0, 0.1], sc.X0, inputs=[0.0, 1.0], compiled=True)
+
+
+def test_a_loop_with_inputs_compiles_with_its_input_table():
+    """yd as loop inputs (python-control's way): the compiled core interpolates the run's
+    table as the numpy path does, and the response's inputs and outputs are the same."""
+    sc = bm.paper_example()
+    loop = bm.closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma)   # yd as inputs
+    t = np.linspace(0, 2, 2001)
+    U = np.array([paper_reference(tk) for tk in t]).T
+    fast = compiled.compile_loop(loop, inputs=(t, U), horizon=2.0)
+    diagram = OrderedDiagram(loop)
+    loop._update_params({})
+    rng = np.random.default_rng(3)
+    for _ in range(10):
+        z, tk = rng.normal(size=5) * 0.6, rng.uniform(-0.5, 2.5)   # beyond the table: held
+        u = np.array([np.interp(tk, t, row) for row in U])
+        np.testing.assert_allclose(fast.rhs(tk, z), diagram.dynamics(tk, z, u), rtol=1e-12,
+                                   atol=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")          # inputs that vary over T: it warns
+        got = bm.simulate(loop, t, sc.X0, inputs=U)
+        want = bm.simulate(loop, t, sc.X0, inputs=U, compiled=False)
+    assert got.solver_stats.path == "compiled" and want.solver_stats.path == "ordered"
+    assert got.success and want.success
+    np.testing.assert_array_equal(got.u, U)
+    np.testing.assert_allclose(got.x, want.x, atol=1e-4)
+    for j in range(0, t.size, 50):   # the outputs are the loop's outputs at those states
+        np.testing.assert_allclose(got.y[:, j], diagram.output(t[j], got.x[:, j], U[:, j]),
+                                   rtol=1e-12, atol=1e-12)
 
 
 def test_same_structure_compiles_once():

@@ -32,6 +32,7 @@ from .options import (
     check_run_options,
     initial_state,
     input_array,
+    interpolated_inputs,
     run_options,
     time_grid,
 )
@@ -132,8 +133,10 @@ class CompiledProblem(Problem):
         self.fast, self.numpy_loop = fast, numpy_loop
         self.nx, self.watched = numpy_loop.nx, numpy_loop.watched
         d = numpy_loop.diagram
+        # the loop's outputs read [block outputs y; block inputs C y + B u]
         self._out = d._out_map @ np.vstack([np.eye(d._ny), d._C])
-        self._u = np.zeros(0)
+        self._out_u = d._out_map @ np.vstack([np.zeros((d._ny, d._B.shape[1])), d._B])
+        self._ufun = numpy_loop.ufun
 
     def rhs(self, t, x):
         return self.fast.rhs(t, x)
@@ -153,7 +156,8 @@ class CompiledProblem(Problem):
 
     def observe(self, t, x):
         _, yb, mg = self.fast._eval(t, x)
-        return self._out @ yb, self._u, mg
+        u = self._ufun(t)
+        return self._out @ yb + self._out_u @ u, u, mg
 
     def observe_many(self, ts, X, recorded=None):
         if recorded is None:          # not from the compiled integrator: one call each
@@ -163,10 +167,13 @@ class CompiledProblem(Problem):
         if self.watched:
             bad = np.flatnonzero(M <= 0)
             n = int(bad[0]) + 1 if bad.size else n
-        return Yb[:n] @ self._out.T, np.zeros((n, 0)), M[:n].copy()
+        ni = self._out_u.shape[1]
+        U = np.array([self._ufun(float(tt)) for tt in ts[:n]]).reshape(n, ni) if ni else \
+            np.zeros((n, 0))
+        return Yb[:n] @ self._out.T + U @ self._out_u.T, U, M[:n].copy()
 
 
-def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float) -> tuple:
+def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float, inputs) -> tuple:
     """(CompiledLoop or None, why not): the compiled form when it is ready, or when the
     caller waits for it (compiled=True)."""
     if compiled is False or not isinstance(sys, InterconnectedSystem):
@@ -174,7 +181,8 @@ def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float) -> tuple:
     if not (compiled or _compiled.available()):
         return None, ""
     try:
-        fast = _compiled.compile_loop(sys, eff, wait=bool(compiled), horizon=horizon)
+        fast = _compiled.compile_loop(sys, eff, wait=bool(compiled), horizon=horizon,
+                                      inputs=inputs)
     except _compiled.NotCompilable as exc:
         if compiled:
             raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
@@ -313,9 +321,7 @@ def simulate(
             SampledReferenceWarning, stacklevel=2)
 
     def ufun(tt):
-        if U.shape[0] == 0:
-            return U[:, 0]
-        return np.array([np.interp(tt, t, row) for row in U])
+        return interpolated_inputs(tt, t, U)
 
     # ---- what evaluates the loop ------------------------------------------------------
     sys._update_params(eff)
@@ -329,7 +335,7 @@ def simulate(
     problem: LoopProblem | CompiledProblem = LoopProblem(sys, diagram, watch, ufun)
     if watch:
         watch.check_initial(t[0], problem.law_inputs(t[0], x0))
-    fast, note = _fast_loop(sys, eff, compiled, float(t[-1]))
+    fast, note = _fast_loop(sys, eff, compiled, float(t[-1]), (t, U))
     if fast is not None:
         problem = CompiledProblem(fast, problem)
 

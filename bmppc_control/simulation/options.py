@@ -101,6 +101,16 @@ def input_array(sys, inputs, t: np.ndarray) -> np.ndarray:
     return u
 
 
+def interpolated_inputs(tt: float, t: np.ndarray, U: np.ndarray) -> np.ndarray:
+    """The loop inputs at `tt`: each row of `U` (over the times `t`) interpolated linearly,
+    held at its end values outside them. Written for numpy and numba alike (the compiled
+    loop calls it too)."""
+    out = np.empty(U.shape[0])
+    for r in range(U.shape[0]):
+        out[r] = np.interp(tt, t, U[r])
+    return out
+
+
 #: python-control's names (`control.input_output_response`) for simulate's keywords.
 ALIASES = {"U": "inputs", "solve_ivp_method": "method", "return_states": "return_x"}
 #: The `solve_ivp_kwargs` keys simulate honours.
@@ -167,6 +177,7 @@ def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None) -> Non
 
 __all__ = [
     "ALIASES", "check_run_options", "DEFAULT_ATOL", "DEFAULT_METHOD", "DEFAULT_RTOL",
+    "interpolated_inputs",
     "initial_state", "input_array", "MAX_GRID_POINTS", "run_options",
     "SOLVE_IVP_KEYS", "time_grid",
 ]

@@ -12,9 +12,11 @@ one closed loop: which slice of the signal vector feeds which block, in the
 order of :class:`~bmppc_control.simulation.diagram.OrderedDiagram`. The user's plant
 functions f_i, g_i and reference yd are compiled with ``numba.njit`` as
 they are; a loop that cannot be compiled (a block of another kind, a plant
-function numba cannot type, loop inputs) is reported by
-:class:`NotCompilable` and :func:`~bmppc_control.simulate` keeps the numpy
-path.
+function numba cannot type) is reported by :class:`NotCompilable` and
+:func:`~bmppc_control.simulate` keeps the numpy path. Loop inputs (yd given
+as ``inputs=``, python-control's way) reach the compiled loop as a table in
+its parameter vector, interpolated by the function the numpy path calls
+(:func:`~bmppc_control.simulation.options.interpolated_inputs`).
 
 Compiled loops are cached per process by their structure and by the code
 (and closure values) of the user's functions, so the many loops of a sweep

@@ -32,6 +32,7 @@ from ...blocks.performance import exponential_rho
 from ...blocks.plants import strict_feedback_step
 from ...blocks.saturation import saturate
 from .. import _radau
+from ..options import interpolated_inputs
 
 #: Prefix of the error the generated wiring raises for a bad value of a user function.
 USER_FAULT = "bmppc-user-function:"
@@ -56,7 +57,7 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
 _KERNELS = (guarded, log_value, tan_value, exponential_rho, recursion, split_law_input,
             funnel_margin, saturate, input_norm, saturation_deficiency, enhancement_term,
             sigma_rate, strict_feedback_step, step_value, effective_input, hold_index, measured,
-            refmod_rate, refmod_states, pid_command, pid_rate)
+            refmod_rate, refmod_states, pid_command, pid_rate, interpolated_inputs)
 
 # Block kernels: the wiring of one block's functions to the run-time parameter
 # vector P (its slice starts at o). They are compiled once per machine (numba's
@@ -136,6 +137,13 @@ def _pid(z, u, P, o, m, d):
     return pid_rate(e, v, u[off + m:off + 2 * m], P[o + m:o + 2 * m], P[o + 3 * m:o + 4 * m])
 
 
+def _inputs(t, P, o, ni):
+    # P[o]: where the table starts in P, P[o + 1]: its times; then one row per input
+    start, rows = int(P[o]), int(P[o + 1])
+    return interpolated_inputs(t, P[start:start + rows],
+                               P[start + rows:start + rows * (1 + ni)].reshape(ni, rows))
+
+
 def _sat_step(t, u, P, o, m):
     # P[o]: the instant of the level's step, then the levels before and after it
     return saturate(u, step_value(t, P[o], P[o + 1:o + 1 + m], P[o + 1 + m:o + 1 + 2 * m]))
@@ -188,7 +196,7 @@ def _numba_locked():
         for fn in _KERNELS + (_law_parts, _map_log, _map_tan, _pid_parts):
             register_jitable(fn)
         for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise, _standard_input,
-                   _refmod_input, _refmod, _pid_out, _pid, _sat_step):
+                   _refmod_input, _refmod, _pid_out, _pid, _sat_step, _inputs):
             BLOCK_KERNELS[fn.__name__] = jit_cached(numba, fn)
         # the integrator's loop-independent helpers: compiled once, cached by numba
         for name, fn in _radau.helpers().items():

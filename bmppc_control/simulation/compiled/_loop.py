@@ -95,7 +95,8 @@ class CompiledLoop:
 
 
 def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
-                 wait: bool = True, horizon: float = 0.0) -> CompiledLoop | None:
+                 wait: bool = True, horizon: float = 0.0,
+                 inputs: tuple[np.ndarray, np.ndarray] | None = None) -> CompiledLoop | None:
     """Compile `sys` (continuous time, no inputs; blocks of this package, the baselines
     included, or LTI).
 
@@ -112,6 +113,10 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     horizon : float, optional
         The last time the run reaches (s): a sensor-noise block's samples are
         drawn up to it.
+    inputs : (ndarray, ndarray), optional
+        For a loop with inputs: the times t (N,) and the values U (ninputs, N)
+        that the run interpolates linearly (zeros when not given: the
+        structure, and so the compiled form, does not depend on them).
 
     Returns
     -------
@@ -125,9 +130,6 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     """
     if not isinstance(sys, InterconnectedSystem):
         raise NotCompilable("only interconnected systems are compiled")
-    if sys.ninputs:
-        raise NotCompilable(f"the loop has inputs {sys.input_labels}; give the reference "
-                            "as a block (closed_loop(..., reference=yd))")
     if not sys.isctime():
         raise NotCompilable("the loop is not continuous-time")
     try:
@@ -136,22 +138,27 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         raise NotCompilable(str(exc)) from None
     if not available():
         raise NotCompilable('numba is not installed (pip install "bmppc_control[compiled]")')
-    C = diagram._C
+    C, B = diagram._C, diagram._B
     b = Builder()
+    if sys.ninputs:     # the loop inputs ue at t: the run's table, interpolated
+        t_in, U = inputs if inputs is not None else (np.array([0.0, max(horizon, 1.0)]),
+                                                      np.zeros((sys.ninputs, 2)))
+        b.out.append(f"ue = _inputs(t, P, {_input_table(b, t_in, U)}, {b.offset(sys.ninputs)})")
     gathers = {}
     for k, (sub, _, us, _) in enumerate(diagram._blocks):
         rows = C[us]
         if sub.ninputs == 0:
             gathers[k] = None
+        elif np.any(B[us]):    # from the loop inputs too
+            gathers[k] = f"{b.name('M', const(rows))} @ y + {b.name('B', const(B[us]))} @ ue"
         elif np.all(np.count_nonzero(rows, axis=1) == 1) and np.all(rows[rows != 0] == 1):
-            gathers[k] = b.name("I", np.argmax(rows != 0, axis=1).astype(np.int64))
+            gathers[k] = f"y[{b.name('I', np.argmax(rows != 0, axis=1).astype(np.int64))}]"
         else:
-            gathers[k] = b.name("M", const(rows))
+            gathers[k] = f"{b.name('M', const(rows))} @ y"
     index = {id(blk[0]): k for k, blk in enumerate(diagram._blocks)}
 
     def gather(k):
-        g = gathers[k]
-        return "" if g is None else (f"y[{g}]" if g.startswith("I") else f"{g} @ y")
+        return "" if gathers[k] is None else gathers[k]
 
     for sub, xs, us, ys, _ in diagram._order:
         k = index[id(sub)]
@@ -161,7 +168,8 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     rhs_gather = [f"u{k} = {gather(k)}" for k, blk in enumerate(diagram._blocks)
                   if blk[0].nstates and gathers[k] is not None]
     nx, ny = sys.nstates, diagram._ny
-    key = (tuple(b.keys), C.shape, C.tobytes(), tuple(index[id(o[0])] for o in diagram._order))
+    key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
+           tuple(index[id(o[0])] for o in diagram._order))
     P = b.vector()
     with _CACHE_LOCK:
         future = _CACHE.get(key)
@@ -179,6 +187,16 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         raise compiled
     core, radau = compiled
     return CompiledLoop(core, P, b.calls, radau, ny)
+
+def _input_table(b: Builder, t: np.ndarray, U: np.ndarray) -> str:
+    """Put the loop inputs' table in P's tail (times, then each input's row); return the
+    offset of its start and length."""
+    t, U = np.asarray(t, dtype=float).reshape(-1), np.asarray(U, dtype=float)
+    o = b.size
+    b.param([0.0, t.size])
+    b.tails.append((o, np.concatenate([t, U.reshape(-1)])))
+    return b.offset(o)
+
 
 def _settle(future: Future, *args) -> None:
     """Build a loop into `future` (the core, or the NotCompilable saying why not)."""
