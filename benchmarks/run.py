@@ -12,7 +12,8 @@ median over repeats with its min and max.
 2. ``fresh``: the first call in a fresh process (benchmarks/fresh.py) with
    empty caches (the package's and numba's), for the paper example and for
    a two-link arm whose functions read module globals; then the first call
-   of a second fresh process sharing the cache the first one built.
+   of a second fresh process sharing the cache the first one built. Each
+   case has caches of its own; the pair runs ``--repeats`` times.
 3. ``sweep``: 64 paper runs from nearby initial states on 2 workers, against
    64 sequential hand-fused runs.
 4. ``fault``: a 20 s paper run with the 40% actuator-effectiveness fault at
@@ -112,17 +113,31 @@ def _fresh(case: str, cache: Path, numba_cache: Path, wait: bool = False) -> dic
     return json.loads(out.stdout.strip().splitlines()[-1])
 
 
-def fresh() -> dict:
-    res = {}
-    with tempfile.TemporaryDirectory() as tmp:
-        tmp = Path(tmp)
-        for case in ("paper", "arm"):
-            # the first process then builds the compiled form (compiled=True, as a
-            # session that goes on would); the second one starts with that cache
-            res[f"{case}_first_call_empty_caches"] = _fresh(case, tmp / case, tmp / "numba",
-                                                            wait=True)
-            res[f"{case}_second_process_shared_cache"] = _fresh(case, tmp / case, tmp / "numba")
-    return res
+def fresh(repeats: int) -> dict:
+    """Each case's first process (empty caches of its own) and second process (sharing the
+    cache the first built), `repeats` times: medians and spreads of the ratios, and the
+    runs."""
+    runs: dict = {}
+    for _ in range(repeats):
+        with tempfile.TemporaryDirectory() as tmp:
+            for case in ("paper", "arm"):
+                cache, numba_cache = Path(tmp) / case / "bmppc", Path(tmp) / case / "numba"
+                # the first process then builds the compiled form (compiled=True, as a
+                # session that goes on would); the second one starts with that cache
+                runs.setdefault(f"{case}_first_call_empty_caches", []).append(
+                    _fresh(case, cache, numba_cache, wait=True))
+                runs.setdefault(f"{case}_second_process_shared_cache", []).append(
+                    _fresh(case, cache, numba_cache))
+    return {key: {**{k: spread([r[k] for r in rs])
+                     for k in ("ratio", "after_import_ratio", "import_s", "first_call_s",
+                               "hand_fused_radau_s")},
+                  "paths": sorted({r["path"] for r in rs}), "runs": rs}
+            for key, rs in runs.items()}
+
+
+def spread(values: list) -> dict:
+    return {"median": statistics.median(values), "min": min(values), "max": max(values),
+            "runs": len(values)}
 
 
 def _paper_case(dx):
@@ -240,7 +255,7 @@ def main(argv=None) -> int:
     if "warm" in a.only:
         res["warm"] = warm(a.repeats)
     if "fresh" in a.only:
-        res["fresh"] = fresh()
+        res["fresh"] = fresh(a.repeats)
     if "sweep" in a.only:
         res["sweep"] = sweep(64, 2)
     if "fault" in a.only:
