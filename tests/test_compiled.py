@@ -7,8 +7,13 @@ import pytest
 from independent import GenericLoop
 
 import bmppc_control as bm
-from bmppc_control.blocks.faults import step_change
-from bmppc_control.paper.example import PAPER_X0, paper_fault_checks, paper_reference
+from bmppc_control.blocks.faults import disturbance, step_change
+from bmppc_control.paper.example import (
+    PAPER_X0,
+    paper_fault_checks,
+    paper_plant,
+    paper_reference,
+)
 from bmppc_control.simulation import compiled
 from bmppc_control.simulation.compiled._user import stable
 from bmppc_control.simulation.diagram import OrderedDiagram
@@ -66,17 +71,23 @@ def test_paper_loop_rhs_equals_the_numpy_pass():
 
 
 def _baseline_loop(name):
+    sc = bm.paper_example()
     if name == "ubar 5->3":      # the fault study's saturation level drop at 5 s
-        sc = bm.paper_example()
         return paper_fault_checks()[name](sc.law, sc.saturation, sc.sigma)
+    if name == "disturbance":    # d_2 steps from 0 to (0.2, -0.1) at 1 s
+        d = step_change(1.0, np.zeros((2, 2)), np.array([[0.0, 0.0], [0.2, -0.1]]))
+        return bm.closed_loop(paper_plant(disturbance=True), sc.law, sc.saturation, sc.sigma,
+                              reference=paper_reference, blocks=[disturbance(d, 2, 2)])
     return bm.paper_example(name).closed_loop
 
 
 @pytest.mark.parametrize(("name", "horizon"), [("standard_ppc", 1.0), ("refmod_ppc", 2.0),
-                                               ("pid", 2.0), ("ubar 5->3", 8.0)])
-def test_baselines_and_the_level_drop_compile_to_the_numpy_pass(name, horizon):
-    """The comparison's baselines and a step in the saturation level run compiled: the same
-    right-hand side as the blocks' numpy pass, the same trajectory and the same exit."""
+                                               ("pid", 2.0), ("ubar 5->3", 8.0),
+                                               ("disturbance", 2.0)])
+def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon):
+    """The comparison's baselines, a step in the saturation level and a stepped disturbance
+    run compiled: the same right-hand side as the blocks' numpy pass, the same trajectory
+    and the same exit."""
     loop = _baseline_loop(name)
     fast = compiled.compile_loop(loop, horizon=horizon)
     diagram = OrderedDiagram(loop)
@@ -161,6 +172,11 @@ def test_loops_without_a_compiled_form_are_refused_with_the_reason():
                          sc.sigma, reference=paper_reference)
     with pytest.raises(ValueError, match="has no compiled form: .*levels > 0"):
         bm.simulate(bad, [0.0, 0.1], sc.X0, compiled=True)
+    wind = bm.closed_loop(paper_plant(disturbance=True), sc.law, sc.saturation, sc.sigma,
+                          reference=paper_reference,
+                          blocks=[disturbance(lambda t: 0.1 * np.sin(t), 2, 2)])
+    with pytest.raises(ValueError, match="only a constant or a step_change d is compiled"):
+        bm.simulate(wind, [0.0, 0.1], sc.X0, compiled=True)
 
 
 def test_a_loop_with_inputs_compiles_with_its_input_table():

@@ -52,15 +52,20 @@ class StrictFeedbackPlant(NonlinearIOSystem):
             drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
             fi = checked_call(self.f[i], block, f"f[{i}]", t, xbar, (m,))
             gi = checked_call(self.g[i], block, f"g[{i}]", t, xbar, (m, m))
-            dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive)
-        if self.disturbance:
-            dx += u[m:]
+            dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive) if not \
+                self.disturbance else disturbed_step(fi, gi, drive, u[m * (i + 1): m * (i + 2)])
         return dx
 
 
 def strict_feedback_step(f_i, g_i, drive):
     """x_i' = f_i + g_i drive, with f_i, g_i at (tilde x_i, t): one step of eq. (1)."""
     return f_i + g_i @ drive
+
+
+def disturbed_step(f_i, g_i, drive, d_i):
+    """x_i' = f_i + g_i drive + d_i: one step of eq. (1) with a bounded disturbance d_i
+    (a plant built with ``disturbance=True``)."""
+    return strict_feedback_step(f_i, g_i, drive) + d_i
 
 
 def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:

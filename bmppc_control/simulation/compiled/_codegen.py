@@ -17,6 +17,7 @@ from ...blocks.baselines import (
 )
 from ...blocks.faults import (
     ActuatorEffectiveness,
+    Disturbance,
     SensorNoise,
     StepChange,
 )
@@ -134,25 +135,27 @@ def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, param
           horizon: float) -> None:
     if isinstance(sub, StrictFeedbackPlant):
         n, m = sub.n, sub.m
-        if sub.ninputs != m:
-            raise NotCompilable(f"plant {sub.name!r} has disturbance inputs")
         fs = [described(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
         gs = [described(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
-        b.keys.append(("plant", n, m, tuple(f.key for f in fs), tuple(g.key for g in gs)))
+        b.keys.append(("plant", n, m, sub.disturbance, tuple(f.key for f in fs),
+                       tuple(g.key for g in gs)))
         b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
         x0 = xs.start
         block = f"plant {sub.name!r}"
         for i in range(n):
             drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
-                     if i < n - 1 else u)
+                     if i < n - 1 else (f"np.ascontiguousarray({u}[:{m}])" if sub.disturbance
+                                        else u))
             xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
             cut = slice(x0, x0 + m * (i + 1))
             b.rhs += b.checked(f"f{k}_{i}", b.call("F", fs[i], f"t, {xbar}"), m, False,
                                (block, f"f[{i}]", sub.f[i], cut, (m,)))
             b.rhs += b.checked(f"g{k}_{i}", b.call("G", gs[i], f"t, {xbar}"), m, True,
                                (block, f"g[{i}]", sub.g[i], cut, (m, m)))
-            b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = strict_feedback_step("
-                         f"f{k}_{i}, g{k}_{i}, {drive})")
+            step = (f"disturbed_step(f{k}_{i}, g{k}_{i}, {drive}, "
+                    f"{u}[{m * (i + 1)}:{m * (i + 2)}])" if sub.disturbance else
+                    f"strict_feedback_step(f{k}_{i}, g{k}_{i}, {drive})")
+            b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = {step}")
     elif isinstance(sub, SigmaGenerator):
         v = sub.values(params)
         o = b.size
@@ -213,6 +216,18 @@ def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, param
         b.param(after)
         b.keys.append(("effectiveness", sub.m))
         b.out.append(f"y[{_sl(ys)}] = _effect(t, {u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+    elif isinstance(sub, Disturbance):
+        if sub.d.steps is None:
+            raise NotCompilable(f"disturbance {sub.name!r}: only a constant or a step_change "
+                                "d is compiled")
+        t_step, before, after = sub.d.steps
+        nm = sub.n * sub.m
+        o = b.size
+        b.param([t_step])
+        b.param(before)
+        b.param(after)
+        b.keys.append(("disturbance", nm))
+        b.out.append(f"y[{_sl(ys)}] = _schedule(t, P, {b.offset(o)}, {b.offset(nm)})")
     elif isinstance(sub, SensorNoise):
         noise, nm = sub.noise, sub.ninputs
         o = b.size

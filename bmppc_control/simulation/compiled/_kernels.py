@@ -29,7 +29,7 @@ from ...blocks.modification import (
     sigma_rate,
 )
 from ...blocks.performance import exponential_rho
-from ...blocks.plants import strict_feedback_step
+from ...blocks.plants import disturbed_step, strict_feedback_step
 from ...blocks.saturation import saturate
 from .. import _radau
 from ..options import interpolated_inputs
@@ -57,7 +57,8 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
 _KERNELS = (guarded, log_value, tan_value, exponential_rho, recursion, split_law_input,
             funnel_margin, saturate, input_norm, saturation_deficiency, enhancement_term,
             sigma_rate, strict_feedback_step, step_value, effective_input, hold_index, measured,
-            refmod_rate, refmod_states, pid_command, pid_rate, interpolated_inputs)
+            refmod_rate, refmod_states, pid_command, pid_rate, interpolated_inputs,
+            disturbed_step)
 
 # Block kernels: the wiring of one block's functions to the run-time parameter
 # vector P (its slice starts at o). They are compiled once per machine (numba's
@@ -144,6 +145,11 @@ def _inputs(t, P, o, ni):
                                P[start + rows:start + rows * (1 + ni)].reshape(ni, rows))
 
 
+def _schedule(t, P, o, k):
+    # P[o]: the step's instant, then the k values before it and the k after it
+    return step_value(t, P[o], P[o + 1:o + 1 + k], P[o + 1 + k:o + 1 + 2 * k])
+
+
 def _sat_step(t, u, P, o, m):
     # P[o]: the instant of the level's step, then the levels before and after it
     return saturate(u, step_value(t, P[o], P[o + 1:o + 1 + m], P[o + 1 + m:o + 1 + 2 * m]))
@@ -196,7 +202,7 @@ def _numba_locked():
         for fn in _KERNELS + (_law_parts, _map_log, _map_tan, _pid_parts):
             register_jitable(fn)
         for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise, _standard_input,
-                   _refmod_input, _refmod, _pid_out, _pid, _sat_step, _inputs):
+                   _refmod_input, _refmod, _pid_out, _pid, _sat_step, _inputs, _schedule):
             BLOCK_KERNELS[fn.__name__] = jit_cached(numba, fn)
         # the integrator's loop-independent helpers: compiled once, cached by numba
         for name, fn in _radau.helpers().items():

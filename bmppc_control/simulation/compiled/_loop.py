@@ -14,7 +14,7 @@ from control import InterconnectedSystem
 
 from ..._errors import UserFunctionError, checked_call
 from ..._warnings import CacheWarning
-from ...blocks.plants import strict_feedback_step
+from ...blocks.plants import disturbed_step, strict_feedback_step
 from .. import _radau
 from ..diagram import OrderedDiagram, feedthrough_inputs
 from ._cache import cached_module, mark_built, on_disk, remove_entry
@@ -216,7 +216,8 @@ def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
                      for k, v in b.names.items()}
     except NotCompilable as exc:
         return exc
-    ns = {"np": np, "strict_feedback_step": strict_feedback_step, **BLOCK_KERNELS,
+    ns = {"np": np, "strict_feedback_step": strict_feedback_step,
+          "disturbed_step": disturbed_step, **BLOCK_KERNELS,
           **names, "O": np.array(b.ints, dtype=np.int64)}
     src = source(b, rhs_gather, nx, ny)
     P = b.vector()
