@@ -77,6 +77,33 @@ def test_bad_arguments():
         sweep(build, CASES, T, n_jobs=0)
 
 
+def test_prebuild_builds_the_given_cases_first():
+    """sweep builds the loops of `prebuild` (default: the first case) before any run, in
+    process with n_jobs=1; a wavy saturation level has no compiled form, so nothing waits
+    on numba here: what is checked is which cases are built, and when."""
+    from bmppc_control import closed_loop, saturation
+
+    built = []
+
+    def record(case):
+        built.append(case)
+        sc = paper_example()
+        wavy = saturation(lambda t: 5.0 + np.sin(t), m=2)
+        return closed_loop(sc.plant, sc.law, wavy, sc.sigma, reference=sc.reference), sc.X0
+
+    t = np.linspace(0.0, 0.1, 11)
+    sweep(record, ["a", "b", "c"], t, n_jobs=1, progress=False, prebuild=["c", "b"])
+    assert built == ["c", "b", "a", "b", "c"]
+    built.clear()
+    sweep(record, ["a", "b"], t, n_jobs=1, progress=False)
+    assert built == ["a", "a", "b"]
+    built.clear()
+    sweep(record, ["a", "b"], t, n_jobs=1, progress=False, prebuild=["b"], compiled=False)
+    assert built == ["a", "b"]
+    with pytest.raises(TypeError, match="prebuild must be a sequence"):
+        sweep(record, ["a"], t, prebuild="a")
+
+
 def test_progress_bar_runs(capsys):
     res = sweep(build, CASES[:2], T, n_jobs=1, progress=True)
     assert res.column("success") == [True, True]

@@ -187,11 +187,11 @@ def _run_case(build, case, T, options, case_timeout=None
 
 
 def _prebuild(build, case) -> None:
-    """Build the compiled form of the first case's loop before any run (and into the disk
-    cache), so that a sweep's runs do not start on numpy while it builds, and every worker
-    and backend takes the same path: the cases of a sweep usually share their structure.
-    Not with a case_timeout: `build` and the build of the compiled form would run outside
-    the case's time limit."""
+    """Build the compiled form of a case's loop before any run (and into the disk cache),
+    so that a sweep's runs do not start on numpy while it builds, and every worker and
+    backend takes the same path: the cases of a sweep usually share their structure. By
+    default not with a case_timeout: `build` and the build of the compiled form would run
+    outside the case's time limit."""
     from ..simulation import compiled
 
     try:
@@ -204,7 +204,8 @@ def _prebuild(build, case) -> None:
 def sweep(
     build: Callable[[Any], tuple[NonlinearIOSystem, Any]], cases: Sequence[Any], T, *,
     n_jobs: int | None = None, progress: bool = True, backend: str | None = None,
-    case_timeout: float | None = None, **simulate_options,
+    case_timeout: float | None = None, prebuild: Sequence[Any] | None = None,
+    **simulate_options,
 ) -> SweepResult:
     """Simulate ``build(case)`` for every case, in parallel, and summarize each run.
 
@@ -236,6 +237,12 @@ def sweep(
         before the runs, so that every run of that structure (on every
         worker and backend) takes the compiled path; with it, each run takes
         whatever path is ready, as :func:`~bmppc_control.simulate` does.
+    prebuild : sequence, optional
+        The cases whose loops' compiled forms are built before the runs
+        (default: the first case, or none with a `case_timeout`). Give one
+        case of each loop structure the sweep holds (with and without a
+        noise block, say), so that no run of any of them starts on numpy
+        while its form builds. Not used with ``compiled=False``.
     **simulate_options
         Passed to :func:`~bmppc_control.simulate` (e.g. ``rtol``).
 
@@ -282,9 +289,15 @@ def sweep(
     if unknown:
         raise TypeError(f"sweep passes its keywords to simulate, which does not honour "
                         f"{unknown}; it takes {sorted(simulate_keywords())}")
+    if prebuild is not None and (isinstance(prebuild, (str, bytes)) or
+                                 not isinstance(prebuild, Sequence)):
+        raise TypeError("prebuild must be a sequence (list or tuple) of cases")
     cases = list(cases)
-    if cases and case_timeout is None and simulate_options.get("compiled") is not False:
-        _prebuild(build, cases[0])
+    if prebuild is None:
+        prebuild = cases[:1] if case_timeout is None else []
+    if simulate_options.get("compiled") is not False:
+        for case in prebuild:
+            _prebuild(build, case)
     runs: list = [None] * len(cases)
     rows: list = [None] * len(cases)
     bar = None

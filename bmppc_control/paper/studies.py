@@ -161,9 +161,10 @@ def monte_carlo(runs_per_group: int = 50, *, seed: int = 0, T: float = 20.0,
         The runs (case order as :func:`monte_carlo_cases`) and the table.
     """
     cases = monte_carlo_cases(runs_per_group, seed)
-    _prebuild_noisy(cases)
+    # one case of each structure (with and without the noise block) is built first
+    noisy = [c for c in cases if c["noise"] > 0][:1]
     res = sweep(build_case, cases, np.linspace(0.0, T, int(50 * T) + 1), n_jobs=n_jobs,
-                progress=progress, max_wall_time=120.0)
+                progress=progress, max_wall_time=120.0, prebuild=cases[:1] + noisy)
     rows = []
     for design in DESIGNS:
         for group in GROUPS:
@@ -177,20 +178,6 @@ def monte_carlo(runs_per_group: int = 50, *, seed: int = 0, T: float = 20.0,
                          "first_exit": min(exits) if exits else None,
                          "median_band": float(np.median(bands)) if bands else None})
     return res, MonteCarloTable(rows)
-
-
-
-def _prebuild_noisy(cases: list[dict]) -> None:
-    """Build the compiled loop of the noisy groups before the sweep (which builds the
-    first case's, noise-free), so that no run of them starts on numpy while it builds."""
-    from ..simulation.compiled import NotCompilable, compile_loop
-
-    noisy = next((c for c in cases if c["noise"] > 0), None)
-    if noisy is not None:
-        try:
-            compile_loop(build_case(noisy)[0], wait=True)
-        except NotCompilable:       # numba is not installed: the runs take numpy
-            pass
 
 
 def fault_study(design: str = "paper", T: float = 20.0) -> list[dict]:
