@@ -106,15 +106,87 @@ def _sl(s: slice) -> str:
     return f"{s.start}:{s.stop}"
 
 
-def _emit_law(b: Builder, k, sub: PPCLaw, ys, u, params):
+@dataclass(frozen=True)
+class Site:
+    """Where one block sits in the loop: its index k (names u{k}, al{k}, ...), its state
+    and output slices, the expression of its input vector, the run's parameters and
+    horizon."""
+
+    k: int
+    xs: slice
+    ys: slice
+    u: str
+    params: dict | None
+    horizon: float
+
+
+def _plant(b: Builder, sub: StrictFeedbackPlant, at: Site) -> None:
+    n, m, u, x0 = sub.n, sub.m, at.u, at.xs.start
+    fs = [described(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
+    gs = [described(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
+    b.keys.append(("plant", n, m, sub.disturbance, tuple(f.key for f in fs),
+                   tuple(g.key for g in gs)))
+    b.out.append(f"y[{_sl(at.ys)}] = z[{_sl(at.xs)}]")
+    block = f"plant {sub.name!r}"
+    for i in range(n):
+        drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
+                 if i < n - 1 else (f"np.ascontiguousarray({u}[:{m}])" if sub.disturbance
+                                    else u))
+        xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
+        cut = slice(x0, x0 + m * (i + 1))
+        f, g = f"f{at.k}_{i}", f"g{at.k}_{i}"
+        b.rhs += b.checked(f, b.call("F", fs[i], f"t, {xbar}"), m, False,
+                           (block, f"f[{i}]", sub.f[i], cut, (m,)))
+        b.rhs += b.checked(g, b.call("G", gs[i], f"t, {xbar}"), m, True,
+                           (block, f"g[{i}]", sub.g[i], cut, (m, m)))
+        step = (f"disturbed_step({f}, {g}, {drive}, {u}[{m * (i + 1)}:{m * (i + 2)}])"
+                if sub.disturbance else f"strict_feedback_step({f}, {g}, {drive})")
+        b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = {step}")
+
+
+def _sigma_generator(b: Builder, sub: SigmaGenerator, at: Site) -> None:
+    v = sub.values(at.params)
+    o = b.size
+    b.param([v["beta"], v["mu"], v["gamma"], v["uhat"]])
+    b.keys.append(("sigma", sub.m, sub.norm))
+    b.out.append(f"y[{_sl(at.ys)}] = z[{_sl(at.xs)}]")
+    b.names["NORM_" + sub.norm] = sub.norm
+    b.rhs.append(f"dz[{at.xs.start}] = _sigma(z[{at.xs.start}], {at.u}, P, {b.offset(o)}, "
+                 f"{b.offset(sub.m)}, NORM_{sub.norm})")
+
+
+def _saturation(b: Builder, sub: Saturation, at: Site) -> None:
+    level = {**sub.params, **(at.params or {})}[sub.level_key]
+    o = b.size
+    if isinstance(level, StepChange):
+        try:            # both levels checked as the numpy path checks them
+            before, after = sub.level(-np.inf, at.params), sub.level(np.inf, at.params)
+        except ValueError as exc:   # the numpy path reports it when the run gets there
+            raise NotCompilable(str(exc)) from None
+        b.param([level.t_step])
+        b.param(before)
+        b.param(after)
+        b.keys.append(("sat-step", sub.m))
+        b.out.append(f"y[{_sl(at.ys)}] = _sat_step(t, {at.u}, P, {b.offset(o)}, "
+                     f"{b.offset(sub.m)})")
+        return
+    if callable(level):
+        raise NotCompilable(f"saturation {sub.name!r} has a time-varying level other than "
+                            "a step_change")
+    b.keys.append(("sat", sub.m))
+    b.param(sub.level(0.0, at.params))
+    b.out.append(f"y[{_sl(at.ys)}] = _sat({at.u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+
+
+def _law(b: Builder, sub: PPCLaw | StandardPPCLaw, at: Site) -> None:
     if sub.mapping not in (LOG, TAN):
         raise NotCompilable(f"law {sub.name!r} uses the mapping {sub.mapping.name!r}; "
                             "only the built-in 'log' and 'tan' are compiled")
     if not all(isinstance(r, ExponentialPerformance) for r in sub.rho):
         raise NotCompilable(f"law {sub.name!r} has performance functions other than "
                             "ExponentialPerformance")
-    n, m = sub.n, sub.m
-    gains, eta = sub.recursion_gains(params)    # eta = 0 for the sigma-free laws
+    n, m, k = sub.n, sub.m, at.k
+    gains, eta = sub.recursion_gains(at.params)    # eta = 0 for the sigma-free laws
     o = b.size
     for a in ("rho0", "rho_inf", "rate"):
         b.param(np.array([np.broadcast_to(getattr(r, a), (m,)) for r in sub.rho]))
@@ -123,142 +195,118 @@ def _emit_law(b: Builder, k, sub: PPCLaw, ys, u, params):
     # the baselines run the same kernel on their input laid out as BM-PPC's
     kind = ("refmod" if isinstance(sub, RefModPPCLaw) else
             "standard" if isinstance(sub, StandardPPCLaw) else "bmppc")
-    arg = u if kind == "bmppc" else f"_{kind}_input({u}, {b.offset(n)}, {b.offset(m)})"
+    arg = at.u if kind == "bmppc" else f"_{kind}_input({at.u}, {b.offset(n)}, {b.offset(m)})"
     b.keys.append(("ppc", kind, n, m, sub.mapping.name))
     b.out += [f"al{k}, mg{k} = _law_{sub.mapping.name}(t, {arg}, P, {b.offset(o)}, "
               f"{b.offset(n)}, {b.offset(m)})",
-              f"y[{_sl(ys)}] = al{k}"]
+              f"y[{_sl(at.ys)}] = al{k}"]
     b.margin.append(f"mg = min(mg, mg{k})")
 
 
-def emit(b: Builder, k: int, sub, xs: slice, us: slice, ys: slice, u: str, params,
-          horizon: float) -> None:
-    if isinstance(sub, StrictFeedbackPlant):
-        n, m = sub.n, sub.m
-        fs = [described(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
-        gs = [described(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
-        b.keys.append(("plant", n, m, sub.disturbance, tuple(f.key for f in fs),
-                       tuple(g.key for g in gs)))
-        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
-        x0 = xs.start
-        block = f"plant {sub.name!r}"
-        for i in range(n):
-            drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
-                     if i < n - 1 else (f"np.ascontiguousarray({u}[:{m}])" if sub.disturbance
-                                        else u))
-            xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
-            cut = slice(x0, x0 + m * (i + 1))
-            b.rhs += b.checked(f"f{k}_{i}", b.call("F", fs[i], f"t, {xbar}"), m, False,
-                               (block, f"f[{i}]", sub.f[i], cut, (m,)))
-            b.rhs += b.checked(f"g{k}_{i}", b.call("G", gs[i], f"t, {xbar}"), m, True,
-                               (block, f"g[{i}]", sub.g[i], cut, (m, m)))
-            step = (f"disturbed_step(f{k}_{i}, g{k}_{i}, {drive}, "
-                    f"{u}[{m * (i + 1)}:{m * (i + 2)}])" if sub.disturbance else
-                    f"strict_feedback_step(f{k}_{i}, g{k}_{i}, {drive})")
-            b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = {step}")
-    elif isinstance(sub, SigmaGenerator):
-        v = sub.values(params)
-        o = b.size
-        b.param([v["beta"], v["mu"], v["gamma"], v["uhat"]])
-        b.keys.append(("sigma", sub.m, sub.norm))
-        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
-        b.names["NORM_" + sub.norm] = sub.norm
-        b.rhs.append(f"dz[{xs.start}] = _sigma(z[{xs.start}], {u}, P, {b.offset(o)}, "
-                     f"{b.offset(sub.m)}, NORM_{sub.norm})")
-    elif isinstance(sub, Saturation):
-        level = {**sub.params, **(params or {})}[sub.level_key]
-        if isinstance(level, StepChange):
-            try:            # both levels checked as the numpy path checks them
-                before, after = sub.level(-np.inf, params), sub.level(np.inf, params)
-            except ValueError as exc:   # the numpy path reports it when the run gets there
-                raise NotCompilable(str(exc)) from None
-            o = b.size
-            b.param([level.t_step])
-            b.param(before)
-            b.param(after)
-            b.keys.append(("sat-step", sub.m))
-            b.out.append(f"y[{_sl(ys)}] = _sat_step(t, {u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+def _refmod(b: Builder, sub: ReferenceModification, at: Site) -> None:
+    o = b.size
+    b.param([sub.checked_params(at.params)[sub.beta_key]])
+    b.keys.append(("refmod", sub.n, sub.m))
+    b.out.append(f"y[{_sl(at.ys)}] = z[{_sl(at.xs)}]")
+    b.rhs.append(f"dz[{_sl(at.xs)}] = _refmod(z[{_sl(at.xs)}], {at.u}, P, {b.offset(o)}, "
+                 f"{b.offset(sub.n)}, {b.offset(sub.m)})")
+
+
+def _pid(b: Builder, sub: PIDController, at: Site) -> None:
+    v, names = sub.checked_params(at.params), sub.keys
+    o = b.size
+    for gain in ("kp", "ki", "kd", "tt"):
+        b.param(v[names[gain]])
+    b.keys.append(("pid", sub.m, sub.use_d))
+    args = (f"z[{_sl(at.xs)}], {at.u}, P, {b.offset(o)}, {b.offset(sub.m)}, "
+            f"{b.offset(int(sub.use_d))}")
+    b.out.append(f"y[{_sl(at.ys)}] = _pid_out({args})")
+    b.rhs.append(f"dz[{_sl(at.xs)}] = _pid({args})")
+
+
+def _effectiveness(b: Builder, sub: ActuatorEffectiveness, at: Site) -> None:
+    if sub.steps is None:
+        raise NotCompilable(f"actuator {sub.name!r}: only a constant or a step_change "
+                            "factor is compiled")
+    t_step, before, after = sub.steps
+    o = b.size
+    b.param([t_step])
+    b.param(before)
+    b.param(after)
+    b.keys.append(("effectiveness", sub.m))
+    b.out.append(f"y[{_sl(at.ys)}] = _effect(t, {at.u}, P, {b.offset(o)}, {b.offset(sub.m)})")
+
+
+def _disturbance(b: Builder, sub: Disturbance, at: Site) -> None:
+    if sub.d.steps is None:
+        raise NotCompilable(f"disturbance {sub.name!r}: only a constant or a step_change "
+                            "d is compiled")
+    t_step, before, after = sub.d.steps
+    nm = sub.n * sub.m
+    o = b.size
+    b.param([t_step])
+    b.param(before)
+    b.param(after)
+    b.keys.append(("disturbance", nm))
+    b.out.append(f"y[{_sl(at.ys)}] = _schedule(t, P, {b.offset(o)}, {b.offset(nm)})")
+
+
+def _noise(b: Builder, sub: SensorNoise, at: Site) -> None:
+    noise, nm = sub.noise, sub.ninputs
+    o = b.size
+    b.param([noise.dt])
+    b.param(noise.std)
+    table = noise.table(at.horizon)
+    b.param([0.0, table.shape[0]])
+    b.tails.append((o + 1 + nm, table))
+    b.keys.append(("noise", nm))
+    b.out.append(f"y[{_sl(at.ys)}] = _noise(t, {at.u}, P, {b.offset(o)}, {b.offset(nm)})")
+
+
+def _reference(b: Builder, sub: ReferenceSignal, at: Site) -> None:
+    yd = described(sub.yd, f"reference {sub.name!r}")
+    b.keys.append(("reference", sub.m, yd.key))
+    b.out += b.checked(f"r{at.k}", b.call("R", yd, "t"), sub.m, False,
+                       (f"reference {sub.name!r}", "yd", sub.yd, None, (sub.m,)))
+    b.out.append(f"y[{_sl(at.ys)}] = r{at.k}")
+
+
+def _lti(b: Builder, sub: StateSpace, at: Site) -> None:
+    if not sub.isctime():
+        raise NotCompilable(f"block {sub.name!r} is a discrete-time LTI system")
+    A, B, C, D = (const(M) for M in (sub.A, sub.B, sub.C, sub.D))
+    b.keys.append(("ss",) + tuple((M.shape, M.tobytes()) for M in (A, B, C, D)))
+    terms = []
+    if sub.nstates:
+        terms.append(f"_matvec({b.name('C', C)}, z[{_sl(at.xs)}])")
+        rhs = [f"_matvec({b.name('A', A)}, z[{_sl(at.xs)}])"]
+        if sub.ninputs:
+            rhs.append(f"_matvec({b.name('B', B)}, {at.u})")
+        b.rhs.append(f"dz[{_sl(at.xs)}] = " + " + ".join(rhs))
+    if sub.ninputs and np.any(D):
+        terms.append(f"_matvec({b.name('D', D)}, {at.u})")
+    b.out.append(f"y[{_sl(at.ys)}] = " + (" + ".join(terms) if terms else "0.0"))
+
+
+#: The block kinds with a compiled form and what writes each one's lines (the first
+#: match wins: the reference-modified law is a standard law's subclass).
+EMITTERS = (
+    (StrictFeedbackPlant, _plant), (SigmaGenerator, _sigma_generator),
+    (Saturation, _saturation), ((PPCLaw, StandardPPCLaw), _law),
+    (ReferenceModification, _refmod), (PIDController, _pid),
+    (ActuatorEffectiveness, _effectiveness), (Disturbance, _disturbance),
+    (SensorNoise, _noise), (ReferenceSignal, _reference), (StateSpace, _lti),
+)
+
+
+def emit(b: Builder, sub, at: Site) -> None:
+    """Write the lines of one block at `at`, or raise NotCompilable saying why not."""
+    for kind, write in EMITTERS:
+        if isinstance(sub, kind):
+            write(b, sub, at)
             return
-        if callable(level):
-            raise NotCompilable(f"saturation {sub.name!r} has a time-varying level other than "
-                                "a step_change")
-        b.keys.append(("sat", sub.m))
-        o = b.size
-        b.param(sub.level(0.0, params))
-        b.out.append(f"y[{_sl(ys)}] = _sat({u}, P, {b.offset(o)}, {b.offset(sub.m)})")
-    elif isinstance(sub, (PPCLaw, StandardPPCLaw)):
-        _emit_law(b, k, sub, ys, u, params)
-    elif isinstance(sub, ReferenceModification):
-        o = b.size
-        b.param([sub.checked_params(params)[sub.beta_key]])
-        b.keys.append(("refmod", sub.n, sub.m))
-        b.out.append(f"y[{_sl(ys)}] = z[{_sl(xs)}]")
-        b.rhs.append(f"dz[{_sl(xs)}] = _refmod(z[{_sl(xs)}], {u}, P, {b.offset(o)}, "
-                     f"{b.offset(sub.n)}, {b.offset(sub.m)})")
-    elif isinstance(sub, PIDController):
-        v, names = sub.checked_params(params), sub.keys
-        o = b.size
-        for gain in ("kp", "ki", "kd", "tt"):
-            b.param(v[names[gain]])
-        b.keys.append(("pid", sub.m, sub.use_d))
-        args = (f"z[{_sl(xs)}], {u}, P, {b.offset(o)}, {b.offset(sub.m)}, "
-                f"{b.offset(int(sub.use_d))}")
-        b.out.append(f"y[{_sl(ys)}] = _pid_out({args})")
-        b.rhs.append(f"dz[{_sl(xs)}] = _pid({args})")
-    elif isinstance(sub, ActuatorEffectiveness):
-        if sub.steps is None:
-            raise NotCompilable(f"actuator {sub.name!r}: only a constant or a step_change "
-                                "factor is compiled")
-        t_step, before, after = sub.steps
-        o = b.size
-        b.param([t_step])
-        b.param(before)
-        b.param(after)
-        b.keys.append(("effectiveness", sub.m))
-        b.out.append(f"y[{_sl(ys)}] = _effect(t, {u}, P, {b.offset(o)}, {b.offset(sub.m)})")
-    elif isinstance(sub, Disturbance):
-        if sub.d.steps is None:
-            raise NotCompilable(f"disturbance {sub.name!r}: only a constant or a step_change "
-                                "d is compiled")
-        t_step, before, after = sub.d.steps
-        nm = sub.n * sub.m
-        o = b.size
-        b.param([t_step])
-        b.param(before)
-        b.param(after)
-        b.keys.append(("disturbance", nm))
-        b.out.append(f"y[{_sl(ys)}] = _schedule(t, P, {b.offset(o)}, {b.offset(nm)})")
-    elif isinstance(sub, SensorNoise):
-        noise, nm = sub.noise, sub.ninputs
-        o = b.size
-        b.param([noise.dt])
-        b.param(noise.std)
-        table = noise.table(horizon)
-        b.param([0.0, table.shape[0]])
-        b.tails.append((o + 1 + nm, table))
-        b.keys.append(("noise", nm))
-        b.out.append(f"y[{_sl(ys)}] = _noise(t, {u}, P, {b.offset(o)}, {b.offset(nm)})")
-    elif isinstance(sub, ReferenceSignal):
-        yd = described(sub.yd, f"reference {sub.name!r}")
-        b.keys.append(("reference", sub.m, yd.key))
-        b.out += b.checked(f"r{k}", b.call("R", yd, "t"), sub.m, False,
-                           (f"reference {sub.name!r}", "yd", sub.yd, None, (sub.m,)))
-        b.out.append(f"y[{_sl(ys)}] = r{k}")
-    elif isinstance(sub, StateSpace) and sub.isctime():
-        A, B, C, D = (const(M) for M in (sub.A, sub.B, sub.C, sub.D))
-        b.keys.append(("ss",) + tuple((M.shape, M.tobytes()) for M in (A, B, C, D)))
-        terms = []
-        if sub.nstates:
-            terms.append(f"_matvec({b.name('C', C)}, z[{_sl(xs)}])")
-            rhs = [f"_matvec({b.name('A', A)}, z[{_sl(xs)}])"]
-            if sub.ninputs:
-                rhs.append(f"_matvec({b.name('B', B)}, {u})")
-            b.rhs.append(f"dz[{_sl(xs)}] = " + " + ".join(rhs))
-        if sub.ninputs and np.any(D):
-            terms.append(f"_matvec({b.name('D', D)}, {u})")
-        b.out.append(f"y[{_sl(ys)}] = " + (" + ".join(terms) if terms else "0.0"))
-    else:
-        raise NotCompilable(f"block {sub.name!r} ({type(sub).__name__}) has no compiled form")
+    raise NotCompilable(f"block {sub.name!r} ({type(sub).__name__}) has no compiled form")
+
 
 def source(b: Builder, rhs_gather: list, nx: int, ny: int) -> str:
     body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]

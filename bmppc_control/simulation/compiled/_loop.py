@@ -18,7 +18,7 @@ from ...blocks.plants import disturbed_step, strict_feedback_step
 from .. import _radau
 from ..diagram import OrderedDiagram, feedthrough_inputs
 from ._cache import cached_module, mark_built, on_disk, remove_entry
-from ._codegen import Builder, const, emit, source
+from ._codegen import Builder, Site, const, emit, source
 from ._kernels import (
     BLOCK_KERNELS,
     LOCK,
@@ -160,11 +160,11 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     def gather(k):
         return "" if gathers[k] is None else gathers[k]
 
-    for sub, xs, us, ys, _ in diagram._order:
+    for sub, xs, _, ys, _ in diagram._order:
         k = index[id(sub)]
         if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
             b.out.append(f"u{k} = {gather(k)}")
-        emit(b, k, sub, xs, us, ys, f"u{k}", params, horizon)
+        emit(b, sub, Site(k, xs, ys, f"u{k}", params, horizon))
     rhs_gather = [f"u{k} = {gather(k)}" for k, blk in enumerate(diagram._blocks)
                   if blk[0].nstates and gathers[k] is not None]
     nx, ny = sys.nstates, diagram._ny
