@@ -54,6 +54,14 @@ def loop():
 """
 
 
+def process_env(cache: Path, extra_env: dict | None = None) -> dict:
+    """The environment of a test's new interpreter: `cache` as the package's cache. numba
+    keeps its index beside the entry unless NUMBA_CACHE_DIR says otherwise, and the tests
+    read it there, so a NUMBA_CACHE_DIR of the caller's is not passed on."""
+    return {**{k: v for k, v in os.environ.items() if k != "NUMBA_CACHE_DIR"},
+            "BMPPC_CACHE_DIR": str(cache), **(extra_env or {})}
+
+
 def run_in_new_process(cache: Path, gain: float = 1.0, extra_env: dict | None = None,
                        compiled: bool | None = None) -> dict:
     """Simulate the small loop in a fresh interpreter; returns its path, warnings and states.
@@ -70,8 +78,8 @@ def run_in_new_process(cache: Path, gain: float = 1.0, extra_env: dict | None = 
                           "warnings": [f"{{w.category.__name__}}: {{w.message}}"
                                        for w in caught]}}))
     """)
-    env = {**os.environ, "BMPPC_CACHE_DIR": str(cache), **(extra_env or {})}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=process_env(cache, extra_env),
                          cwd=ROOT, timeout=600)
     assert out.returncode == 0, out.stderr
     return json.loads(out.stdout.strip().splitlines()[-1])
@@ -106,8 +114,8 @@ def test_a_first_run_never_waits_on_a_compiler(tmp_path):
         later = bm.simulate(loop(), t, [0.2])
         print(json.dumps([r.solver_stats.path for r in (first, built, later)]))
     """)
-    env = {**os.environ, "BMPPC_CACHE_DIR": str(tmp_path / "session")}
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=process_env(tmp_path / "session"),
                          cwd=ROOT, timeout=600)
     assert out.returncode == 0, out.stderr
     assert json.loads(out.stdout.strip().splitlines()[-1]) == ["ordered", "compiled", "compiled"]
