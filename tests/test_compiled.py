@@ -114,7 +114,7 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon):
 def test_paper_example_compiled_matches_numpy_path():
     sc = bm.paper_example()
     t = np.linspace(0, 20, 2001)
-    fast = bm.simulate(sc.closed_loop, t, sc.X0)
+    fast = bm.simulate(sc.closed_loop, t, sc.X0, compiled=True)   # built here if need be
     slow = bm.simulate(sc.closed_loop, t, sc.X0, compiled=False)
     assert fast.solver_stats.path == "compiled" and slow.solver_stats.path == "ordered"
     assert fast.success and fast.x.shape == slow.x.shape

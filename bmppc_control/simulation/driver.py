@@ -62,7 +62,7 @@ class Problem:
         """:meth:`observe` at the output times `ts` (states: the rows of `X`), in order,
         up to and including the first one whose margin is <= 0 when watched: rows of
         ``(outputs, inputs)`` and the margins, possibly fewer than ``len(ts)``.
-        `recorded` is what the stepper evaluated there (:meth:`.Stepper.recorded`),
+        `recorded` is what the stepper evaluated there (:meth:`.Stepper.outputs`),
         for a problem whose evaluation it is."""
         out = []
         for t, x in zip(ts, X, strict=True):
@@ -225,8 +225,8 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                 reached = int(np.searchsorted(pending, limit, side="right"))
                 if reached > done:
                     ts, done = pending[done:reached], reached
-                    X = st.at_many(ts)
-                    Y, U, M = problem.observe_many(ts, X, st.recorded(ts))
+                    X, recorded = st.outputs(ts)
+                    Y, U, M = problem.observe_many(ts, X, recorded)
                     n = M.size
                     rows.extend(ts[:n], X[:n], Y, U)
                     if problem.watched and n and M[-1] <= 0:

@@ -111,14 +111,12 @@ class Stepper:
         of `grid` the advance passed (interpolated on the step that passed it)."""
         raise NotImplementedError
 
-    def at_many(self, ts: np.ndarray) -> np.ndarray:
-        """:meth:`at` at each of `ts` (increasing): rows of a (len(ts), nx) array."""
-        return np.array([self.at(float(tq)) for tq in ts]).reshape(len(ts), self.x.size)
-
-    def recorded(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        """What the stepper's own code evaluated at the output times `ts` (the loop's
-        signal vector as rows, and the margins), or None when it evaluates nothing."""
-        return None
+    def outputs(self, ts: np.ndarray) -> tuple[np.ndarray, tuple | None]:
+        """The states at the output times `ts` (increasing, within the last advance) as
+        rows of a (len(ts), nx) array, and what the stepper's own code evaluated there
+        (the loop's signal vector as rows, and the margins), or None when it evaluates
+        nothing."""
+        return np.array([self.at(float(tq)) for tq in ts]).reshape(len(ts), self.x.size), None
 
 
 def clipped(fn, top: float | None):
@@ -362,13 +360,11 @@ class CompiledRadauStepper(Stepper):
             return slice(k, stop)
         return None
 
-    def at_many(self, ts: np.ndarray) -> np.ndarray:
+    def outputs(self, ts: np.ndarray) -> tuple[np.ndarray, tuple | None]:
         rows = self._rows(ts)
-        return self._at_grid[rows].copy() if rows is not None else super().at_many(ts)
-
-    def recorded(self, ts: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
-        rows = self._rows(ts)
-        return None if rows is None else (self._y_grid[rows], self._m_grid[rows])
+        if rows is None:
+            return super().outputs(ts)
+        return self._at_grid[rows].copy(), (self._y_grid[rows], self._m_grid[rows])
 
 
 def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:
