@@ -72,22 +72,24 @@ def test_paper_loop_rhs_equals_the_numpy_pass():
 
 def _baseline_loop(name):
     sc = bm.paper_example()
-    if name == "ubar 5->3":      # the fault study's saturation level drop at 5 s
-        return paper_fault_checks()[name](sc.law, sc.saturation, sc.sigma)
-    if name == "disturbance":    # d_2 steps from 0 to (0.2, -0.1) at 1 s
+    if name == "faults":
+        # the fault study's saturation level drop at 5 s (5 -> 3), and d_2 stepping from 0
+        # to (0.2, -0.1) at 1 s: one loop, so that the suite compiles one more, not two
+        drop = paper_fault_checks()["ubar 5->3"](sc.law, sc.saturation, sc.sigma)
         d = step_change(1.0, np.zeros((2, 2)), np.array([[0.0, 0.0], [0.2, -0.1]]))
-        return bm.closed_loop(paper_plant(disturbance=True), sc.law, sc.saturation, sc.sigma,
+        sat = next(b for b in drop.syslist if b.name == "sat")
+        return bm.closed_loop(paper_plant(disturbance=True), sc.law, sat, sc.sigma,
                               reference=paper_reference, blocks=[disturbance(d, 2, 2)])
     return bm.paper_example(name).closed_loop
 
 
-@pytest.mark.parametrize(("name", "horizon"), [("standard_ppc", 1.0), ("refmod_ppc", 2.0),
-                                               ("pid", 2.0), ("ubar 5->3", 8.0),
-                                               ("disturbance", 2.0)])
-def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon):
-    """The comparison's baselines, a step in the saturation level and a stepped disturbance
-    run compiled: the same right-hand side as the blocks' numpy pass, the same trajectory
-    and the same exit."""
+@pytest.mark.parametrize(("name", "horizon", "exits"), [
+    ("standard_ppc", 1.0, True), ("refmod_ppc", 2.0, False), ("pid", 2.0, False),
+    ("faults", 8.0, True)])
+def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits):
+    """The comparison's baselines, and a step in the saturation level with a stepped
+    disturbance, run compiled: the same right-hand side as the blocks' numpy pass, the
+    same trajectory and the same exit."""
     loop = _baseline_loop(name)
     fast = compiled.compile_loop(loop, horizon=horizon)
     diagram = OrderedDiagram(loop)
@@ -105,7 +107,8 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon):
     assert got.solver_stats.path == "compiled" and want.solver_stats.path == "ordered"
     assert got.success == want.success and got.t.size == want.t.size
     np.testing.assert_allclose(got.x, want.x, atol=1e-4)
-    if want.funnel_exit is not None:   # standard PPC leaves at 0.3277 s, the level drop at 7.31 s
+    assert (want.funnel_exit is not None) == exits   # standard PPC at 0.3277 s, faults 7.445 s
+    if exits:
         assert got.funnel_exit.time == pytest.approx(want.funnel_exit.time, abs=1e-6)
         assert (got.funnel_exit.step, got.funnel_exit.channel) == \
             (want.funnel_exit.step, want.funnel_exit.channel)
