@@ -93,6 +93,15 @@ class Builder:
         self.ints.append(int(value))
         return f"O[{len(self.ints) - 1}]"
 
+    def steps(self, t_step: float, before, after) -> int:
+        """Append a step change (its instant, the values before it, those after it) to P;
+        return where it starts (the kernels read it with ``_schedule``)."""
+        o = self.size
+        self.param([t_step])
+        self.param(before)
+        self.param(after)
+        return o
+
     def param(self, values) -> str:
         """Append `values` to the run-time parameter vector; return its slice."""
         arr = np.asarray(values, dtype=float).reshape(-1)
@@ -157,15 +166,12 @@ def _sigma_generator(b: Builder, sub: SigmaGenerator, at: Site) -> None:
 
 def _saturation(b: Builder, sub: Saturation, at: Site) -> None:
     level = {**sub.params, **(at.params or {})}[sub.level_key]
-    o = b.size
     if isinstance(level, StepChange):
         try:            # both levels checked as the numpy path checks them
             before, after = sub.level(-np.inf, at.params), sub.level(np.inf, at.params)
         except ValueError as exc:   # the numpy path reports it when the run gets there
             raise NotCompilable(str(exc)) from None
-        b.param([level.t_step])
-        b.param(before)
-        b.param(after)
+        o = b.steps(level.t_step, before, after)
         b.keys.append(("sat-step", sub.m))
         b.out.append(f"y[{_sl(at.ys)}] = _sat_step(t, {at.u}, P, {b.offset(o)}, "
                      f"{b.offset(sub.m)})")
@@ -174,6 +180,7 @@ def _saturation(b: Builder, sub: Saturation, at: Site) -> None:
         raise NotCompilable(f"saturation {sub.name!r} has a time-varying level other than "
                             "a step_change")
     b.keys.append(("sat", sub.m))
+    o = b.size
     b.param(sub.level(0.0, at.params))
     b.out.append(f"y[{_sl(at.ys)}] = _sat({at.u}, P, {b.offset(o)}, {b.offset(sub.m)})")
 
@@ -228,11 +235,7 @@ def _effectiveness(b: Builder, sub: ActuatorEffectiveness, at: Site) -> None:
     if sub.steps is None:
         raise NotCompilable(f"actuator {sub.name!r}: only a constant or a step_change "
                             "factor is compiled")
-    t_step, before, after = sub.steps
-    o = b.size
-    b.param([t_step])
-    b.param(before)
-    b.param(after)
+    o = b.steps(*sub.steps)
     b.keys.append(("effectiveness", sub.m))
     b.out.append(f"y[{_sl(at.ys)}] = _effect(t, {at.u}, P, {b.offset(o)}, {b.offset(sub.m)})")
 
@@ -241,12 +244,8 @@ def _disturbance(b: Builder, sub: Disturbance, at: Site) -> None:
     if sub.d.steps is None:
         raise NotCompilable(f"disturbance {sub.name!r}: only a constant or a step_change "
                             "d is compiled")
-    t_step, before, after = sub.d.steps
     nm = sub.n * sub.m
-    o = b.size
-    b.param([t_step])
-    b.param(before)
-    b.param(after)
+    o = b.steps(*sub.d.steps)
     b.keys.append(("disturbance", nm))
     b.out.append(f"y[{_sl(at.ys)}] = _schedule(t, P, {b.offset(o)}, {b.offset(nm)})")
 

@@ -146,13 +146,13 @@ def _inputs(t, P, o, ni):
 
 
 def _schedule(t, P, o, k):
-    # P[o]: the step's instant, then the k values before it and the k after it
+    # a step change in P (Builder.steps): P[o] its instant, then the k values before it
+    # and the k after it
     return step_value(t, P[o], P[o + 1:o + 1 + k], P[o + 1 + k:o + 1 + 2 * k])
 
 
 def _sat_step(t, u, P, o, m):
-    # P[o]: the instant of the level's step, then the levels before and after it
-    return saturate(u, step_value(t, P[o], P[o + 1:o + 1 + m], P[o + 1 + m:o + 1 + 2 * m]))
+    return saturate(u, _schedule(t, P, o, m))
 
 
 def _sigma(s, u, P, o, m, norm):
@@ -168,8 +168,7 @@ def _matvec(M, v):
 
 
 def _effect(t, u, P, o, m):
-    return effective_input(step_value(t, P[o], P[o + 1:o + 1 + m], P[o + 1 + m:o + 1 + 2 * m]),
-                           u)
+    return effective_input(_schedule(t, P, o, m), u)
 
 
 def _noise(t, u, P, o, nm):
@@ -199,7 +198,7 @@ def _numba_locked():
         raise NotCompilable(
             'numba is not installed (pip install "bmppc_control[compiled]")') from None
     if not _registered:
-        for fn in _KERNELS + (_law_parts, _map_log, _map_tan, _pid_parts):
+        for fn in _KERNELS + (_law_parts, _map_log, _map_tan, _pid_parts, _schedule):
             register_jitable(fn)
         for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise, _standard_input,
                    _refmod_input, _refmod, _pid_out, _pid, _sat_step, _inputs, _schedule):

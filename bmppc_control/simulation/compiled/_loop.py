@@ -156,16 +156,12 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         else:
             gathers[k] = f"{b.name('M', const(rows))} @ y"
     index = {id(blk[0]): k for k, blk in enumerate(diagram._blocks)}
-
-    def gather(k):
-        return "" if gathers[k] is None else gathers[k]
-
     for sub, xs, _, ys, _ in diagram._order:
         k = index[id(sub)]
         if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
-            b.out.append(f"u{k} = {gather(k)}")
+            b.out.append(f"u{k} = {gathers[k]}")
         emit(b, sub, Site(k, xs, ys, f"u{k}", params, horizon))
-    rhs_gather = [f"u{k} = {gather(k)}" for k, blk in enumerate(diagram._blocks)
+    rhs_gather = [f"u{k} = {gathers[k]}" for k, blk in enumerate(diagram._blocks)
                   if blk[0].nstates and gathers[k] is not None]
     nx, ny = sys.nstates, diagram._ny
     key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
@@ -187,6 +183,7 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         raise compiled
     core, radau = compiled
     return CompiledLoop(core, P, b.calls, radau, ny)
+
 
 def _input_table(b: Builder, t: np.ndarray, U: np.ndarray) -> str:
     """Put the loop inputs' table in P's tail (times, then each input's row); return the
