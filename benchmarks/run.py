@@ -61,8 +61,13 @@ def timed(fn, repeats: int):
         start = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - start)
-    return out, {"median": statistics.median(times), "min": min(times), "max": max(times),
-                 "runs": repeats}
+    return out, spread(times)
+
+
+def spread(values: list) -> dict:
+    """Median, min and max of `values`, and how many there are."""
+    return {"median": statistics.median(values), "min": min(values), "max": max(values),
+            "runs": len(values)}
 
 
 def ratio(a: dict, b: dict) -> dict:
@@ -133,11 +138,6 @@ def fresh(repeats: int) -> dict:
                                "hand_fused_radau_s")},
                   "paths": sorted({r["path"] for r in rs}), "runs": rs}
             for key, rs in runs.items()}
-
-
-def spread(values: list) -> dict:
-    return {"median": statistics.median(values), "min": min(values), "max": max(values),
-            "runs": len(values)}
 
 
 def _paper_case(dx):
