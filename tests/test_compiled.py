@@ -53,16 +53,24 @@ def compilable_problem(n, m, ubar):
     return loop, ref, x0
 
 
+def assert_rhs_is_the_numpy_pass(loop, fast, *, seed, draws, times=(0.0, 10.0),
+                                 inputs=lambda t: np.zeros(0)) -> OrderedDiagram:
+    """The compiled right-hand side equals the blocks' numpy pass at `draws` random states
+    and times (the loop inputs at t from `inputs`); returns that pass."""
+    diagram = OrderedDiagram(loop)
+    loop._update_params({})
+    rng = np.random.default_rng(seed)
+    for _ in range(draws):
+        z, t = rng.normal(size=loop.nstates) * 0.6, rng.uniform(*times)
+        np.testing.assert_allclose(fast.rhs(t, z), diagram.dynamics(t, z, inputs(t)),
+                                   rtol=1e-12, atol=1e-12)
+    return diagram
+
+
 def test_paper_loop_rhs_equals_the_numpy_pass():
     sc = bm.paper_example()
     fast = compiled.compile_loop(sc.closed_loop)
-    diagram = OrderedDiagram(sc.closed_loop)
-    sc.closed_loop._update_params({})
-    rng = np.random.default_rng(1)
-    for _ in range(20):
-        z, t = rng.normal(size=5) * 0.6, rng.uniform(0, 10)
-        want = diagram.dynamics(t, z, np.zeros(0))
-        np.testing.assert_allclose(fast.rhs(t, z), want, rtol=1e-12, atol=1e-12)
+    diagram = assert_rhs_is_the_numpy_pass(sc.closed_loop, fast, seed=1, draws=20)
     # far outside the funnels (solver probes): still finite, still equal
     z = np.array([5.0, -4.0, 30.0, -30.0, -2.0])
     assert np.all(np.isfinite(fast.rhs(0.5, z)))
@@ -92,13 +100,7 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits)
     same trajectory and the same exit."""
     loop = _baseline_loop(name)
     fast = compiled.compile_loop(loop, horizon=horizon)
-    diagram = OrderedDiagram(loop)
-    loop._update_params({})
-    rng = np.random.default_rng(2)
-    for _ in range(10):
-        z, t = rng.normal(size=loop.nstates) * 0.6, rng.uniform(0, 10)
-        np.testing.assert_allclose(fast.rhs(t, z), diagram.dynamics(t, z, np.zeros(0)),
-                                   rtol=1e-12, atol=1e-12)
+    assert_rhs_is_the_numpy_pass(loop, fast, seed=2, draws=10)
     t = np.linspace(0, horizon, int(100 * horizon) + 1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -190,14 +192,9 @@ def test_a_loop_with_inputs_compiles_with_its_input_table():
     t = np.linspace(0, 2, 2001)
     U = np.array([paper_reference(tk) for tk in t]).T
     fast = compiled.compile_loop(loop, inputs=(t, U), horizon=2.0)
-    diagram = OrderedDiagram(loop)
-    loop._update_params({})
-    rng = np.random.default_rng(3)
-    for _ in range(10):
-        z, tk = rng.normal(size=5) * 0.6, rng.uniform(-0.5, 2.5)   # beyond the table: held
-        u = np.array([np.interp(tk, t, row) for row in U])
-        np.testing.assert_allclose(fast.rhs(tk, z), diagram.dynamics(tk, z, u), rtol=1e-12,
-                                   atol=1e-12)
+    diagram = assert_rhs_is_the_numpy_pass(      # beyond the table too: held there
+        loop, fast, seed=3, draws=10, times=(-0.5, 2.5),
+        inputs=lambda tk: np.array([np.interp(tk, t, row) for row in U]))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")          # inputs that vary over T: it warns
         got = bm.simulate(loop, t, sc.X0, inputs=U)
