@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -47,6 +49,8 @@ def checked_call(fun, block: str, function: str, t: float, arg, shape: tuple):
     if out.shape != shape:
         raise UserFunctionError(block, function, t, state,
                                 f"returned shape {out.shape}, not {shape}")
-    if not np.isfinite(out).all():
+    # one reduction: a NaN or inf entry makes the sum NaN or inf (a sum that overflows
+    # from finite entries is looked at entry by entry)
+    if not math.isfinite(out.sum()) and not np.isfinite(out).all():
         raise UserFunctionError(block, function, t, state, f"returned NaN or inf: {val!r}")
     return out

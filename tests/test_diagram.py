@@ -45,7 +45,7 @@ def test_ordered_pass_equals_python_control(name):
 
 def test_order_and_declared_feedthrough():
     fast = OrderedDiagram(paper_example("pid").closed_loop)
-    order = [b[0].name for b in fast._order]
+    order = [fast.sys.syslist[k].name for k in fast.order]
     assert order.index("pid") < order.index("sat")   # pid's output does not read usat
     pid = paper_example("pid").law
     mask = feedthrough_inputs(pid)

@@ -17,6 +17,7 @@ from numpy.typing import ArrayLike
 
 from .._signals import param_key, state_names, vector
 from .._validation import check_int, finite_array, positive_scalar, step_channel_array
+from ._bound import Bound, BoundBlock
 from .mappings import Mapping, get_mapping
 from .performance import PerformanceFunction, rho_grid
 
@@ -253,7 +254,7 @@ class FunnelLaw(NonlinearIOSystem):
         return lambda t, U: stack_signals([evaluate(tk, U[:, kk]) for kk, tk in enumerate(t)])
 
 
-class StaticPPCLaw(FunnelLaw):
+class StaticPPCLaw(BoundBlock, FunnelLaw):
     """Template of the static PPC laws: u = alpha_n of the recursion (12)-(18).
 
     The one evaluation of these laws, :meth:`evaluate`, runs
@@ -340,8 +341,12 @@ class StaticPPCLaw(FunnelLaw):
         k, eta = self.recursion_gains(params)
         return lambda t, U: self.evaluate_grid(t, U, k, eta)
 
-    def _output(self, t, x, u, params):
-        return self.evaluate(t, u, *self.recursion_gains(params, checked=False)).alpha[-1]
+    def bind(self, params: dict) -> Bound:
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: u = alpha_n, with the
+        gains read once (not checked: the loop's parameters were checked when it was built
+        or run)."""
+        k, eta = self.recursion_gains(params, checked=False)
+        return Bound(None, lambda t, x, u: self.evaluate(t, u, k, eta).alpha[-1])
 
 
 def _broadcast(value, shape: tuple) -> np.ndarray:

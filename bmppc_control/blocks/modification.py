@@ -7,6 +7,7 @@ from control import NonlinearIOSystem
 
 from .._signals import param_key, vector
 from .._validation import check_int, positive_scalar
+from ._bound import Bound, BoundBlock
 
 _NORMS = {"l1": 1, "l2": 2}
 
@@ -42,7 +43,7 @@ def sigma_rate(
     )
 
 
-class SigmaGenerator(NonlinearIOSystem):
+class SigmaGenerator(BoundBlock, NonlinearIOSystem):
     """First-order block generating sigma, eq. (8); created by :func:`sigma_generator`.
 
     Parameters
@@ -67,13 +68,17 @@ class SigmaGenerator(NonlinearIOSystem):
                          states=["sigma"], outputs=["sigma"], params=params, name=name)
         self.m, self.norm, self.keys = m, norm, keys
 
-    def _rate(self, t, x, u, params):
-        k, m = self.keys, self.m
-        return np.array([sigma_rate(x[0], u[:m], u[m:], params[k["beta"]], params[k["mu"]],
-                                    params[k["gamma"]], params[k["uhat"]], self.norm)])
+    def bind(self, params: dict) -> Bound:
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (8), its output the
+        state sigma."""
+        m, norm = self.m, self.norm
+        beta, mu, gamma, uhat = (params[self.keys[name]] for name in ("beta", "mu", "gamma",
+                                                                       "uhat"))
 
-    def _output(self, t, x, u, params):
-        return x[:1]
+        def update(t, x, u):
+            return np.array([sigma_rate(x[0], u[:m], u[m:], beta, mu, gamma, uhat, norm)])
+
+        return Bound(update, None)
 
     def values(self, params: dict | None = None) -> dict[str, float]:
         """The parameters beta, mu, gamma, uhat under `params` (checked)."""

@@ -83,13 +83,30 @@ class ExponentialPerformance:
                 f"rho0 must exceed rho_inf (a shrinking funnel), got rho0={rho0.tolist()}, "
                 f"rho_inf={rho_inf.tolist()}; increase rho0 (see feasible_rho0)"
             )
-        self.rho0 = np.array(rho0, dtype=float)
-        self.rho_inf = np.array(rho_inf, dtype=float)
-        self.rate = np.array(rate, dtype=float)
+        self._values = tuple(_frozen(v) for v in (rho0, rho_inf, rate))
+        # what __call__ passes to (19): Python floats for scalar sizes (numpy's 0-d
+        # arithmetic costs microseconds per operation, and the law evaluates rho at every
+        # right-hand side), else the arrays
+        self._args = tuple(float(v) for v in self._values) if rho0.ndim == 0 else self._values
+
+    @property
+    def rho0(self) -> np.ndarray:
+        """rho_{j,0} (read-only; build a new function to change it)."""
+        return self._values[0]
+
+    @property
+    def rho_inf(self) -> np.ndarray:
+        """rho_{j,inf} (read-only)."""
+        return self._values[1]
+
+    @property
+    def rate(self) -> np.ndarray:
+        """l_j (read-only)."""
+        return self._values[2]
 
     def __call__(self, t: float) -> np.ndarray:
         """rho(t)."""
-        return exponential_rho(t, self.rho0, self.rho_inf, self.rate)
+        return exponential_rho(t, *self._args)
 
     def derivative(self, t: float) -> np.ndarray:
         """d rho / dt at t (not used by the law, which needs no derivatives)."""
@@ -110,6 +127,12 @@ class ExponentialPerformance:
             f"ExponentialPerformance(rho0={fmt(self.rho0)}, rho_inf={fmt(self.rho_inf)}, "
             f"rate={fmt(self.rate)})"
         )
+
+
+def _frozen(value) -> np.ndarray:
+    arr = np.array(value, dtype=float)
+    arr.setflags(write=False)
+    return arr
 
 
 def rho_grid(rho: PerformanceFunction, t: np.ndarray, m: int) -> np.ndarray:

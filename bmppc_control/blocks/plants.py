@@ -10,6 +10,7 @@ from control import NonlinearIOSystem
 from .._errors import checked_call
 from .._signals import state_names, vector
 from .._validation import check_int
+from ._bound import Bound, BoundBlock
 
 #: ``f_i(t, xbar) -> (m,)`` with ``xbar = tilde x_i`` of length m*i.
 DriftFunction = Callable[[float, np.ndarray], np.ndarray]
@@ -17,7 +18,7 @@ DriftFunction = Callable[[float, np.ndarray], np.ndarray]
 GainFunction = Callable[[float, np.ndarray], np.ndarray]
 
 
-class StrictFeedbackPlant(NonlinearIOSystem):
+class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
     """Plant of eq. (1); created by :func:`strict_feedback_plant`.
 
     Parameters
@@ -44,7 +45,11 @@ class StrictFeedbackPlant(NonlinearIOSystem):
                          outputs=state_names(n, m, output), name=name)
         self.n, self.m, self.f, self.g, self.disturbance = n, m, f, g, bool(disturbance)
 
-    def _rate(self, t, x, u, params):
+    def bind(self, params: dict) -> Bound:
+        """:meth:`BoundBlock.bind`: eq. (1), whose f_i and g_i carry their own constants."""
+        return Bound(self._step, None)
+
+    def _step(self, t, x, u):
         n, m, block = self.n, self.m, f"plant {self.name!r}"
         dx = np.empty(n * m)
         for i in range(n):  # eq. (1), step i + 1

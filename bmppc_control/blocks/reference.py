@@ -10,9 +10,10 @@ from control import NonlinearIOSystem
 from .._errors import checked_call
 from .._signals import vector
 from .._validation import check_int
+from ._bound import Bound, BoundBlock
 
 
-class ReferenceSignal(NonlinearIOSystem):
+class ReferenceSignal(BoundBlock, NonlinearIOSystem):
     """Static block ``yd[j] = yd(t)[j]``; created by :func:`reference_signal`.
 
     Parameters
@@ -32,7 +33,11 @@ class ReferenceSignal(NonlinearIOSystem):
         super().__init__(None, self._output, inputs=0, outputs=vector("yd", m), name=name)
         self.yd, self.m = yd, m
 
-    def _output(self, t, x, u, params):
+    def bind(self, params: dict) -> Bound:
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: yd(t), checked."""
+        return Bound(None, self._yd)
+
+    def _yd(self, t, x, u):
         return checked_call(self.yd, f"reference {self.name!r}", "yd", t, None, (self.m,))
 
 

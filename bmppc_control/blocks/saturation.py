@@ -9,6 +9,7 @@ from control import NonlinearIOSystem
 
 from .._signals import param_key, vector
 from .._validation import check_int, positive_vector
+from ._bound import Bound, BoundBlock
 
 SaturationLevel = float | np.ndarray | Callable[[float], np.ndarray]
 
@@ -18,7 +19,7 @@ def saturate(u: np.ndarray, ubar: np.ndarray) -> np.ndarray:
     return np.clip(u, -ubar, ubar)
 
 
-class Saturation(NonlinearIOSystem):
+class Saturation(BoundBlock, NonlinearIOSystem):
     """Static block ``usat = sat(u)``, eq. (2); created by :func:`saturation`.
 
     Parameters
@@ -38,8 +39,13 @@ class Saturation(NonlinearIOSystem):
                          params={level_key: level}, name=name)
         self.m, self.level_key = m, level_key
 
-    def _output(self, t, x, u, params):
-        return saturate(u, _level(params[self.level_key], t, self.m))
+    def bind(self, params: dict) -> Bound:
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (2) at the level
+        ``params[level_key]`` (a callable level is read at each t)."""
+        level, m = params[self.level_key], self.m
+        if callable(level):
+            return Bound(None, lambda t, x, u: saturate(u, _level(level, t, m)))
+        return Bound(None, lambda t, x, u: saturate(u, level))
 
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as :func:`saturation` checks

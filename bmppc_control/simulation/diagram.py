@@ -6,13 +6,17 @@ internal signals stop changing (its code marks a faster method as a TODO).
 whose outputs do not depend on their inputs first, then the feedthrough
 blocks in topological order. It calls the blocks' own update and output
 functions, so every equation still lives in its block; a diagram with an
-algebraic loop is left to python-control.
+algebraic loop is left to python-control. A block of this package is called
+through its :class:`~bmppc_control.blocks._bound.Bound` functions, bound once
+to the parameters python-control last gave it rather than at every call.
 """
 
 from __future__ import annotations
 
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
+
+from ..blocks._bound import Bound, BoundBlock
 
 
 def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
@@ -31,6 +35,16 @@ def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
     if isinstance(sys, StateSpace):
         return np.any(np.asarray(sys.D) != 0, axis=0).reshape(-1)
     return np.full(sys.ninputs, sys.outfcn is not None)
+
+
+def bound(sys: NonlinearIOSystem) -> Bound:
+    """`sys`'s functions under the parameters python-control last gave it: its own
+    :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` for a block of this package, else
+    python-control's ``_rhs`` and ``_out`` (which read them at each call)."""
+    if isinstance(sys, BoundBlock):
+        b = sys.bind(sys._current_params)
+        return Bound(b.update, b.output or (lambda t, x, u: x))
+    return Bound(sys._rhs if sys.nstates else None, sys._out)
 
 
 def _gather(Crows: np.ndarray, Brows: np.ndarray):
@@ -102,26 +116,45 @@ class OrderedDiagram:
                 order.append(k)
                 done.add(k)
                 pending.remove(k)
-        self._order = [blocks[k] + (_gather(C[blocks[k][2]], B[blocks[k][2]]),) for k in order]
+        self._order = [(k, blocks[k][1], blocks[k][3], _gather(C[blocks[k][2]], B[blocks[k][2]]))
+                       for k in order]
         self._blocks = blocks
+        self._bound_to: list = [None] * len(blocks)     # the params dicts _forms were bound to
+        self._forms: list[Bound] = []
         self._C, self._B = C, B
         self._ny = yi
         self._out_map = np.asarray(sys.output_map)
 
+    @property
+    def order(self) -> list[int]:
+        """The blocks' indices in ``sys.syslist``, in evaluation order."""
+        return [entry[0] for entry in self._order]
+
+    def _bound(self) -> list[Bound]:
+        """Each block's :func:`bound` functions, bound again for a block whose parameters
+        python-control has replaced (``_update_params`` sets a new dict)."""
+        current = [b[0]._current_params for b in self._blocks]
+        if any(c is not p for c, p in zip(current, self._bound_to, strict=True)):
+            self._forms = [bound(b[0]) for b in self._blocks]
+            self._bound_to = current
+        return self._forms
+
     def signals(self, t: float, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """All block inputs and outputs at (t, x, u), as python-control's ulist, ylist."""
-        x = np.asarray(x, dtype=float)
-        u = np.asarray(u, dtype=float).reshape(-1)
+        return self._signals(self._bound(), t, np.asarray(x, dtype=float),
+                             np.asarray(u, dtype=float).reshape(-1))
+
+    def _signals(self, forms, t, x, u):
         y = np.zeros(self._ny)
-        for sub, xs, _, ys, gather in self._order:
-            y[ys] = sub._out(t, x[xs], gather(y, u))   # python-control's _out: 1-D
+        for k, xs, ys, gather in self._order:
+            y[ys] = forms[k].output(t, x[xs], gather(y, u))     # each output 1-D
         return (self._C @ y + self._B @ u if u.size else self._C @ y), y
 
-    def _blocks_rhs(self, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
+    def _blocks_rhs(self, forms, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         dx = np.empty(x.size)
-        for sub, xs, us, _ in self._blocks:
+        for (sub, xs, us, _), form in zip(self._blocks, forms, strict=True):
             if sub.nstates:
-                dx[xs] = sub._rhs(t, x[xs], ulist[us])          # python-control's _rhs: 1-D
+                dx[xs] = form.update(t, x[xs], ulist[us])          # each update 1-D
         return dx
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -129,16 +162,16 @@ class OrderedDiagram:
 
         For a discrete-time diagram this is the next state x[k+1].
         """
-        x = np.asarray(x, dtype=float)
-        ulist, _ = self.signals(t, x, u)
-        return self._blocks_rhs(t, x, ulist)
+        forms, x = self._bound(), np.asarray(x, dtype=float)
+        ulist, _ = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1))
+        return self._blocks_rhs(forms, t, x, ulist)
 
     def evaluate(self, t: float, x: np.ndarray, u: np.ndarray):
         """``(dynamics, output, ulist)`` from one pass (a sampled controller's step)."""
-        x = np.asarray(x, dtype=float)
-        ulist, y = self.signals(t, x, u)
-        return (self._blocks_rhs(t, x, ulist), self._out_map @ np.concatenate([y, ulist]),
-                ulist)
+        forms, x = self._bound(), np.asarray(x, dtype=float)
+        ulist, y = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1))
+        return (self._blocks_rhs(forms, t, x, ulist),
+                self._out_map @ np.concatenate([y, ulist]), ulist)
 
     def output(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Outputs of the whole diagram (its output map reads block outputs, then inputs)."""
@@ -160,5 +193,5 @@ class OrderedDiagram:
 
 
 __all__ = [
-    "feedthrough_inputs", "OrderedDiagram",
+    "bound", "feedthrough_inputs", "OrderedDiagram",
 ]

@@ -155,9 +155,8 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
             gathers[k] = f"y[{b.name('I', np.argmax(rows != 0, axis=1).astype(np.int64))}]"
         else:
             gathers[k] = f"{b.name('M', const(rows))} @ y"
-    index = {id(blk[0]): k for k, blk in enumerate(diagram._blocks)}
-    for sub, xs, _, ys, _ in diagram._order:
-        k = index[id(sub)]
+    for k in diagram.order:
+        sub, xs, _, ys = diagram._blocks[k]
         if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
             b.out.append(f"u{k} = {gathers[k]}")
         emit(b, sub, Site(k, xs, ys, f"u{k}", params, horizon))
@@ -165,7 +164,7 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
                   if blk[0].nstates and gathers[k] is not None]
     nx, ny = sys.nstates, diagram._ny
     key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
-           tuple(index[id(o[0])] for o in diagram._order))
+           tuple(diagram.order))
     P = b.vector()
     with _CACHE_LOCK:
         future = _CACHE.get(key)
