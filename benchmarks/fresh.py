@@ -5,7 +5,9 @@ atol 1e-8), timed in this process first (it touches neither numba nor the
 package's cache), then the package's first ``simulate`` call of the same loop,
 with the import of the package (and of python-control, which it imports)
 and everything it loads or compiles included; ``import_s`` is that import
-alone. ``--wait`` then builds the compiled form (``compiled=True``), as a
+alone, ``control_import_s`` the part of it that imports python-control
+(``after_control_ratio`` leaves only that part out: the package's import and
+first call in a session that has imported python-control). ``--wait`` then builds the compiled form (``compiled=True``), as a
 session that goes on would, so that a later process finds it in the cache.
 Run by benchmarks/run.py with
 empty or shared cache directories (BMPPC_CACHE_DIR, NUMBA_CACHE_DIR).
@@ -37,6 +39,8 @@ def main() -> None:
     anchor = time.perf_counter() - start
     assert "bmppc_control" not in sys.modules and "control" not in sys.modules
     start = time.perf_counter()
+    import control  # noqa: F401  (timed on its own: any python-control session pays it)
+    control_s = time.perf_counter() - start
     import bmppc_control as bm
     imported = time.perf_counter() - start
     if case == "paper":
@@ -51,6 +55,8 @@ def main() -> None:
         bm.simulate(loop, T, x0, on_exit="quiet", compiled=True)
     print(json.dumps({"case": case, "hand_fused_radau_s": anchor, "first_call_s": first,
                       "ratio": first / anchor, "import_s": imported,
+                      "control_import_s": control_s,
+                      "after_control_ratio": (first - control_s) / anchor,
                       "after_import_ratio": (first - imported) / anchor,
                       "path": resp.solver_stats.path,
                       "note": resp.solver_stats.note, "success": bool(resp.success),

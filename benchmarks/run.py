@@ -134,8 +134,8 @@ def fresh(repeats: int) -> dict:
                 runs.setdefault(f"{case}_second_process_shared_cache", []).append(
                     _fresh(case, cache, numba_cache))
     return {key: {**{k: spread([r[k] for r in rs])
-                     for k in ("ratio", "after_import_ratio", "import_s", "first_call_s",
-                               "hand_fused_radau_s")},
+                     for k in ("ratio", "after_control_ratio", "after_import_ratio", "import_s",
+                               "control_import_s", "first_call_s", "hand_fused_radau_s")},
                   "paths": sorted({r["path"] for r in rs}), "runs": rs}
             for key, rs in runs.items()}
 
