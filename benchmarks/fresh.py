@@ -7,8 +7,9 @@ with the import of the package (and of python-control, which it imports)
 and everything it loads or compiles included; ``import_s`` is that import
 alone, ``control_import_s`` the part of it that imports python-control
 (``after_control_ratio`` leaves only that part out: the package's import and
-first call in a session that has imported python-control). ``--wait`` then builds the compiled form (``compiled=True``), as a
-session that goes on would, so that a later process finds it in the cache.
+first call in a session that has imported python-control). ``--wait`` then
+builds the compiled form (``compiled=True``), as a session that goes on
+would, so that a later process finds it in the cache.
 Run by benchmarks/run.py with
 empty or shared cache directories (BMPPC_CACHE_DIR, NUMBA_CACHE_DIR).
 """

@@ -78,3 +78,20 @@ def test_simulate_unchanged_by_the_ordered_pass():
                                        solve_ivp_method="Radau",
                                        solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8})
     np.testing.assert_allclose(fast.x, ref.x, atol=1e-12)
+
+
+def test_the_pass_binds_again_when_python_control_replaces_the_parameters():
+    """A block's functions are bound once per parameter dict; the pass follows
+    python-control's ``_update_params`` (a new dict) to the independent right-hand side."""
+    from independent import paper_rhs
+
+    loop = paper_example().closed_loop
+    loop._update_params({})
+    fast = OrderedDiagram(loop)
+    x, t = np.array([0.2, 0.8, 0.3, 0.1, 0.3]), 0.4     # inside every funnel
+    np.testing.assert_allclose(fast.dynamics(t, x, []), paper_rhs(t, x), rtol=1e-12)
+    loop._update_params({"sigma.beta": 3.0})      # eq. (8) with beta = 3 instead of 10
+    expected = paper_rhs(t, x)
+    expected[4] += (10.0 - 3.0) * x[4]
+    np.testing.assert_allclose(fast.dynamics(t, x, []), expected, rtol=1e-12)
+    np.testing.assert_array_equal(fast.dynamics(t, x, []), loop._rhs(t, x, []))

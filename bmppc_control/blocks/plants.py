@@ -46,7 +46,8 @@ class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
         self.n, self.m, self.f, self.g, self.disturbance = n, m, f, g, bool(disturbance)
 
     def bind(self, params: dict) -> Bound:
-        """:meth:`BoundBlock.bind`: eq. (1), whose f_i and g_i carry their own constants."""
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (1), whose f_i and g_i
+        carry their own constants."""
         return Bound(self._step, None)
 
     def _step(self, t, x, u):
