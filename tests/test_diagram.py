@@ -95,3 +95,31 @@ def test_the_pass_binds_again_when_python_control_replaces_the_parameters():
     expected[4] += (10.0 - 3.0) * x[4]
     np.testing.assert_allclose(fast.dynamics(t, x, []), expected, rtol=1e-12)
     np.testing.assert_array_equal(fast.dynamics(t, x, []), loop._rhs(t, x, []))
+
+
+def test_dynamics_leaves_out_blocks_that_feed_only_loop_outputs():
+    """The right-hand side evaluates the blocks with states and what their inputs read; a
+    monitor block read only by the loop's outputs runs for the outputs alone."""
+    sc = paper_example()
+    calls = []
+
+    def monitor(t, x, u, params):
+        calls.append(t)
+        return 2.0 * u
+
+    mon = ct.nlsys(None, monitor, inputs=["e[0]", "e[1]"], outputs=["m[0]", "m[1]"],
+                   name="monitor")
+    blocks = list(sc.closed_loop.syslist) + [mon]
+    outs = list(sc.closed_loop.output_labels) + ["m[0]", "m[1]"]
+    loop = ct.interconnect(blocks, inplist=[], outlist=outs, outputs=outs)
+    loop._update_params({})
+    fast = OrderedDiagram(loop)
+    x, t = np.array([0.2, 0.8, 0.3, 0.1, 0.3]), 0.4
+    np.testing.assert_array_equal(fast.dynamics(t, x, []), loop._rhs(t, x, []))
+    calls.clear()
+    fast.dynamics(t, x, [])
+    assert calls == []
+    y = fast.output(t, x, [])
+    assert calls == [t]
+    np.testing.assert_array_equal(y, loop._out(t, x, []))
+    np.testing.assert_allclose(y[-2:], 2.0 * (x[:2] - [np.sin(t), np.cos(t)]), rtol=1e-14)

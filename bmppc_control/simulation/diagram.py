@@ -118,6 +118,17 @@ class OrderedDiagram:
                 pending.remove(k)
         self._order = [(k, blocks[k][1], blocks[k][3], _gather(C[blocks[k][2]], B[blocks[k][2]]))
                        for k in order]
+        # the right-hand side needs only the blocks with states and those their inputs read,
+        # directly or through others (a block feeding only loop outputs, such as the error
+        # e = x1 - yd, is left out of dynamics)
+        reads = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us] != 0, axis=0))}
+                 for _, _, us, _ in blocks]
+        needed = {k for k, b in enumerate(blocks) if b[0].nstates}
+        grow = set(needed)
+        while grow:
+            grow = set().union(*(reads[k] for k in grow)) - needed
+            needed |= grow
+        self._dyn_order = [entry for entry in self._order if entry[0] in needed]
         self._blocks = blocks
         self._bound_to: list = [None] * len(blocks)     # the params dicts _forms were bound to
         self._forms: list[Bound] = []
@@ -144,9 +155,11 @@ class OrderedDiagram:
         return self._signals(self._bound(), t, np.asarray(x, dtype=float),
                              np.asarray(u, dtype=float).reshape(-1))
 
-    def _signals(self, forms, t, x, u):
+    def _signals(self, forms, t, x, u, order=None):
+        """``(ulist, y)``; with `order` (a part of ``_order``), only those blocks' outputs
+        are evaluated and the others are left 0."""
         y = np.zeros(self._ny)
-        for k, xs, ys, gather in self._order:
+        for k, xs, ys, gather in self._order if order is None else order:
             y[ys] = forms[k].output(t, x[xs], gather(y, u))     # each output 1-D
         return (self._C @ y + self._B @ u if u.size else self._C @ y), y
 
@@ -163,7 +176,8 @@ class OrderedDiagram:
         For a discrete-time diagram this is the next state x[k+1].
         """
         forms, x = self._bound(), np.asarray(x, dtype=float)
-        ulist, _ = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1))
+        ulist, _ = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1),
+                                 self._dyn_order)
         return self._blocks_rhs(forms, t, x, ulist)
 
     def evaluate(self, t: float, x: np.ndarray, u: np.ndarray):
