@@ -123,3 +123,22 @@ def test_dynamics_leaves_out_blocks_that_feed_only_loop_outputs():
     assert calls == [t]
     np.testing.assert_array_equal(y, loop._out(t, x, []))
     np.testing.assert_allclose(y[-2:], 2.0 * (x[:2] - [np.sin(t), np.cos(t)]), rtol=1e-14)
+
+
+def test_a_replaced_or_copied_callback_is_called_as_python_control_calls_it():
+    """A block of this package whose update was replaced on a copy (a sampled
+    sigma-generator) is evaluated through the replacement, not through its own bind."""
+    from bmppc_control import sampled, sigma_generator
+    from bmppc_control.simulation.diagram import bound
+
+    gen = sigma_generator(2, beta=10, mu=4.1, gamma=0.02, uhat=20)
+    disc = sampled(gen, 0.01)
+    gen._update_params({})
+    disc._update_params({})
+    x, u = np.array([0.3]), np.array([6.0, -1.0, 5.0, -1.0])
+    np.testing.assert_array_equal(bound(disc).update(0.0, x, u), disc._rhs(0.0, x, u))
+    np.testing.assert_array_equal(bound(gen).update(0.0, x, u), gen._rhs(0.0, x, u))
+    # the zoh step x+ = x + (1 - e^{-beta dt}) / beta * rate, not the rate
+    rate = -10 * 0.3 + 4.1 * 1.0 + 0.02 * min(7.0 - 20, 0.0)    # ||u||_1 = 7, |usat - u| = 1
+    np.testing.assert_allclose(bound(disc).update(0.0, x, u),
+                               [0.3 + (1 - np.exp(-0.1)) / 10 * rate], rtol=1e-14)

@@ -95,6 +95,9 @@ class LoopProblem(Problem):
         self.sys, self.diagram, self.watch, self.ufun = sys, diagram, watch, ufun
         self.nx, self.watched = sys.nstates, bool(watch)
         self.path = "ordered" if diagram is not None else "python-control"
+        # the margin reads the laws' inputs only: the blocks upstream of them
+        self._law_order = None if diagram is None else diagram.order_for(
+            [k for k, sub in enumerate(sys.syslist) if isinstance(sub, FunnelLaw)])
 
     def _signals(self, t, x, u):
         """(all block inputs, loop outputs) at (t, x, u)."""
@@ -112,6 +115,9 @@ class LoopProblem(Problem):
         return np.reshape(self.sys._rhs(t, x, u), -1)
 
     def law_inputs(self, t, x) -> np.ndarray:
+        """The block inputs at (t, x); those of the funnel laws are the ones that hold."""
+        if self.diagram is not None:
+            return self.diagram.signals(t, x, self.ufun(t), self._law_order)[0]
         return self._signals(t, x, self.ufun(t))[0]
 
     def margin(self, t, x) -> float:

@@ -37,14 +37,29 @@ def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
     return np.full(sys.ninputs, sys.outfcn is not None)
 
 
+def _own(sys: NonlinearIOSystem, fn, name: str) -> bool:
+    """Whether `fn` (``sys.updfcn`` or ``sys.outfcn``) is still `sys`'s own callback `name`:
+    not replaced on a copy (as :func:`~bmppc_control.blocks.sampled.sampled` replaces the
+    update), nor bound to the block a copy was made from."""
+    return getattr(fn, "__self__", None) is sys and \
+        getattr(fn, "__func__", None) is getattr(type(sys), name, None)
+
+
+def _state(t, x, u):
+    return x
+
+
 def bound(sys: NonlinearIOSystem) -> Bound:
-    """`sys`'s functions under the parameters python-control last gave it: its own
-    :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` for a block of this package, else
-    python-control's ``_rhs`` and ``_out`` (which read them at each call)."""
-    if isinstance(sys, BoundBlock):
-        b = sys.bind(sys._current_params)
-        return Bound(b.update, b.output or (lambda t, x, u: x))
-    return Bound(sys._rhs if sys.nstates else None, sys._out)
+    """`sys`'s functions under the parameters python-control last gave it: for a block of
+    this package, its own :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its
+    callback is its own, else python-control's ``_rhs`` and ``_out`` (which read them at
+    each call)."""
+    own_rate = isinstance(sys, BoundBlock) and _own(sys, sys.updfcn, "_rate")
+    own_out = isinstance(sys, BoundBlock) and _own(sys, sys.outfcn, "_output")
+    b = sys.bind(sys._current_params) if own_rate or own_out else None
+    update = b.update if own_rate else (sys._rhs if sys.nstates else None)
+    output = (b.output or _state) if own_out else sys._out
+    return Bound(update, output)
 
 
 def _gather(Crows: np.ndarray, Brows: np.ndarray):
@@ -118,23 +133,29 @@ class OrderedDiagram:
                 pending.remove(k)
         self._order = [(k, blocks[k][1], blocks[k][3], _gather(C[blocks[k][2]], B[blocks[k][2]]))
                        for k in order]
-        # the right-hand side needs only the blocks with states and those their inputs read,
-        # directly or through others (a block feeding only loop outputs, such as the error
-        # e = x1 - yd, is left out of dynamics)
-        reads = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us] != 0, axis=0))}
-                 for _, _, us, _ in blocks]
-        needed = {k for k, b in enumerate(blocks) if b[0].nstates}
-        grow = set(needed)
-        while grow:
-            grow = set().union(*(reads[k] for k in grow)) - needed
-            needed |= grow
-        self._dyn_order = [entry for entry in self._order if entry[0] in needed]
+        self._reads = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us] != 0, axis=0))}
+                       for _, _, us, _ in blocks]
+        # the right-hand side needs only the blocks with states and those their inputs read
+        # (a block feeding only loop outputs, such as the error e = x1 - yd, is left out)
+        stateful = [k for k, b in enumerate(blocks) if b[0].nstates]
+        self._dyn_order = self.order_for(stateful, own=True)
         self._blocks = blocks
         self._bound_to: list = [None] * len(blocks)     # the params dicts _forms were bound to
         self._forms: list[Bound] = []
         self._C, self._B = C, B
         self._ny = yi
         self._out_map = np.asarray(sys.output_map)
+
+    def order_for(self, targets, *, own: bool = False) -> list:
+        """The part of the evaluation order that the inputs of the blocks `targets`
+        (indices in ``sys.syslist``) read, directly or through other blocks, and the
+        targets themselves when `own`: pass it to :meth:`signals` as ``order``."""
+        needed = set(targets) if own else set()
+        grow = set(targets)
+        while grow:
+            grow = set().union(*(self._reads[k] for k in grow)) - needed
+            needed |= grow
+        return [entry for entry in self._order if entry[0] in needed]
 
     @property
     def order(self) -> list[int]:
@@ -150,14 +171,17 @@ class OrderedDiagram:
             self._bound_to = current
         return self._forms
 
-    def signals(self, t: float, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """All block inputs and outputs at (t, x, u), as python-control's ulist, ylist."""
+    def signals(self, t: float, x: np.ndarray, u: np.ndarray, order: list | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """All block inputs and outputs at (t, x, u), as python-control's ulist, ylist.
+
+        With `order` (from :meth:`order_for`) only those blocks' outputs are evaluated
+        and the others are 0, so that only the inputs of the blocks it was made for hold.
+        """
         return self._signals(self._bound(), t, np.asarray(x, dtype=float),
-                             np.asarray(u, dtype=float).reshape(-1))
+                             np.asarray(u, dtype=float).reshape(-1), order)
 
     def _signals(self, forms, t, x, u, order=None):
-        """``(ulist, y)``; with `order` (a part of ``_order``), only those blocks' outputs
-        are evaluated and the others are left 0."""
         y = np.zeros(self._ny)
         for k, xs, ys, gather in self._order if order is None else order:
             y[ys] = forms[k].output(t, x[xs], gather(y, u))     # each output 1-D
