@@ -6,6 +6,10 @@ import math
 
 import numpy as np
 
+#: ``ndarray.sum`` without its Python-level wrapper (about 1.5 us less per call on
+#: arrays of a few entries; the check below runs at every call of a user function)
+_total = np.add.reduce
+
 
 class UserFunctionError(RuntimeError):
     """A user function (a plant's f_i or g_i, a reference yd) raised, or returned a value
@@ -51,6 +55,6 @@ def checked_call(fun, block: str, function: str, t: float, arg, shape: tuple):
                                 f"returned shape {out.shape}, not {shape}")
     # one reduction: a NaN or inf entry makes the sum NaN or inf (a sum that overflows
     # from finite entries is looked at entry by entry)
-    if not math.isfinite(out.sum()) and not np.isfinite(out).all():
+    if not math.isfinite(_total(out, None)) and not np.isfinite(out).all():
         raise UserFunctionError(block, function, t, state, f"returned NaN or inf: {val!r}")
     return out
