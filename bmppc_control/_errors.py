@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-#: ``ndarray.sum`` without its Python-level wrapper (about 1.5 us less per call on
-#: arrays of a few entries; the check below runs at every call of a user function)
-_total = np.add.reduce
+#: ``ndarray.all`` without its Python-level wrapper (about 1 us less per call on arrays
+#: of a few entries; the check below runs at every call of a user function)
+_all = np.logical_and.reduce
 
 
 class UserFunctionError(RuntimeError):
@@ -53,8 +51,6 @@ def checked_call(fun, block: str, function: str, t: float, arg, shape: tuple):
     if out.shape != shape:
         raise UserFunctionError(block, function, t, state,
                                 f"returned shape {out.shape}, not {shape}")
-    # one reduction: a NaN or inf entry makes the sum NaN or inf (a sum that overflows
-    # from finite entries is looked at entry by entry)
-    if not math.isfinite(_total(out, None)) and not np.isfinite(out).all():
+    if not _all(np.isfinite(out), None):   # no sum: large finite entries must not overflow
         raise UserFunctionError(block, function, t, state, f"returned NaN or inf: {val!r}")
     return out

@@ -71,3 +71,27 @@ def test_a_reference_that_goes_bad():
     loop = bm.closed_loop(sc.plant, sc.law, sc.saturation, sc.sigma, reference=yd)
     with pytest.raises(UserFunctionError, match=r"yd of reference 'reference' returned NaN or inf"):
         simulate(loop, T, sc.X0, compiled=False)
+
+
+@pytest.mark.parametrize("value", [np.array([1e308, 1e308]), np.array([-1e308, 1e308]),
+                                   np.array([[1e308, 1e308], [1e308, 1e308]])])
+def test_large_finite_values_pass_the_check_without_a_warning(value):
+    """The check is entrywise: a sum of large finite entries would overflow to inf."""
+    import warnings
+
+    from bmppc_control._errors import checked_call
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        out = checked_call(lambda t, x: value, "plant 'p'", "g[0]", 0.0, np.zeros(2),
+                           value.shape)
+    np.testing.assert_array_equal(out, value)
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf, np.nan])
+def test_one_bad_entry_is_named_whatever_the_others(bad):
+    from bmppc_control._errors import checked_call
+
+    value = np.array([[1e308, bad], [-1e308, 0.0]])
+    with pytest.raises(UserFunctionError, match=r"g\[0\] of plant 'p' returned NaN or inf"):
+        checked_call(lambda t, x: value, "plant 'p'", "g[0]", 0.0, np.zeros(2), (2, 2))
