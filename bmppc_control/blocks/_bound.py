@@ -36,6 +36,10 @@ class Bound(NamedTuple):
     update: BlockFunction | None
     output: BlockFunction | None
 
+    def output_or_state(self) -> BlockFunction:
+        """:attr:`output`, or ``(t, x, u) -> x`` when the output is the state."""
+        return self.output or _state
+
 
 def _state(t, x, u):
     return x
@@ -54,7 +58,7 @@ class BoundBlock:
         return self.bind(params).update(t, x, u)
 
     def _output(self, t, x, u, params):
-        return (self.bind(params).output or _state)(t, x, u)
+        return self.bind(params).output_or_state()(t, x, u)
 
 
 __all__ = ["BlockFunction", "Bound", "BoundBlock"]

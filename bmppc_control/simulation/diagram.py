@@ -45,10 +45,6 @@ def _own(sys: NonlinearIOSystem, fn, name: str) -> bool:
         getattr(fn, "__func__", None) is getattr(type(sys), name, None)
 
 
-def _state(t, x, u):
-    return x
-
-
 def bound(sys: NonlinearIOSystem) -> Bound:
     """`sys`'s functions under the parameters python-control last gave it: for a block of
     this package, its own :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its
@@ -58,7 +54,7 @@ def bound(sys: NonlinearIOSystem) -> Bound:
     own_out = isinstance(sys, BoundBlock) and _own(sys, sys.outfcn, "_output")
     b = sys.bind(sys._current_params) if own_rate or own_out else None
     update = b.update if own_rate else (sys._rhs if sys.nstates else None)
-    output = (b.output or _state) if own_out else sys._out
+    output = b.output_or_state() if own_out else sys._out
     return Bound(update, output)
 
 
