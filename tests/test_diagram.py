@@ -142,3 +142,11 @@ def test_a_replaced_or_copied_callback_is_called_as_python_control_calls_it():
     rate = -10 * 0.3 + 4.1 * 1.0 + 0.02 * min(7.0 - 20, 0.0)    # ||u||_1 = 7, |usat - u| = 1
     np.testing.assert_allclose(bound(disc).update(0.0, x, u),
                                [0.3 + (1 - np.exp(-0.1)) / 10 * rate], rtol=1e-14)
+
+    class Doubled(type(gen)):           # a subclass that overrides the callback, not bind
+        def _rate(self, t, x, u, params):
+            return 2.0 * super()._rate(t, x, u, params)
+
+    twice = Doubled(2, gen.norm, gen.keys, dict(gen.params), "doubled")
+    twice._update_params({})
+    np.testing.assert_allclose(bound(twice).update(0.0, x, u), [2.0 * rate], rtol=1e-14)

@@ -38,11 +38,12 @@ def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
 
 
 def _own(sys: NonlinearIOSystem, fn, name: str) -> bool:
-    """Whether `fn` (``sys.updfcn`` or ``sys.outfcn``) is still `sys`'s own callback `name`:
-    not replaced on a copy (as :func:`~bmppc_control.blocks.sampled.sampled` replaces the
-    update), nor bound to the block a copy was made from."""
-    return getattr(fn, "__self__", None) is sys and \
-        getattr(fn, "__func__", None) is getattr(type(sys), name, None)
+    """Whether `fn` (``sys.updfcn`` or ``sys.outfcn``) is still :class:`BoundBlock`'s
+    callback `name` on `sys`, which calls ``sys.bind``: not replaced on a copy (as
+    :func:`~bmppc_control.blocks.sampled.sampled` replaces the update), nor bound to the
+    block a copy was made from, nor overridden by a subclass."""
+    return isinstance(sys, BoundBlock) and getattr(fn, "__self__", None) is sys and \
+        getattr(fn, "__func__", None) is getattr(BoundBlock, name)
 
 
 def bound(sys: NonlinearIOSystem) -> Bound:
@@ -50,8 +51,7 @@ def bound(sys: NonlinearIOSystem) -> Bound:
     this package, its own :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its
     callback is its own, else python-control's ``_rhs`` and ``_out`` (which read them at
     each call)."""
-    own_rate = isinstance(sys, BoundBlock) and _own(sys, sys.updfcn, "_rate")
-    own_out = isinstance(sys, BoundBlock) and _own(sys, sys.outfcn, "_output")
+    own_rate, own_out = _own(sys, sys.updfcn, "_rate"), _own(sys, sys.outfcn, "_output")
     b = sys.bind(sys._current_params) if own_rate or own_out else None
     update = b.update if own_rate else (sys._rhs if sys.nstates else None)
     output = b.output_or_state() if own_out else sys._out
