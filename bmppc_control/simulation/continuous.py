@@ -102,8 +102,7 @@ class LoopProblem(Problem):
     def _signals(self, t, x, u):
         """(all block inputs, loop outputs) at (t, x, u)."""
         if self.diagram is not None:
-            ulist, yb = self.diagram.signals(t, x, u)
-            return ulist, self.diagram._out_map @ np.concatenate([yb, ulist])
+            return self.diagram.inputs_and_outputs(t, x, u)
         if isinstance(self.sys, InterconnectedSystem):
             return self.sys._compute_static_io(t, x, u)[0], self.sys._out(t, x, u)
         return u, self.sys._out(t, x, u)

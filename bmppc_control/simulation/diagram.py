@@ -204,13 +204,22 @@ class OrderedDiagram:
         """``(dynamics, output, ulist)`` from one pass (a sampled controller's step)."""
         forms, x = self._bound(), np.asarray(x, dtype=float)
         ulist, y = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1))
-        return (self._blocks_rhs(forms, t, x, ulist),
-                self._out_map @ np.concatenate([y, ulist]), ulist)
+        return self._blocks_rhs(forms, t, x, ulist), self._outputs(y, ulist), ulist
+
+    def _outputs(self, y: np.ndarray, ulist: np.ndarray) -> np.ndarray:
+        # the diagram's output map reads the block outputs, then the block inputs
+        return self._out_map @ np.concatenate([y, ulist])
+
+    def inputs_and_outputs(self, t: float, x: np.ndarray, u: np.ndarray
+                           ) -> tuple[np.ndarray, np.ndarray]:
+        """All block inputs (python-control's ulist) and the diagram's outputs at
+        (t, x, u), from one pass."""
+        ulist, y = self.signals(t, x, u)
+        return ulist, self._outputs(y, ulist)
 
     def output(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """Outputs of the whole diagram (its output map reads block outputs, then inputs)."""
-        ulist, y = self.signals(t, x, u)
-        return self._out_map @ np.concatenate([y, ulist])
+        """Outputs of the whole diagram."""
+        return self.inputs_and_outputs(t, x, u)[1]
 
     def as_system(self) -> NonlinearIOSystem:
         """A `NonlinearIOSystem` with the diagram's signals, evaluated by this pass.
