@@ -29,6 +29,7 @@ from .diagram import OrderedDiagram
 from .driver import Problem, integrate
 from .options import (
     ALIASES,
+    breakpoint_cuts,
     check_run_options,
     initial_state,
     input_array,
@@ -63,23 +64,6 @@ def _blocks(sys: NonlinearIOSystem) -> list[_Block]:
         xi += sub.nstates
         ui += sub.ninputs
     return out
-
-
-def _breakpoints(blocks, eff: dict, t0: float, t1: float, user) -> np.ndarray:
-    """Instants in (t0, t1) where a block's output jumps (its ``breakpoints(t0, t1)``)."""
-    found = [np.zeros(0)]
-    sources = [b.sys for b in blocks] + [v for v in eff.values() if callable(v)]
-    for src in sources:
-        bp = getattr(src, "breakpoints", None)
-        if callable(bp):
-            found.append(np.asarray(bp(t0, t1), dtype=float).reshape(-1))
-    if user is not None:
-        arr = np.asarray(user, dtype=float).reshape(-1)
-        if not np.all(np.isfinite(arr)):
-            raise ValueError("breakpoints must be finite times (s)")
-        found.append(arr)
-    cuts = np.unique(np.concatenate(found))
-    return cuts[(cuts > t0) & (cuts < t1)]
 
 
 class LoopProblem(Problem):
@@ -308,7 +292,8 @@ def simulate(
     opts = run_options(dict(inputs=inputs, method=method, rtol=rtol, atol=atol,
                             max_step=max_step, first_step=first_step, return_x=return_x),
                        kwargs, solve_ivp_kwargs, simulate_keywords())
-    check_run_options(on_exit, opts["rtol"], opts["atol"], max_wall_time, max_steps)
+    check_run_options(on_exit, opts["rtol"], opts["atol"], max_wall_time, max_steps,
+                      opts["max_step"], opts["first_step"])
     t = time_grid(T)
     method_name = stepper_class(opts["method"])[2]
     blocks = _blocks(sys)
@@ -316,6 +301,7 @@ def simulate(
     laws = [b for b in blocks if isinstance(b.sys, FunnelLaw)]
     x0 = initial_state(sys, blocks, X0)
     U = input_array(sys, opts["inputs"], t)
+    cuts = breakpoint_cuts([b.sys for b in blocks], eff, t[0], t[-1], breakpoints)
     if U.size and np.any(np.ptp(U, axis=1) > 0):
         warnings.warn(
             f"the inputs {sys.input_labels} vary over T and are interpolated linearly between "
@@ -346,9 +332,8 @@ def simulate(
 
     # ---- integrate --------------------------------------------------------------------
     start = _time.perf_counter()
-    traj = integrate(problem, t, x0, cuts=_breakpoints(blocks, eff, t[0], t[-1], breakpoints),
-                     method=opts["method"], rtol=opts["rtol"], atol=opts["atol"],
-                     max_step=opts["max_step"], first_step=opts["first_step"],
+    traj = integrate(problem, t, x0, cuts=cuts, method=opts["method"], rtol=opts["rtol"],
+                     atol=opts["atol"], max_step=opts["max_step"], first_step=opts["first_step"],
                      max_steps=max_steps, max_wall_time=max_wall_time)
     stats = SolverStats(method_name, traj.nfev, traj.njev, traj.nlu, traj.nsteps,
                         _time.perf_counter() - start, problem.path, note)

@@ -151,17 +151,17 @@ def run_options(given: dict, kwargs: dict, solve_ivp_kwargs: dict | None,
                     f"{list(SOLVE_IVP_KEYS)} (T is the evaluation grid and the funnel event "
                     "is simulate's own)")
             put(key, value, f"solve_ivp_kwargs[{key!r}]")
-    for key in ("max_step", "first_step"):
-        val = opts.get(key)
-        if val is not None and not (np.isscalar(val) and np.isfinite(val) and val > 0):
-            raise ValueError(f"{key} must be a finite number of seconds > 0, got {val!r}")
     defaults = {"method": DEFAULT_METHOD, "rtol": DEFAULT_RTOL, "atol": DEFAULT_ATOL}
     return {**opts, **{k: v for k, v in defaults.items() if opts.get(k) is None}}
 
 
-def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None) -> None:
+def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None, max_step=None,
+                      first_step=None) -> None:
     """The checks of the options :func:`simulate` and ``simulate_sampled`` share (their
     ``params`` are checked by :func:`~bmppc_control.blocks.conditions.merge_params`)."""
+    for key, val in (("max_step", max_step), ("first_step", first_step)):
+        if val is not None and not (np.isscalar(val) and np.isfinite(val) and val > 0):
+            raise ValueError(f"{key} must be a finite number of seconds > 0, got {val!r}")
     if on_exit not in ("warn", "raise", "quiet"):
         raise ValueError(f"on_exit must be 'warn', 'raise' or 'quiet', got {on_exit!r}")
     for tol, label in ((rtol, "rtol"), (atol, "atol")):
@@ -175,9 +175,31 @@ def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None) -> Non
         raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
 
 
+
+def breakpoint_cuts(systems, eff: dict, t0: float, t1: float, user) -> np.ndarray:
+    """Instants in (t0, t1) where a block's output jumps: those the `systems` and the
+    callable values of `eff` declare (a ``breakpoints(t0, t1)`` method), and `user`'s
+    (the ``breakpoints=`` option), sorted and each once."""
+    found = [np.zeros(0)]
+    for src in list(systems) + [v for v in eff.values() if callable(v)]:
+        bp = getattr(src, "breakpoints", None)
+        if callable(bp):
+            found.append(np.asarray(bp(t0, t1), dtype=float).reshape(-1))
+    if user is not None:
+        try:
+            arr = np.asarray(user, dtype=float).reshape(-1)
+        except (TypeError, ValueError):
+            raise TypeError(f"breakpoints must be an array of times (s), got {user!r}") from None
+        if not np.all(np.isfinite(arr)):
+            raise ValueError("breakpoints must be finite times (s)")
+        found.append(arr)
+    cuts = np.unique(np.concatenate(found))
+    return cuts[(cuts > t0) & (cuts < t1)]
+
+
 __all__ = [
-    "ALIASES", "check_run_options", "DEFAULT_ATOL", "DEFAULT_METHOD", "DEFAULT_RTOL",
-    "interpolated_inputs",
+    "ALIASES", "breakpoint_cuts", "check_run_options", "DEFAULT_ATOL", "DEFAULT_METHOD",
+    "DEFAULT_RTOL", "interpolated_inputs",
     "initial_state", "input_array", "MAX_GRID_POINTS", "run_options",
     "SOLVE_IVP_KEYS", "time_grid",
 ]
