@@ -192,3 +192,110 @@ def test_cvode_and_max_steps_run_through_the_same_driver():
     with pytest.warns(bm.SolverWarning, match="step budget max_steps=25"):
         cut = simulate_sampled(loop, T1, PAPER_X0, max_steps=25)
     assert not cut.success and cut.solver_stats.samples <= 26 and cut.t[-1] < a.t[-1]
+
+
+def _held_integrator(dt, K, plant):
+    """`plant` (input ``usat[0]``, output ``x1[0]``) under u_k = -K x1(t_k), held."""
+    ctrl = ct.nlsys(None, lambda t, x, u, p: -K * u, inputs=["x1[0]"], outputs=["usat[0]"],
+                    dt=dt, name="p")
+    return SampledLoop(plant, ctrl)
+
+
+def _exact_held_run(x0, K, t, rate):
+    """x' = rate(t) u with u_k = -K x_k held on [t_k, t_k+1): x_{k+1} = x_k + u_k times
+    the integral of `rate` over the period, taken here on each side of its one jump."""
+    x = [x0]
+    for a, b in zip(t[:-1], t[1:], strict=True):
+        x.append(x[-1] - K * x[-1] * rate(a, b))
+    return np.array(x)
+
+
+def test_a_blocks_jump_between_samples_restarts_the_plant_and_holds_the_command():
+    """An actuator losing 40% at t = 0.125 s, between the samples at 0.1 and 0.15 s:
+    x' = lambda(t) u, u_k = -K x_k. The run restarts at the jump (the block declares it)
+    and the controller still updates only at the samples, so RK4 is exact on each piece
+    (fails before: one RK4 step across the jump, or a controller update at the jump)."""
+    from bmppc_control.blocks.faults import actuator_effectiveness, step_change
+
+    K, dt, x0, tj = 3.0, 0.05, 2.0, 0.125
+    plant = ct.interconnect(
+        [actuator_effectiveness(step_change(tj, 1.0, 0.6), 1),
+         bm.strict_feedback_plant(f=[lambda t, x: np.zeros(1)], g=[lambda t, x: np.eye(1)],
+                                  m=1, input="ua")],
+        inputs=["usat[0]"], outputs=["x1[0]"])
+    t = np.arange(0, 11) * dt
+
+    def lam_integral(a, b):
+        return 1.0 * (min(b, tj) - min(a, tj)) + 0.6 * (max(b, tj) - max(a, tj))
+
+    resp = simulate_sampled(_held_integrator(dt, K, plant), t, [x0])
+    assert resp.success and resp.solver_stats.samples == 10
+    want = _exact_held_run(x0, K, t, lam_integral)
+    np.testing.assert_allclose(resp.states[0], want, rtol=1e-12, atol=1e-14)
+    # the state at the jump itself: the held command, the old effectiveness
+    mid = simulate_sampled(_held_integrator(dt, K, plant), [0.0, 0.1, tj, 0.15], [x0])
+    x_k = want[2]
+    assert mid.states[0, 2] == pytest.approx(x_k - K * x_k * (tj - 0.1), rel=1e-12)
+
+
+def test_declared_breakpoints_cut_the_sampled_run_as_they_cut_simulate():
+    """A jump in a user's f that no block declares: breakpoints= restarts the plant
+    there (RK4 exact on each piece, against the hand recursion); without it one RK4
+    step crosses the jump and misses."""
+    K, dt, x0, tj = 2.0, 0.1, 1.0, 0.23
+    plant = bm.strict_feedback_plant(
+        f=[lambda t, x: np.array([1.0 if t >= tj else 0.0])], g=[lambda t, x: np.eye(1)], m=1)
+    loop = _held_integrator(dt, K, plant)
+    t = np.arange(0, 6) * dt
+    want = [x0]                   # x' = d(t) + u_k: x_{k+1} = x_k + u_k dt + (time past tj)
+    for a, b in zip(t[:-1], t[1:], strict=True):
+        want.append(want[-1] * (1 - K * (b - a)) + max(b, tj) - max(a, tj))
+    cut = simulate_sampled(loop, t, [x0], breakpoints=[tj])
+    plain = simulate_sampled(loop, t, [x0])
+    np.testing.assert_allclose(cut.states[0], want, rtol=1e-12, atol=1e-14)
+    assert np.max(np.abs(plain.states[0] - want)) > 1e-3
+    assert cut.solver_stats.samples == plain.solver_stats.samples == 5
+    with pytest.raises(TypeError, match="breakpoints must be an array of times"):
+        simulate_sampled(loop, t, [x0], breakpoints=["later"])
+    with pytest.raises(ValueError, match="breakpoints must be finite"):
+        simulate_sampled(loop, t, [x0], breakpoints=[np.nan])
+
+
+def test_step_options_and_the_response_options_are_simulates():
+    """max_step bounds the RK4 steps as substeps does (the same nodes, the same run),
+    first_step is refused for the fixed-step method, and max_step reaches an adaptive
+    one; return_x and squeeze shape the response as simulate's."""
+    _, loop = paper_sampled(1e-3)
+    t = np.linspace(0.0, 0.1, 11)
+    four = simulate_sampled(loop, t, PAPER_X0, substeps=4)
+    bounded = simulate_sampled(loop, t, PAPER_X0, max_step=1e-3 / 3.5)
+    assert np.array_equal(four.states, bounded.states)
+    assert bounded.solver_stats.nfev == four.solver_stats.nfev
+    with pytest.raises(ValueError, match="first_step applies to the adaptive methods"):
+        simulate_sampled(loop, t, PAPER_X0, first_step=1e-4)
+    with pytest.raises(ValueError, match="max_step must be a finite number"):
+        simulate_sampled(loop, t, PAPER_X0, max_step=-1.0)
+    free = simulate_sampled(loop, t, PAPER_X0, method="RK45")
+    small = simulate_sampled(loop, t, PAPER_X0, method="RK45", max_step=1e-4, first_step=1e-5)
+    assert small.solver_stats.nfev > free.solver_stats.nfev
+    np.testing.assert_allclose(small.states, free.states, atol=1e-5)
+    tt, y, x = simulate_sampled(loop, t, PAPER_X0, return_x=True)
+    assert x.shape == four.states.shape and y.shape == four.outputs.shape
+
+
+def test_simulate_sampled_takes_every_run_option_of_simulate_with_its_default():
+    """The options of a run (not of what evaluates a continuous loop: its inputs, the
+    compiled form, python-control's solver keywords, the method) are shared."""
+    import inspect
+
+    from bmppc_control.simulation.options import DEFAULT_ATOL, DEFAULT_RTOL
+
+    cont = inspect.signature(bm.simulate).parameters
+    samp = inspect.signature(simulate_sampled).parameters
+    continuous_only = {"sys", "T", "X0", "inputs", "compiled", "solve_ivp_kwargs", "method",
+                       "kwargs"}
+    shared = set(cont) - continuous_only
+    assert shared <= set(samp), sorted(shared - set(samp))
+    resolved = {"rtol": DEFAULT_RTOL, "atol": DEFAULT_ATOL}    # simulate's None means these
+    for name in sorted(shared):
+        assert samp[name].default == resolved.get(name, cont[name].default), name

@@ -175,7 +175,8 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     method : str or OdeSolver subclass
         See :func:`~bmppc_control.simulation.steppers.stepper_class`.
     rtol, atol, max_step, first_step, substeps
-        Stepper options (`substeps` for "rk4").
+        Stepper options (`substeps` and `max_step` for "rk4", which takes no
+        `first_step`: a ValueError).
     max_steps, max_wall_time : int or float, optional
         Budgets on accepted steps (all segments) and on wall time (s).
 
@@ -186,7 +187,10 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     cls, extra = problem.stepper(method, *stepper_class(method)[:2])
     opts = dict(extra, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
     if cls is RK4Stepper:       # fixed steps: no tolerances
-        opts = {"substeps": substeps}
+        if first_step is not None:
+            raise ValueError("first_step applies to the adaptive methods; 'rk4' takes equal "
+                             "steps (substeps per segment, none longer than max_step)")
+        opts = {"substeps": substeps, "max_step": max_step}
     t0, t_end = float(grid[0]), float(grid[-1])
     edges = np.concatenate([[t0], cuts, [t_end]])
     rows = _Rows()

@@ -18,7 +18,7 @@ from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from .diagram import OrderedDiagram
 from .driver import Problem, integrate
-from .options import DEFAULT_ATOL, DEFAULT_RTOL, check_run_options, time_grid
+from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
 from .watch import FunnelWatch
 
@@ -53,16 +53,19 @@ class SampledProblem(Problem):
     """The plant between samples, under the controller's held command.
 
     The state is the plant's then the controller's; the controller's does not
-    move between samples. At each cut t_k (:meth:`cut`) the controller state
-    takes the value its last step computed, the controller reads the plant
-    outputs, its output is held and its next state computed. The funnels are
-    evaluated on the plant state x(t), with y_d(t) and the held sigma_k, at
-    every node: the stricter reading, since the law itself sees only the
-    samples. The held values are this object's own, replaced at each cut.
+    move between samples. At each sample instant t_k (a cut, :meth:`cut`) the
+    controller state takes the value its last step computed, the controller
+    reads the plant outputs, its output is held and its next state computed;
+    at a breakpoint between samples (another cut) the solver only restarts.
+    The funnels are evaluated on the plant state x(t), with y_d(t) and the
+    held sigma_k, at every node: the stricter reading, since the law itself
+    sees only the samples. The held values are this object's own, replaced
+    at each sample.
     """
 
-    def __init__(self, loop: SampledLoop, eff: dict) -> None:
+    def __init__(self, loop: SampledLoop, eff: dict, samples: np.ndarray) -> None:
         self.loop, self.plant, self.ctrl = loop, loop.plant, loop.controller
+        self._samples = frozenset(float(v) for v in samples)
         self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
         self._step = _controller_step(self.ctrl)
         self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
@@ -90,6 +93,8 @@ class SampledProblem(Problem):
         self._held = np.zeros(pos)
 
     def cut(self, t, x):
+        if float(t) not in self._samples:    # a breakpoint between samples: the command holds
+            return x
         x = np.array(x, dtype=float)
         if self._xc_next is not None:
             x[self.n_plant:] = self._xc_next
@@ -136,13 +141,17 @@ def simulate_sampled(
     params: dict | None = None, on_exit: str = "warn", method: str = "rk4",
     substeps: int = 1, rtol: float = DEFAULT_RTOL, atol: float = DEFAULT_ATOL,
     max_steps: int | None = None, max_wall_time: float | None = None,
+    breakpoints: ArrayLike | None = None, max_step: float | None = None,
+    first_step: float | None = None, return_x: bool | None = None, squeeze: bool | None = None,
 ) -> SimulationResponse:
     """Simulate a :class:`SampledLoop`, watching every funnel between the samples too.
 
     At each t_k = t_0 + k dt the controller reads the plant outputs, its
     output is held, it updates its state, and the plant is integrated over
     [t_k, t_k + dt). The run goes through the same driver as
-    :func:`~bmppc_control.simulate`, with the sample instants as its cuts.
+    :func:`~bmppc_control.simulate`, with the sample instants as its cuts
+    (and the breakpoints, where the solver only restarts), and takes the
+    same options with the same defaults, `method` aside.
     The funnels of the controller's laws are evaluated on the plant state
     x(t), with y_d(t) and the held sigma_k, at every node of the plant
     integration, and the run stops at the first ``|xi_{i,j}|`` = 1 (the
@@ -163,17 +172,31 @@ def simulate_sampled(
         As for :func:`~bmppc_control.simulate`.
     method : {"rk4", "CVODE", "RK45", "DOP853", "Radau", "LSODA"}, optional
         Plant integration between samples. "rk4" (default) takes `substeps`
-        classical Runge-Kutta steps per period, with the funnels checked at
-        each node and an exit located by bisection; the others restart an
-        adaptive solver at every sample (with a period of 0.1 ms the
-        restarts dominate: about 4x slower; see ``docs/scenarios.md``).
+        classical Runge-Kutta steps per period (per part of a period that a
+        breakpoint splits; more where they would be longer than `max_step`),
+        with the funnels checked at each node and an exit located by
+        bisection; the others restart an adaptive solver at every sample
+        (with a period of 0.1 ms the restarts dominate: about 4x slower; see
+        ``docs/scenarios.md``).
     substeps : int, optional
-        RK4 steps per sample period (default 1).
+        RK4 steps per sample period (default 1; per part, where a breakpoint
+        splits a period).
     rtol, atol : float, optional
         Tolerances of the adaptive methods (the defaults of ``simulate``).
     max_steps, max_wall_time : int or float, optional
         Budgets on plant integration steps and wall time (s); when one runs
         out the run stops with ``success=False``.
+    breakpoints : array_like, optional
+        Instants between samples where the plant's right-hand side jumps,
+        added to those the blocks declare (as for
+        :func:`~bmppc_control.simulate`: a fault block's ``step_change``, a
+        sensor-noise hold). The plant integration restarts at each; the
+        controller still updates only at the samples.
+    max_step, first_step : float, optional
+        Largest and first step of the plant integration (s); "rk4" takes no
+        `first_step` (its steps are equal).
+    return_x, squeeze : bool, optional
+        As for :func:`~bmppc_control.simulate`.
 
     Returns
     -------
@@ -193,7 +216,7 @@ def simulate_sampled(
     if not isinstance(loop, SampledLoop):
         raise TypeError(f"loop must be a SampledLoop (see sampled_loop), got "
                         f"{type(loop).__name__}")
-    check_run_options(on_exit, rtol, atol, max_wall_time, max_steps)
+    check_run_options(on_exit, rtol, atol, max_wall_time, max_steps, max_step, first_step)
     if method not in SAMPLED_METHODS:
         raise ValueError(f"method must be one of {list(SAMPLED_METHODS)}, got {method!r}")
     if isinstance(substeps, bool) or not isinstance(substeps, int) or substeps < 1:
@@ -208,35 +231,41 @@ def simulate_sampled(
     plant._update_params(eff)
     ctrl._update_params(eff)
     x0 = np.concatenate([xp, xc])
-    first = SampledProblem(loop, eff)
+    n_samples = int(np.ceil((t[-1] - t[0]) / dt - 1e-9))
+    samples = t[0] + dt * np.arange(n_samples)      # t_0 and the sample instants before t_end
+    samples = samples[samples < t[-1]]
+    declared = breakpoint_cuts(_systems(plant) + _systems(ctrl), eff, t[0], t[-1], breakpoints)
+    first = SampledProblem(loop, eff, samples)
     if first.watched:
         first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
-    problem = SampledProblem(loop, eff)
-    n_samples = int(np.ceil((t[-1] - t[0]) / dt - 1e-9))
-    cuts = t[0] + dt * np.arange(1, n_samples)
-    cuts = cuts[cuts < t[-1]]
+    problem = SampledProblem(loop, eff, samples)
     start = _time.perf_counter()
-    traj = integrate(problem, t, x0, cuts=cuts, method=method, rtol=rtol, atol=atol,
+    traj = integrate(problem, t, x0, cuts=np.union1d(samples[1:], declared), method=method,
+                     rtol=rtol, atol=atol, max_step=max_step, first_step=first_step,
                      substeps=substeps, max_steps=max_steps, max_wall_time=max_wall_time)
     wall = _time.perf_counter() - start
     exit_, message = outcome(
         traj, problem.watch, problem.law_inputs,
         f"plant integration stopped after t = {traj.t[-1]:.6g}: {traj.message}"
         if traj.t.size else traj.message)
-    samples = int(np.searchsorted(np.concatenate([[t[0]], cuts]), traj.t[-1], side="right")) \
-        if traj.t.size else 0
+    updates = int(np.searchsorted(samples, traj.t[-1], side="right")) if traj.t.size else 0
     out = SimulationResponse(
         traj.t, traj.y, traj.x, np.zeros((0, traj.t.size)), issiso=False,
         output_labels=list(plant.output_labels) + list(ctrl.output_labels),
         state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
         params=eff, success=traj.status == 0, message=message, plot_inputs=False,
-        funnel_exit=exit_, solver_stats=SampledStats(samples, traj.nfev, wall, method),
-        dt=dt)
+        return_x=bool(return_x), squeeze=squeeze, funnel_exit=exit_,
+        solver_stats=SampledStats(updates, traj.nfev, wall, method), dt=dt)
     if traj.error is not None:
         traj.error.response = out
         raise traj.error
     return finish(out, on_exit, None if traj.status == 0 or exit_ is not None else message)
+
+
+def _systems(sys) -> list:
+    """`sys`'s blocks (itself when it is one), whose breakpoints are the run's cuts."""
+    return list(sys.syslist) if isinstance(sys, InterconnectedSystem) else [sys]
 
 
 def _state(X0, sys, label) -> np.ndarray:

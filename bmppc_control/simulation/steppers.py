@@ -376,14 +376,18 @@ def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:
 
 
 class RK4Stepper(Stepper):
-    """Classical RK4 with `substeps` equal steps over the segment, plus a node at every
-    output time; an exit between two nodes is bisected by re-stepping from the first."""
+    """Classical RK4 with `substeps` equal steps over the segment (more where they would
+    be longer than `max_step`), plus a node at every output time; an exit between two
+    nodes is bisected by re-stepping from the first."""
 
     def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
                  t_bound: float, *, budget: Budget, substeps: int = 1,
-                 grid: np.ndarray | None = None, top: float | None = None, **_) -> None:
+                 max_step: float | None = None, grid: np.ndarray | None = None,
+                 top: float | None = None, **_) -> None:
         super().__init__(t0, x0, budget)
         rhs, margin = clipped(rhs, top), clipped(margin, top)
+        if max_step is not None:
+            substeps = max(substeps, int(np.ceil((t_bound - self.t) / max_step)))
         nodes = np.linspace(self.t, t_bound, substeps + 1)
         if grid is not None and grid.size:
             nodes = np.union1d(nodes, grid[(grid >= self.t) & (grid <= t_bound)])
