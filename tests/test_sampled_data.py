@@ -299,3 +299,30 @@ def test_simulate_sampled_takes_every_run_option_of_simulate_with_its_default():
     resolved = {"rtol": DEFAULT_RTOL, "atol": DEFAULT_ATOL}    # simulate's None means these
     for name in sorted(shared):
         assert samp[name].default == resolved.get(name, cont[name].default), name
+
+
+def test_a_sampled_block_is_bound_once_by_the_ordered_pass(monkeypatch):
+    """sampled() gives a copy whose callbacks are its own, so the controller's ordered
+    pass binds the sampled law once per parameter dict, as it binds a continuous one
+    (before, the copy kept the original's callbacks and bound at every call), and with
+    the same result as python-control's own evaluation of the copy."""
+    from bmppc_control.simulation.diagram import OrderedDiagram
+
+    sc = bm.paper_example()
+    ctrl = sampled_controller(sc.law, sc.saturation, sc.sigma, paper_reference, dt=1e-3)
+    law = next(b for b in ctrl.syslist if isinstance(b, bm.PPCLaw))
+    assert law.outfcn.__self__ is law and law is not sc.law
+    ctrl._update_params({})
+    diagram = OrderedDiagram(ctrl)
+    x, u = np.array([0.3]), np.array([-0.9, 1.5, 0.1, -0.2])
+    first = diagram.evaluate(0.2, x, u)
+    binds = []
+    real = bm.PPCLaw.bind
+    monkeypatch.setattr(bm.PPCLaw, "bind", lambda self, p: binds.append(self) or real(self, p))
+    for _ in range(3):
+        again = diagram.evaluate(0.2, x, u)
+    assert binds == []
+    for got, want in zip(again, first, strict=True):
+        np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(again[1], ctrl._out(0.2, x, u))
+    np.testing.assert_array_equal(again[0], ctrl._rhs(0.2, x, u))

@@ -13,6 +13,7 @@ continuously in between.
 from __future__ import annotations
 
 import copy
+import types
 from collections.abc import Callable
 
 import control as ct
@@ -85,9 +86,15 @@ def sampled(block: NonlinearIOSystem, dt: float) -> NonlinearIOSystem:
     out = copy.copy(block)
     out.params = dict(block.params)
     out.dt = dt
+    # the copy's callbacks are its own (a block method bound to `block` is bound to `out`
+    # again), so that a diagram binds its parameters once as it binds the original's
+    for attr in ("updfcn", "outfcn"):
+        fn = getattr(block, attr)
+        if getattr(fn, "__self__", None) is block:
+            setattr(out, attr, types.MethodType(fn.__func__, out))
     if block.nstates == 0:
         return out
-    rate = block.updfcn
+    rate = out.updfcn
     if isinstance(block, SigmaGenerator):
         beta_key = block.keys["beta"]
 

@@ -16,7 +16,7 @@ from numpy.typing import ArrayLike
 
 from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
-from .diagram import OrderedDiagram
+from .diagram import OrderedDiagram, bound
 from .driver import Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
@@ -68,6 +68,7 @@ class SampledProblem(Problem):
         self._samples = frozenset(float(v) for v in samples)
         self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
         self._step = _controller_step(self.ctrl)
+        self._plant_rate, self._plant_out = _plant_functions(self.plant)
         self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
         self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
         slices, pos = [], 0
@@ -99,7 +100,7 @@ class SampledProblem(Problem):
         if self._xc_next is not None:
             x[self.n_plant:] = self._xc_next
         xp, xc = x[:self.n_plant], x[self.n_plant:]
-        uc = np.reshape(self.plant._out(t, xp, self.up), -1)[self._c_in]
+        uc = np.reshape(self._plant_out(t, xp, self.up), -1)[self._c_in]
         self._xc_next, self.yc, ulist = self._step(t, xc, uc)
         self.up = self.yc[self._p_in]
         if self.loop.laws:
@@ -110,12 +111,12 @@ class SampledProblem(Problem):
 
     def rhs(self, t, x):
         dx = np.zeros(self.nx)
-        dx[:self.n_plant] = np.reshape(self.plant._rhs(t, x[:self.n_plant], self.up), -1)
+        dx[:self.n_plant] = np.reshape(self._plant_rate(t, x[:self.n_plant], self.up), -1)
         return dx
 
     def law_inputs(self, t, x) -> np.ndarray:
         """The laws' inputs at (t, x): x(t) and y_d(t) live, the rest held since t_k."""
-        yp = np.reshape(self.plant._out(t, x[:self.n_plant], self.up), -1)
+        yp = np.reshape(self._plant_out(t, x[:self.n_plant], self.up), -1)
         u_in = self._held.copy()
         ref = self.loop.reference
         yd = None
@@ -132,7 +133,8 @@ class SampledProblem(Problem):
         return self.watch.worst(t, self.law_inputs(t, x))[0]
 
     def observe(self, t, x):
-        y = np.concatenate([np.reshape(self.plant._out(t, x[:self.n_plant], self.up), -1), self.yc])
+        y = np.concatenate([np.reshape(self._plant_out(t, x[:self.n_plant], self.up), -1),
+                            self.yc])
         return y, np.zeros(0), (self.margin(t, x) if self.watched else np.inf)
 
 
@@ -276,6 +278,20 @@ def _state(X0, sys, label) -> np.ndarray:
     if not np.all(np.isfinite(x)):
         raise ValueError(f"{label} must be finite (no NaN or inf), got {x.tolist()}")
     return x
+
+
+def _plant_functions(plant):
+    """``(rate, output)`` of the plant as functions of ``(t, x, u)``: one ordered pass
+    over a diagram (python-control's repeated passes for one with an algebraic loop),
+    else the block's functions bound once (:func:`~.diagram.bound`)."""
+    if isinstance(plant, InterconnectedSystem):
+        try:
+            diagram = OrderedDiagram(plant)
+        except ValueError:
+            return plant._rhs, plant._out
+        return diagram.dynamics, diagram.output
+    functions = bound(plant)
+    return functions.update or plant._rhs, functions.output
 
 
 def _controller_step(ctrl):
