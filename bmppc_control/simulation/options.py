@@ -175,7 +175,6 @@ def check_run_options(on_exit, rtol, atol, max_wall_time, max_steps=None, max_st
         raise ValueError(f"max_steps must be a positive int or None, got {max_steps!r}")
 
 
-
 def breakpoint_cuts(systems, eff: dict, t0: float, t1: float, user) -> np.ndarray:
     """Instants in (t0, t1) where a block's output jumps: those the `systems` and the
     callable values of `eff` declare (a ``breakpoints(t0, t1)`` method), and `user`'s

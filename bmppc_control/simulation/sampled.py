@@ -228,7 +228,7 @@ def simulate_sampled(
     xp = _state(X0, plant, "X0")
     xc = np.zeros(ctrl.nstates) if controller_X0 is None else \
         _state(controller_X0, ctrl, "controller_X0")
-    eff = merge_params([plant, *getattr(ctrl, "syslist", [ctrl])],
+    eff = merge_params([plant, *_systems(ctrl)],
                        {**plant.params, **ctrl.params}, params)   # (c1) under the overrides
     plant._update_params(eff)
     ctrl._update_params(eff)
