@@ -1,5 +1,7 @@
 """sweep: local processes, in-process and a Dask LocalCluster give the same runs."""
 
+import os
+
 import numpy as np
 import pytest
 
@@ -102,6 +104,51 @@ def test_prebuild_builds_the_given_cases_first():
     assert built == ["a", "b"]
     with pytest.raises(TypeError, match="prebuild must be a sequence"):
         sweep(record, ["a"], t, prebuild="a")
+
+
+def record_pid(case):
+    """A loop with no compiled form (nothing waits on numba), and where it was built."""
+    from bmppc_control import closed_loop, saturation
+
+    log, name = case
+    with open(log, "a") as fh:
+        fh.write(f"{name} {os.getpid()}\n")
+    sc = paper_example()
+    wavy = saturation(lambda t: 5.0 + np.sin(t), m=2)
+    return closed_loop(sc.plant, sc.law, wavy, sc.sigma, reference=sc.reference), sc.X0
+
+
+def test_several_structures_prebuild_at_once_in_the_workers(tmp_path):
+    """With local worker processes, the prebuild cases build in the workers, one each,
+    before any run; in process (n_jobs=1) and on another backend they build here, in
+    order."""
+    import joblib
+
+    t = np.linspace(0.0, 0.1, 11)
+
+    def built(log):
+        lines = [line.split() for line in log.read_text().splitlines()]
+        return [(name, int(pid)) for name, pid in lines]
+
+    log = tmp_path / "workers.txt"
+    cases = [(str(log), name) for name in "abc"]
+    res = sweep(record_pid, cases, t, n_jobs=2, progress=False, prebuild=cases[:2])
+    assert res.column("success") == [True] * 3
+    first = built(log)[:2]
+    assert sorted(name for name, _ in first) == ["a", "b"]
+    assert all(pid != os.getpid() for _, pid in first)
+    assert len(built(log)) == 5 and all(pid != os.getpid() for _, pid in built(log))
+    for n_jobs, backend, label in ((1, None, "one"), (2, "threading", "threads")):
+        log = tmp_path / f"{label}.txt"
+        cases = [(str(log), name) for name in "abc"]
+        sweep(record_pid, cases, t, n_jobs=n_jobs, backend=backend, progress=False,
+              prebuild=cases[:2])
+        assert built(log)[:2] == [("a", os.getpid()), ("b", os.getpid())]
+    log = tmp_path / "config.txt"
+    cases = [(str(log), name) for name in "ab"]
+    with joblib.parallel_config(backend="threading"):
+        sweep(record_pid, cases, t, n_jobs=2, progress=False, prebuild=cases)
+    assert built(log)[:2] == [("a", os.getpid()), ("b", os.getpid())]
 
 
 def test_progress_bar_runs(capsys):

@@ -201,6 +201,34 @@ def _prebuild(build, case) -> None:
         pass
 
 
+def _prebuild_all(build, cases: list, n_jobs: int, backend: str | None) -> None:
+    """:func:`_prebuild` each case: several at once, one per worker process, when the
+    runs go to local worker processes (joblib's loky); else here, one after the other.
+
+    Each worker writes the disk cache every run then loads from (in about a second),
+    and keeps the form it built for the runs it takes. The loop-independent kernels
+    compile in each worker too, so two structures take about the time of the longer
+    build rather than of both (the Monte Carlo study's take 61 s and 22 s one after
+    the other on a slow 2-core machine; the whole study took 127-129 s with them side
+    by side, 152-161 s before). A worker that dies here leaves the building to this
+    process.
+    """
+    import joblib
+    from joblib.parallel import get_active_backend
+
+    workers = min(len(cases), joblib.effective_n_jobs(n_jobs))
+    local = backend in (None, "loky") and type(get_active_backend()[0]).__name__ == "LokyBackend"
+    if workers > 1 and local:
+        try:
+            joblib.Parallel(n_jobs=workers, backend="loky")(
+                joblib.delayed(_prebuild)(build, case) for case in cases)
+            return
+        except _worker_deaths():
+            pass
+    for case in cases:
+        _prebuild(build, case)
+
+
 def sweep(
     build: Callable[[Any], tuple[NonlinearIOSystem, Any]], cases: Sequence[Any], T, *,
     n_jobs: int | None = None, progress: bool = True, backend: str | None = None,
@@ -242,7 +270,8 @@ def sweep(
         (default: the first case, or none with a `case_timeout`). Give one
         case of each loop structure the sweep holds (with and without a
         noise block, say), so that no run of any of them starts on numpy
-        while its form builds. Not used with ``compiled=False``.
+        while its form builds; on local worker processes they build at
+        once, one per worker. Not used with ``compiled=False``.
     **simulate_options
         Passed to :func:`~bmppc_control.simulate` (e.g. ``rtol``).
 
@@ -296,8 +325,7 @@ def sweep(
     if prebuild is None:
         prebuild = cases[:1] if case_timeout is None else []
     if simulate_options.get("compiled") is not False:
-        for case in prebuild:
-            _prebuild(build, case)
+        _prebuild_all(build, list(prebuild), n_jobs, backend)
     runs: list = [None] * len(cases)
     rows: list = [None] * len(cases)
     bar = None
