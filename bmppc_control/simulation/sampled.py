@@ -68,7 +68,7 @@ class SampledProblem(Problem):
         self._samples = frozenset(float(v) for v in samples)
         self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
         self._step = _controller_step(self.ctrl)
-        self._plant_rate, self._plant_out = _plant_functions(self.plant)
+        self._plant_rate, self._plant_out = _block_functions(self.plant)
         self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
         self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
         slices, pos = [], 0
@@ -280,8 +280,9 @@ def _state(X0, sys, label) -> np.ndarray:
     return x
 
 
-def _plant_functions(plant):
-    """``(rate, output)`` of the plant as functions of ``(t, x, u)``: one ordered pass
+def _block_functions(plant):
+    """``(rate, output)`` of the plant (or of a one-block controller) as functions of
+    ``(t, x, u)``: one ordered pass
     over a diagram (python-control's repeated passes for one with an algebraic loop),
     else the block's functions bound once (:func:`~.diagram.bound`)."""
     if isinstance(plant, InterconnectedSystem):
@@ -307,8 +308,10 @@ def _controller_step(ctrl):
             return ctrl._rhs(t, x, u), ctrl._out(t, x, u), ulist
         return slow
 
+    rate, output = _block_functions(ctrl)     # one block: its functions bound once
+
     def single(t, x, u):
-        return (np.reshape(ctrl._rhs(t, x, u), -1), np.reshape(ctrl._out(t, x, u), -1),
+        return (np.reshape(rate(t, x, u), -1), np.reshape(output(t, x, u), -1),
                 np.asarray(u, dtype=float))
     return single
 
