@@ -2,11 +2,16 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: ``ndarray.all`` without its Python-level wrapper (about 1 us less per call on arrays
 #: of a few entries; the check below runs at every call of a user function)
 _all = np.logical_and.reduce
+#: Up to this many entries the finiteness check runs on Python floats: a third to a half
+#: of the cost of two ufunc calls on the few entries of a typical f_i, g_i or yd.
+_FEW = 16
 
 
 class UserFunctionError(RuntimeError):
@@ -51,6 +56,14 @@ def checked_call(fun, block: str, function: str, t: float, arg, shape: tuple):
     if out.shape != shape:
         raise UserFunctionError(block, function, t, state,
                                 f"returned shape {out.shape}, not {shape}")
-    if not _all(np.isfinite(out), None):   # no sum: large finite entries must not overflow
+    if not _finite(out):
         raise UserFunctionError(block, function, t, state, f"returned NaN or inf: {val!r}")
     return out
+
+
+def _finite(out: np.ndarray) -> bool:
+    """Whether every entry of `out` is finite, entry by entry (no sum or dot: large
+    finite entries must neither overflow nor warn)."""
+    if out.size <= _FEW:
+        return all(map(math.isfinite, out.ravel().tolist()))
+    return bool(_all(np.isfinite(out), None))

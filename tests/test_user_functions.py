@@ -74,7 +74,8 @@ def test_a_reference_that_goes_bad():
 
 
 @pytest.mark.parametrize("value", [np.array([1e308, 1e308]), np.array([-1e308, 1e308]),
-                                   np.array([[1e308, 1e308], [1e308, 1e308]])])
+                                   np.array([[1e308, 1e308], [1e308, 1e308]]),
+                                   np.full((5, 5), 1e308)])
 def test_large_finite_values_pass_the_check_without_a_warning(value):
     """The check is entrywise: a sum of large finite entries would overflow to inf."""
     import warnings
@@ -88,10 +89,15 @@ def test_large_finite_values_pass_the_check_without_a_warning(value):
     np.testing.assert_array_equal(out, value)
 
 
+@pytest.mark.parametrize("m", [2, 5])     # 4 entries are checked as floats, 25 by a ufunc
 @pytest.mark.parametrize("bad", [np.inf, -np.inf, np.nan])
-def test_one_bad_entry_is_named_whatever_the_others(bad):
+def test_one_bad_entry_is_named_whatever_the_others(bad, m):
     from bmppc_control._errors import checked_call
 
-    value = np.array([[1e308, bad], [-1e308, 0.0]])
+    value = np.zeros((m, m))
+    value[0, 0], value[-1, 0], value[0, -1] = 1e308, -1e308, bad
     with pytest.raises(UserFunctionError, match=r"g\[0\] of plant 'p' returned NaN or inf"):
-        checked_call(lambda t, x: value, "plant 'p'", "g[0]", 0.0, np.zeros(2), (2, 2))
+        checked_call(lambda t, x: value, "plant 'p'", "g[0]", 0.0, np.zeros(m), (m, m))
+    value[0, -1] = 0.0
+    np.testing.assert_array_equal(
+        checked_call(lambda t, x: value, "plant 'p'", "g[0]", 0.0, np.zeros(m), (m, m)), value)

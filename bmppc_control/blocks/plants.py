@@ -47,17 +47,19 @@ class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
 
     def bind(self, params: dict) -> Bound:
         """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (1), whose f_i and g_i
-        carry their own constants."""
-        return Bound(self._step, None)
+        carry their own constants (the names its errors give are made here, once)."""
+        block = f"plant {self.name!r}"
+        labels = [(f"f[{i}]", f"g[{i}]") for i in range(self.n)]
+        return Bound(lambda t, x, u: self._step(t, x, u, block, labels), None)
 
-    def _step(self, t, x, u):
-        n, m, block = self.n, self.m, f"plant {self.name!r}"
+    def _step(self, t, x, u, block, labels):
+        n, m = self.n, self.m
         dx = np.empty(n * m)
         for i in range(n):  # eq. (1), step i + 1
             xbar = x[: m * (i + 1)]
             drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
-            fi = checked_call(self.f[i], block, f"f[{i}]", t, xbar, (m,))
-            gi = checked_call(self.g[i], block, f"g[{i}]", t, xbar, (m, m))
+            fi = checked_call(self.f[i], block, labels[i][0], t, xbar, (m,))
+            gi = checked_call(self.g[i], block, labels[i][1], t, xbar, (m, m))
             dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive) if not \
                 self.disturbance else disturbed_step(fi, gi, drive, u[m * (i + 1): m * (i + 2)])
         return dx

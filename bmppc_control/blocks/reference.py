@@ -34,11 +34,10 @@ class ReferenceSignal(BoundBlock, NonlinearIOSystem):
         self.yd, self.m = yd, m
 
     def bind(self, params: dict) -> Bound:
-        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: yd(t), checked."""
-        return Bound(None, self._yd)
-
-    def _yd(self, t, x, u):
-        return checked_call(self.yd, f"reference {self.name!r}", "yd", t, None, (self.m,))
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: yd(t), checked (the name
+        its errors give is made here, once)."""
+        block, shape = f"reference {self.name!r}", (self.m,)
+        return Bound(None, lambda t, x, u: checked_call(self.yd, block, "yd", t, None, shape))
 
 
 def reference_signal(yd: Callable[[float], np.ndarray], m: int,
