@@ -6,12 +6,12 @@ import math
 
 import numpy as np
 
-#: ``ndarray.all`` without its Python-level wrapper (about 1 us less per call on arrays
-#: of a few entries; the check below runs at every call of a user function)
-_all = np.logical_and.reduce
-#: Up to this many entries the finiteness check runs on Python floats: a third to a half
-#: of the cost of two ufunc calls on the few entries of a typical f_i, g_i or yd.
+#: Up to this many entries the finiteness check (run at every call of a user function)
+#: takes Python floats: a third to a half of the cost of two ufunc calls on the few
+#: entries of a typical f_i, g_i or yd.
 _FEW = 16
+#: ``ndarray.all`` without its Python-level wrapper, for the check of larger values
+_all = np.logical_and.reduce
 
 
 class UserFunctionError(RuntimeError):
