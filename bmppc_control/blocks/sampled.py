@@ -25,7 +25,7 @@ from .conditions import check_conditions
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
 from .reference import ReferenceSignal, reference_signal
-from .wiring import require_signals
+from .wiring import require_signals, subsystems
 
 
 def check_dt(dt) -> float:
@@ -213,8 +213,7 @@ class SampledLoop:
             raise ValueError(f"plant reads {missing}, which the controller does not output "
                              f"(controller outputs {controller.output_labels})")
         self.plant, self.controller = plant, controller
-        subs = controller.syslist if isinstance(controller, InterconnectedSystem) \
-            else [controller]
+        subs = subsystems(controller)
         self.laws = [s for s in subs if isinstance(s, FunnelLaw)]
         refs = [s for s in subs if isinstance(s, ReferenceSignal)]
         self.reference = refs[0].yd if refs else None

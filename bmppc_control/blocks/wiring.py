@@ -42,6 +42,12 @@ def _default_name_captures(blk, role: str, owners: dict[str, str]) -> None:
             "outputs=['ua[0]']) or blk.update_names(inputs=[...], outputs=[...])")
 
 
+def subsystems(sys: NonlinearIOSystem) -> list[NonlinearIOSystem]:
+    """The blocks of `sys`: its ``syslist`` when it is an interconnection, else `sys`
+    itself (a loop or a controller may be either)."""
+    return list(sys.syslist) if isinstance(sys, InterconnectedSystem) else [sys]
+
+
 def require_signals(sys, role: str, inputs=(), outputs=()) -> None:
     """Raise TypeError unless `sys` is a python-control system, ValueError unless it has
     the named `inputs` and `outputs` (the message names the `role` and what to change)."""
@@ -203,5 +209,5 @@ def closed_loop(
 
 
 __all__ = [
-    "as_iosystem", "closed_loop", "require_signals",
+    "as_iosystem", "closed_loop", "require_signals", "subsystems",
 ]

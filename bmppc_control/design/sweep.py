@@ -18,12 +18,13 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from control import InterconnectedSystem, NonlinearIOSystem, TimeResponseData
+from control import NonlinearIOSystem, TimeResponseData
 
 from .._display import cell, html_table, text_table
 from ..analysis.reports import constraint_report
 from ..blocks.law import FunnelLaw
 from ..blocks.modification import SigmaGenerator
+from ..blocks.wiring import subsystems
 from ..simulation import simulate, simulate_keywords
 
 
@@ -92,7 +93,7 @@ class SweepResult:
 
 
 def _blocks(loop: NonlinearIOSystem):
-    subs = loop.syslist if isinstance(loop, InterconnectedSystem) else [loop]
+    subs = subsystems(loop)
     law = next((s for s in subs if isinstance(s, FunnelLaw)), None)
     gen = next((s for s in subs if isinstance(s, SigmaGenerator)), None)
     return law, gen

@@ -16,6 +16,7 @@ from numpy.typing import ArrayLike
 
 from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
+from ..blocks.wiring import subsystems
 from .diagram import OrderedDiagram, bound
 from .driver import Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
@@ -228,7 +229,7 @@ def simulate_sampled(
     xp = _state(X0, plant, "X0")
     xc = np.zeros(ctrl.nstates) if controller_X0 is None else \
         _state(controller_X0, ctrl, "controller_X0")
-    eff = merge_params([plant, *_systems(ctrl)],
+    eff = merge_params([plant, *subsystems(ctrl)],
                        {**plant.params, **ctrl.params}, params)   # (c1) under the overrides
     plant._update_params(eff)
     ctrl._update_params(eff)
@@ -236,7 +237,7 @@ def simulate_sampled(
     n_samples = int(np.ceil((t[-1] - t[0]) / dt - 1e-9))
     samples = t[0] + dt * np.arange(n_samples)      # t_0 and the sample instants before t_end
     samples = samples[samples < t[-1]]
-    declared = breakpoint_cuts(_systems(plant) + _systems(ctrl), eff, t[0], t[-1], breakpoints)
+    declared = breakpoint_cuts(subsystems(plant) + subsystems(ctrl), eff, t[0], t[-1], breakpoints)
     first = SampledProblem(loop, eff, samples)
     if first.watched:
         first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
@@ -263,11 +264,6 @@ def simulate_sampled(
         traj.error.response = out
         raise traj.error
     return finish(out, on_exit, None if traj.status == 0 or exit_ is not None else message)
-
-
-def _systems(sys) -> list:
-    """`sys`'s blocks (itself when it is one), whose breakpoints are the run's cuts."""
-    return list(sys.syslist) if isinstance(sys, InterconnectedSystem) else [sys]
 
 
 def _state(X0, sys, label) -> np.ndarray:
