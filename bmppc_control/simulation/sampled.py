@@ -278,9 +278,9 @@ def _state(X0, sys, label) -> np.ndarray:
 
 def _block_functions(plant):
     """``(rate, output)`` of the plant (or of a one-block controller) as functions of
-    ``(t, x, u)``: one ordered pass
-    over a diagram (python-control's repeated passes for one with an algebraic loop),
-    else the block's functions bound once (:func:`~.diagram.bound`)."""
+    ``(t, x, u)``: one ordered pass over a diagram (python-control's repeated passes for
+    one with an algebraic loop), else the block's functions bound once
+    (:func:`~.diagram.bound`)."""
     if isinstance(plant, InterconnectedSystem):
         try:
             diagram = OrderedDiagram(plant)
