@@ -11,6 +11,13 @@ class FunnelExitWarning(BMPPCWarning):
     """A trajectory reached ``|xi_{i,j}|`` = 1; the run stopped there."""
 
 
+class FunnelMarginWarning(BMPPCWarning):
+    """Every funnel held, but the margin 1 - max ``|xi_{i,j}|`` came closer to the
+    boundary than the solver's tolerances resolve: a run at tighter rtol and atol
+    says whether the loop rides the boundary (as BM-PPC does in deep saturation)
+    or crosses it."""
+
+
 class SolverWarning(BMPPCWarning):
     """The ODE solver failed before the final time."""
 

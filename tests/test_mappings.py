@@ -34,5 +34,9 @@ def test_guarded_mapping_is_finite_odd_increasing_and_continuous(name):
     edge = 1 - DEFAULT_EDGE
     inner = float(T.value(np.float64(edge)))
     assert float(T(edge)) == inner
-    assert float(T(edge + 1e-13)) == pytest.approx(inner, rel=1e-3)
-    assert float(T.guarded_derivative(2.0)) == pytest.approx(float(T.derivative(np.float64(edge))))
+    # beyond the edge the guard holds T(1 - edge): bounded, so a solver can take the step
+    # that crosses a boundary and the driver locates the crossing on xi
+    for beyond in (edge + 1e-16, 1.0, 1.5, 1e300):
+        assert float(T(beyond)) == inner and float(T(-beyond)) == -inner
+        assert float(T.guarded_derivative(beyond)) == 0.0
+    assert float(T.guarded_derivative(0.5)) == float(T.derivative(np.float64(0.5)))

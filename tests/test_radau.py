@@ -102,13 +102,22 @@ def test_the_margin_crossing_is_located_inside_a_step():
     assert S[7] <= 0.0                                # the step ended past the crossing
 
 
-def test_a_step_that_ends_on_the_boundary_is_the_exit():
-    # margin = 1e-7 from t = 0.5 on (inside the funnel, but within RADAU_BOUNDARY)
+def test_a_margin_that_stays_positive_is_a_hold_however_small():
+    # margin = 1e-12 from t = 0.5 on: inside the funnel, so no exit
     def core(t, z, P):
-        return np.array([1.0]), z.copy(), 1.0 if t < 0.5 else 1e-7
+        return np.array([1.0]), z.copy(), 1.0 if t < 0.5 else 1e-12
+    (S, *_), codes = _run(_integrator(core), [0.0], 2.0, 1e-6, 1e-8, watched=True)
+    assert codes == [_radau.RADAU_TARGET] and S[0] == 2.0
+
+
+def test_a_margin_that_jumps_out_is_located_at_the_jump():
+    # margin -1e-12 from t = 0.5 on: the exit is the first instant with a margin <= 0,
+    # within a few ulps of 0.5, never a point just before the jump (still inside)
+    def core(t, z, P):
+        return np.array([1.0]), z.copy(), 1.0 if t < 0.5 else -1e-12
     (S, *_), codes = _run(_integrator(core), [0.0], 2.0, 1e-6, 1e-8, watched=True)
     assert codes == [_radau.RADAU_EXIT]
-    assert 0.5 <= S[6] < 2.0 and 0.0 < S[7] <= _radau.RADAU_BOUNDARY
+    assert 0.5 <= S[6] <= 0.5 + 8 * np.finfo(float).eps and S[7] <= 0.0
 
 
 def test_steps_left_pauses_and_the_run_goes_on_unchanged():

@@ -13,8 +13,8 @@ from ..blocks.law import (
     FunnelLaw,
     PPCLaw,
     exit_at,
-    funnel_margin,
     signals_at,
+    step_margins,
 )
 from ..blocks.modification import SigmaGenerator, input_norm, saturation_deficiency
 from ..blocks.performance import rho_grid, steady_state_time
@@ -117,6 +117,9 @@ def theorem2_bounds(law: PPCLaw, sigma: SigmaGenerator, resp: TimeResponseData |
 STATUS = {
     "held": "reached its final time with every funnel kept",
     "exit": "left a funnel; the run is invalid from the exit on",
+    "stalled": "ended where the solver could not advance next to a funnel boundary, "
+               "with no crossing located: neither an exit nor a hold (the response's "
+               "margin says how near)",
     "stopped": "ended before its final time (solver failure or budget); every funnel "
                "held up to there, which says nothing about the rest of the horizon",
 }
@@ -128,7 +131,7 @@ class ResponseCheck:
 
     Attributes
     ----------
-    status : {"held", "exit", "stopped"}
+    status : {"held", "exit", "stalled", "stopped"}
         See :data:`STATUS`.
     t_start, t_end : float
         The span of the response (s).
@@ -173,11 +176,14 @@ def _check(resp, law, t, sig, final_time) -> ResponseCheck:
     if exit_ is not None:
         return ResponseCheck("exit", t0, t1, exit_, exit_.time,
                              f"{span}: {exit_}; the run is invalid from there")
-    # not (margin > 0): an exit, and a NaN xi too; the margin over the whole grid is
-    # positive exactly when it is at every instant
-    kk = None if funnel_margin(sig.xi, sig.funnel) > 0 else next(
-        kk for kk in range(t.size)
-        if not funnel_margin(sig.xi[..., kk], sig.funnel[..., kk]) > 0)
+    if getattr(resp, "status", None) == "stalled":     # simulate's own verdict
+        return ResponseCheck("stalled", t0, t1, None, t1, f"{span}: {resp.message}")
+    # not (margin > 0): an exit, and a NaN xi too; the grid's instants are folded into
+    # the channels, each column counted on its own (step_margins)
+    n = sig.xi.shape[0]
+    margins = step_margins(sig.xi.reshape(n, -1), sig.funnel.reshape(n, -1))
+    bad = ~(margins.reshape(sig.xi.shape) > 0).all(axis=(0, 1))
+    kk = int(np.argmax(bad)) if bad.any() else None
     if kk is not None:
         ex = exit_at(t[kk], law, signals_at(sig, kk))
         before = float(t[kk - 1]) if kk else t0

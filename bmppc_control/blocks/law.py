@@ -100,12 +100,50 @@ def recursion(x, yd, base, sigma, k, eta, mapping):
     return xi, alpha, funnel
 
 
+def step_margins(xi, funnel):
+    """1 - ``|xi_{i,j}|`` for each (i, j) that counts, +inf for the others.
+
+    A step counts up to the first step of its channel that is out of its funnel
+    (``|xi|`` >= 1, a non-positive funnel, or a NaN xi): alpha_i of such a step is
+    undefined in (13)-(18), so the xi of the steps after it are values made by the
+    mapping's guard, never a crossing of their own. A non-positive funnel counts
+    at most -1 and a NaN xi as NaN. Works on (n, m) arrays, and on (n, m * N) ones
+    (a grid's instants folded into the channels); written for numpy and numba alike.
+    """
+    out = np.full(xi.shape, np.inf)
+    for j in range(xi.shape[1]):
+        for i in range(xi.shape[0]):
+            here = 1.0 - abs(xi[i, j])
+            if funnel[i, j] <= 0:
+                here = min(here, -1.0)
+            out[i, j] = here
+            if not here > 0:
+                break
+    return out
+
+
 def funnel_margin(xi, funnel) -> float:
-    """1 - max ``|xi_{i,j}|``, or at most -1 when a funnel is not positive: <= 0 at an exit."""
-    val = 1.0 - np.max(np.abs(xi))
-    if np.any(funnel <= 0):
-        val = min(val, -1.0)
+    """The funnel margin, the least of :func:`step_margins`: <= 0 (or NaN) exactly at an
+    exit. Written for numpy and numba alike."""
+    margins = step_margins(xi, funnel)
+    val = np.inf
+    for i in range(margins.shape[0]):
+        for j in range(margins.shape[1]):
+            if not margins[i, j] >= val:       # a NaN stays
+                val = margins[i, j]
     return val
+
+
+def first_out(xi, funnel) -> tuple[int, int]:
+    """The (i, j), from 0, nearest its boundary among those :func:`step_margins` counts: a
+    non-positive funnel first, then a NaN xi, then the smallest margin."""
+    xi, funnel = np.asarray(xi, dtype=float), np.asarray(funnel, dtype=float)
+    margins = step_margins(xi, funnel)
+    counted = margins != np.inf
+    key = np.where(np.isnan(margins), -1e300, margins)
+    key = np.where(counted & (funnel <= 0), -np.inf, key)
+    i, j = np.unravel_index(int(np.argmin(key)), key.shape)
+    return int(i), int(j)
 
 
 @dataclass(frozen=True)
@@ -122,7 +160,8 @@ class FunnelExit:
     channel : int
         Channel j (from 0, as python-control's signal names).
     xi : float
-        xi_{i,j} at the exit (+-1 up to the event tolerance; beyond 1 on a grid).
+        xi_{i,j} at the exit: ``|xi|`` >= 1, at most a few ulps in time past the
+        crossing (beyond 1 on a grid, or at a jump of the loop).
     law : str
         Name of the law block whose funnel was left.
     """
@@ -139,12 +178,10 @@ class FunnelExit:
 
 
 def exit_at(t: float, law: NonlinearIOSystem, sig: PPCSignals) -> FunnelExit:
-    """The :class:`FunnelExit` of `law` at time t: the (i, j) with the largest ``|xi|``
-    (a non-positive funnel counts first)."""
-    bad = np.abs(sig.xi) + np.where(sig.funnel <= 0, np.inf, 0.0)
-    bad = np.where(np.isnan(bad), np.inf, bad)
-    i, j = np.unravel_index(int(np.argmax(bad)), bad.shape)
-    return FunnelExit(float(t), int(i) + 1, int(j), float(sig.xi[i, j]), law.name)
+    """The :class:`FunnelExit` of `law` at time t, at the (i, j) of :func:`first_out`:
+    the step that crossed, never a later step of its channel, whose xi the guard made."""
+    i, j = first_out(sig.xi, sig.funnel)
+    return FunnelExit(float(t), i + 1, j, float(sig.xi[i, j]), law.name)
 
 
 def stack_signals(signals: Sequence[PPCSignals]) -> PPCSignals:
@@ -512,7 +549,8 @@ def ppc_law(
 
 
 __all__ = [
-    "channel_count", "checked_rho", "exit_at", "FUNNEL_FLOOR", "funnel_margin", "FunnelExit",
+    "channel_count", "checked_rho", "exit_at", "first_out", "FUNNEL_FLOOR", "funnel_margin",
+    "FunnelExit", "step_margins",
     "FunnelLaw", "gain_vector", "ppc_law", "ppc_signals", "PPCLaw", "PPCSignals", "recursion",
     "signals_at", "split_law_input", "stack_signals", "StaticPPCLaw",
 ]

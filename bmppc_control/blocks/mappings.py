@@ -3,11 +3,20 @@
 The paper needs T(0) = 0, T(s) -> +-inf as s -> +-1 and 0 < dT/ds < inf.
 Solvers probe states outside the funnel (finite-difference Jacobians,
 rejected steps, python-control's zero placeholder passes), so every mapping
-has a *guarded* evaluation: exact on ``|s|`` <= 1 - edge and continued linearly
-(C^1, odd, increasing) beyond it up to ``|s|`` = S_MAX and constant after, hence
-finite for every finite input. Real
-funnel exits are detected by events in :mod:`bmppc_control.simulation`, never
-hidden by the guard.
+has a *guarded* evaluation: exact on ``|s|`` <= 1 - edge and held at
+``+-T(1 - edge)`` beyond it (continuous, odd, non-decreasing), hence finite for
+every finite input.
+
+Why a constant and not a steeper continuation: the guard must keep the
+right-hand side bounded, so that a solver can take the step that crosses a
+funnel boundary and the driver can locate the crossing by root finding on the
+margin (:func:`~bmppc_control.blocks.law.funnel_margin`, which reads xi, never the
+guard). A continuation with the slope of T at the edge (about 1/edge) made every
+step across a crossing fail, so that a real exit came back as a solver failure.
+The edge is tiny (1e-15 of |s|), so a loop that rides its boundary at a margin of
+1e-9, as BM-PPC does in deep saturation, stays on the exact T. Real funnel exits
+are detected by events in :mod:`bmppc_control.simulation`, never hidden by the
+guard.
 """
 
 from __future__ import annotations
@@ -17,10 +26,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Default distance from +-1 where the linear continuation starts.
-DEFAULT_EDGE = 1e-9
-#: |s| beyond this is treated as this (keeps the continuation finite for any finite s).
-S_MAX = 1e6
+#: Default distance from +-1 beyond which the guard holds T constant.
+DEFAULT_EDGE = 1e-15
 
 
 @dataclass(frozen=True)
@@ -36,7 +43,7 @@ class Mapping:
     derivative : callable
         ``derivative(s) -> dT/ds`` on (-1, 1), elementwise.
     edge : float, optional
-        The guard continues T linearly for ``|s| > 1 - edge``.
+        The guard holds T at ``+-T(1 - edge)`` for ``|s| > 1 - edge``.
 
     Examples
     --------
@@ -58,42 +65,33 @@ class Mapping:
             raise ValueError(f"edge must be in (0, 0.5), got {self.edge}")
         s_c = 1.0 - self.edge
         object.__setattr__(self, "_s_c", s_c)
-        object.__setattr__(self, "_t_c", float(self.value(np.float64(s_c))))
-        object.__setattr__(self, "_d_c", float(self.derivative(np.float64(s_c))))
 
     @property
-    def guard(self) -> tuple[float, float, float]:
-        """``(s_c, T(s_c), T'(s_c))``: beyond ``|s| = s_c`` the guarded map continues
-        linearly (see :func:`guarded`)."""
-        return self._s_c, self._t_c, self._d_c
+    def guard(self) -> float:
+        """``s_c = 1 - edge``: beyond ``|s| = s_c`` the guarded map is ``+-T(s_c)`` (see
+        :func:`guarded`)."""
+        return self._s_c
 
     def __call__(self, s: np.ndarray | float) -> np.ndarray:
-        """Guarded T(s): exact inside ``|s| <= 1 - edge``, linear beyond."""
-        return guarded(np.asarray(s, dtype=float), self.value, self._s_c, self._t_c, self._d_c)
+        """Guarded T(s): exact inside ``|s| <= 1 - edge``, constant beyond."""
+        return guarded(np.asarray(s, dtype=float), self.value, self._s_c)
 
     def guarded_derivative(self, s: np.ndarray | float) -> np.ndarray:
-        """dT/ds of the guarded mapping (constant beyond the edge, 0 beyond S_MAX)."""
+        """dT/ds of the guarded mapping (0 beyond the edge)."""
         s = np.asarray(s, dtype=float)
-        a = np.abs(s)
-        inside = a <= self._s_c
-        s_in = np.where(inside, s, 0.0)
-        return np.where(inside, self.derivative(s_in), np.where(a > S_MAX, 0.0, self._d_c))
+        inside = np.abs(s) <= self._s_c
+        return np.where(inside, self.derivative(np.where(inside, s, 0.0)), 0.0)
 
 
-def guarded(s: np.ndarray, value, s_c: float, t_c: float, d_c: float) -> np.ndarray:
-    """The guard of :class:`Mapping`: ``value(s)`` for ``|s|`` <= s_c, else the C^1 line.
+def guarded(s: np.ndarray, value, s_c: float) -> np.ndarray:
+    """The guard of :class:`Mapping`: ``value(s)`` with s clipped to ``[-s_c, s_c]``.
 
-    ``t_c`` and ``d_c`` are ``value(s_c)`` and its slope; ``|s|`` is capped at
-    :data:`S_MAX`. Written for numpy and numba alike (see
-    :mod:`bmppc_control.simulation.compiled`).
+    Written for numpy and numba alike (see :mod:`bmppc_control.simulation.compiled`).
     """
     a = np.abs(s)
     if a.size == 0 or a.max() <= s_c:  # the usual case: exact T, no guard needed
         return value(s)
-    a = np.minimum(a, S_MAX)
-    inside = a <= s_c
-    outer = np.sign(s) * (t_c + d_c * (a - s_c))
-    return np.where(inside, value(np.where(inside, s, 0.0)), outer)
+    return value(np.clip(s, -s_c, s_c))
 
 
 def log_value(s):
@@ -155,6 +153,6 @@ def get_mapping(mapping: str | Mapping) -> Mapping:
 
 
 __all__ = [
-    "DEFAULT_EDGE", "get_mapping", "guarded", "LOG", "log_value", "Mapping", "S_MAX", "TAN",
+    "DEFAULT_EDGE", "get_mapping", "guarded", "LOG", "log_value", "Mapping", "TAN",
     "tan_value",
 ]

@@ -33,6 +33,13 @@ class ReferenceSignal(BoundBlock, NonlinearIOSystem):
         super().__init__(None, self._output, inputs=0, outputs=vector("yd", m), name=name)
         self.yd, self.m = yd, m
 
+    def breakpoints(self, t0: float, t1: float) -> np.ndarray:
+        """The jumps of y_d in (t0, t1) that `yd` declares (a ``breakpoints(t0, t1)``
+        method, as :func:`~bmppc_control.blocks.faults.step_change` has), so that a run
+        restarts its solver there and checks the funnels at the jump itself."""
+        bp = getattr(self.yd, "breakpoints", None)
+        return np.asarray(bp(t0, t1), dtype=float).reshape(-1) if callable(bp) else np.zeros(0)
+
     def bind(self, params: dict) -> Bound:
         """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: yd(t), checked (the name
         its errors give is made here, once)."""
@@ -77,10 +84,6 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
         raise ValueError(f"reference yd(0) is not finite: {val.tolist()}")
 
     return ReferenceSignal(yd, m, name)
-
-
-#: python-control's default signal names (``u[i]``, ``y[i]``, ``x[i]``), which a block
-#: built without names (``ct.tf2ss(ct.tf(1, [0.02, 1]))``) carries.
 
 
 __all__ = ["ReferenceSignal", "reference_signal"]

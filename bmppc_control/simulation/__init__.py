@@ -18,12 +18,13 @@ from .._warnings import (
     BMPPCWarning,
     CacheWarning,
     FunnelExitWarning,
+    FunnelMarginWarning,
     SampledReferenceWarning,
     SolverWarning,
 )
 from ..blocks.law import FunnelExit
 from .continuous import simulate, simulate_keywords
-from .driver import EXIT_MARGIN, STATUS, Trajectory, integrate
+from .driver import NEAR_BOUNDARY, STATUS, Trajectory, integrate
 from .options import (
     ALIASES,
     DEFAULT_ATOL,
@@ -46,7 +47,8 @@ from .steppers import CVODE, SCIPY_METHODS
 
 __all__ = [
     "ALIASES", "BMPPCWarning", "CVODE", "CacheWarning", "DEFAULT_ATOL", "DEFAULT_METHOD",
-    "DEFAULT_RTOL", "EXIT_MARGIN", "FunnelExit", "FunnelExitError", "FunnelExitWarning",
+    "DEFAULT_RTOL", "FunnelExit", "FunnelExitError", "FunnelExitWarning", "FunnelMarginWarning",
+    "NEAR_BOUNDARY",
     "MAX_GRID_POINTS", "SAMPLED_METHODS", "SCIPY_METHODS", "SOLVE_IVP_KEYS", "STATUS",
     "SUCCESS_MESSAGE", "SampledReferenceWarning", "SampledStats", "SimulationResponse",
     "SolverStats", "SolverWarning", "Trajectory", "check_run_options", "finish", "integrate",

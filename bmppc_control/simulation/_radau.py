@@ -63,7 +63,7 @@ RADAU_NEWTON_MAXITER = 6
 RADAU_MIN_FACTOR = 0.2
 RADAU_MAX_FACTOR = 10.0
 RADAU_EPS = 2.220446049250313e-16
-RADAU_BOUNDARY = 1e-6   # a margin at or below it at a step end is the exit (see steppers)
+RADAU_CROSSING_ULPS = 4.0   # an exit is located to this many ulps of t (see steppers)
 
 # return codes of radau_advance
 RADAU_TARGET, RADAU_EXIT, RADAU_FAILED, RADAU_PAUSE = 0, 1, 2, 3
@@ -397,25 +397,21 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
             _radau_jac(t_new, y, f, P, top, K, J)
         else:
             K[4] = 0
-        mg_old = S[5]
         S[5] = mg
         if watched:
-            if mg_old > 0.0 >= mg:
-                # the crossing inside the step, by bisection on the dense output
+            if not mg > 0.0:
+                # the crossing inside the step, by bisection on the dense output; the
+                # bracket's far end is kept, where the margin is <= 0 (steppers.crossing)
                 lo, hi = 0.0, 1.0
                 for _ in range(60):
                     mid = 0.5 * (lo + hi)
-                    if _radau_f(t + mid * h, _radau_dense(Q, y_old, mid), P, top, K)[2] <= 0.0:
-                        hi = mid
-                    else:
+                    if _radau_f(t + mid * h, _radau_dense(Q, y_old, mid), P, top, K)[2] > 0.0:
                         lo = mid
-                    if (hi - lo) * h <= 4.0 * RADAU_EPS * max(abs(t_new), 1.0):
+                    else:
+                        hi = mid
+                    if (hi - lo) * h <= RADAU_CROSSING_ULPS * RADAU_EPS * max(abs(t_new), 1.0):
                         break
                 S[6] = t + hi * h
-                S[7] = mg
-                return RADAU_EXIT
-            if mg <= RADAU_BOUNDARY:
-                S[6] = t_new
                 S[7] = mg
                 return RADAU_EXIT
     return RADAU_TARGET

@@ -26,7 +26,7 @@ from ..blocks.conditions import merge_params
 from ..blocks.law import FunnelLaw
 from . import compiled as _compiled
 from .diagram import OrderedDiagram
-from .driver import Problem, integrate
+from .driver import STATUS, Problem, integrate
 from .options import (
     ALIASES,
     breakpoint_cuts,
@@ -154,7 +154,7 @@ class CompiledProblem(Problem):
         Yb, M = recorded              # what the compiled core gave at those times
         n = M.size
         if self.watched:
-            bad = np.flatnonzero(M <= 0)
+            bad = np.flatnonzero(~(M > 0))
             n = int(bad[0]) + 1 if bad.size else n
         ni = self._out_u.shape[1]
         U = np.array([self._ufun(float(tt)) for tt in ts[:n]]).reshape(n, ni) if ni else \
@@ -346,13 +346,13 @@ def simulate(
         title="Input/output response for " + sys.name, sysname=sys.name, params=eff,
         success=traj.status == 0, message=message, plot_inputs=sys.ninputs > 0,
         return_x=bool(opts["return_x"]), squeeze=squeeze, funnel_exit=exit_,
-        solver_stats=stats)
+        solver_stats=stats, margin=traj.margin, status=STATUS[traj.status][0])
     if traj.error is not None:
         traj.error.response = resp
         raise traj.error
     failure = None if traj.status == 0 or exit_ is not None else \
-        f"{message} (at t = {traj.t[-1]:.6g} s)"
-    return finish(resp, on_exit, failure)
+        message if traj.status == -4 else f"{message} (at t = {traj.t[-1]:.6g} s)"
+    return finish(resp, on_exit, failure, opts["rtol"] if watch else None)
 
 
 def simulate_keywords() -> list[str]:

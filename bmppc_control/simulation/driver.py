@@ -20,19 +20,27 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import BOUNDARY, BUDGET, EVENT, FAILED, Budget, RK4Stepper, Stepper, stepper_class
+from .steppers import BUDGET, EVENT, FAILED, OK, Budget, RK4Stepper, Stepper, stepper_class
 
-#: A funnel margin 1 - max |xi| at or below this is the funnel boundary (see
-#: :data:`.steppers.BOUNDARY`).
-EXIT_MARGIN = BOUNDARY
+#: A solver that fails where the funnel margin is below this has stalled at a funnel
+#: boundary (status -4): it could not advance, and no crossing was located. Above it,
+#: the failure is the solver's own (status -1), a jump the loop did not declare, say.
+NEAR_BOUNDARY = 1e-3
+#: A solver has stalled when its last STALL_STEPS accepted steps advanced t by less than
+#: STALL_SPAN * max(1, |t|) while the margin is below NEAR_BOUNDARY: it is creeping up to a
+#: boundary (steps of 1e-14 s, on the flexible-joint chain at rtol 1e-8) without crossing.
+STALL_STEPS, STALL_SPAN = 100, 1e-9
 
-#: What a :class:`Trajectory`'s ``status`` means.
+#: What a :class:`Trajectory`'s ``status`` means, and its name in a response.
 STATUS = {
-    0: "the final time was reached",
-    1: "a funnel was left (the run ends at the exit)",
-    -1: "the solver failed",
-    -2: "a budget (max_steps, max_wall_time) ran out",
-    -3: "a user function failed (see Trajectory.error)",
+    0: ("finished", "the final time was reached (every funnel held: its margin stayed > 0)"),
+    1: ("exit", "a funnel was left: |xi| reached 1, located by root finding (the run ends "
+                "at the crossing)"),
+    -1: ("failed", "the solver failed"),
+    -2: ("budget", "a budget (max_steps, max_wall_time) ran out"),
+    -3: ("error", "a user function failed (see Trajectory.error)"),
+    -4: ("stalled", f"the solver could not advance with a funnel margin below {NEAR_BOUNDARY:g} "
+                    "and no crossing located: neither an exit nor a hold"),
 }
 
 
@@ -60,14 +68,14 @@ class Problem:
     def observe_many(self, ts: np.ndarray, X: np.ndarray, recorded: tuple | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`observe` at the output times `ts` (states: the rows of `X`), in order,
-        up to and including the first one whose margin is <= 0 when watched: rows of
+        up to and including the first one whose margin is not > 0 when watched: rows of
         ``(outputs, inputs)`` and the margins, possibly fewer than ``len(ts)``.
         `recorded` is what the stepper evaluated there (:meth:`.Stepper.outputs`),
         for a problem whose evaluation it is."""
         out = []
         for t, x in zip(ts, X, strict=True):
             out.append(self.observe(float(t), x))
-            if self.watched and out[-1][2] <= 0:
+            if self.watched and not out[-1][2] > 0:
                 break
         return (np.array([np.asarray(o[0], dtype=float).reshape(-1) for o in out]),
                 np.array([np.asarray(o[1], dtype=float).reshape(-1) for o in out]),
@@ -93,6 +101,8 @@ class Trajectory:
     t, x, y, u : ndarray
         Times, states (nx, N), outputs and inputs at the recorded points: the
         output times reached, then the exit instant or the last accepted step.
+    margin : ndarray
+        The funnel margin at those points (inf without funnels).
     status : int
         See :data:`STATUS`.
     message : str
@@ -101,9 +111,6 @@ class Trajectory:
         ``(t_e, x_e)`` where a funnel was left.
     nsteps, nfev, njev, nlu : int
         Accepted steps and work counters, over all segments.
-    solver_failed : bool
-        The solver failed on the funnel boundary (status 1, `message` is the
-        solver's).
     error : Exception or None
         The user function's error (status -3).
     """
@@ -112,6 +119,7 @@ class Trajectory:
     x: np.ndarray
     y: np.ndarray
     u: np.ndarray
+    margin: np.ndarray
     status: int
     message: str
     exit_point: tuple | None
@@ -119,7 +127,6 @@ class Trajectory:
     nfev: int
     njev: int
     nlu: int
-    solver_failed: bool = False
     error: Exception | None = None
 
 
@@ -131,29 +138,40 @@ class _Rows:
     x: list = field(default_factory=list)
     y: list = field(default_factory=list)
     u: list = field(default_factory=list)
+    m: list = field(default_factory=list)
 
-    def add(self, t, x, y, u) -> None:
+    def add(self, t, x, y, u, m) -> None:
         self.extend(np.array([float(t)]), np.asarray(x, dtype=float).reshape(1, -1),
                     np.asarray(y, dtype=float).reshape(1, -1),
-                    np.asarray(u, dtype=float).reshape(1, -1))
+                    np.asarray(u, dtype=float).reshape(1, -1), np.array([float(m)]))
 
-    def extend(self, ts: np.ndarray, X: np.ndarray, Y: np.ndarray, U: np.ndarray) -> None:
-        """Rows at the times `ts` (states, outputs and inputs as rows)."""
+    def extend(self, ts: np.ndarray, X: np.ndarray, Y: np.ndarray, U: np.ndarray,
+               M: np.ndarray) -> None:
+        """Rows at the times `ts` (states, outputs and inputs as rows; margins)."""
         k = len(ts)
         if k:
             self.t.append(np.asarray(ts, dtype=float))
+            self.m.append(np.asarray(M, dtype=float).reshape(k))
             for store, rows in ((self.x, X), (self.y, Y), (self.u, U)):
                 store.append(np.asarray(rows, dtype=float).reshape(k, -1))
 
     def last_t(self) -> float:
         return float(self.t[-1][-1]) if self.t else -np.inf
 
-    def arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """``(t, x, y, u)`` with one column per point."""
+    def arrays(self) -> tuple[np.ndarray, ...]:
+        """``(t, x, y, u, margin)`` with one column per point."""
         if not self.t:
-            return np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0))
+            return (np.zeros(0), np.zeros((0, 0)), np.zeros((0, 0)), np.zeros((0, 0)),
+                    np.zeros(0))
         return (np.concatenate(self.t),
-                *(np.concatenate(store, axis=0).T for store in (self.x, self.y, self.u)))
+                *(np.concatenate(store, axis=0).T for store in (self.x, self.y, self.u)),
+                np.concatenate(self.m))
+
+
+def _stalled(st: Stepper, mark: tuple[int, float], margin) -> bool:
+    """Whether `st` crept (see :data:`STALL_STEPS`) next to a boundary since `mark`."""
+    return st.t - mark[1] < STALL_SPAN * max(1.0, abs(st.t)) and \
+        margin(st.t, st.x) < NEAR_BOUNDARY
 
 
 def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.ndarray,
@@ -196,9 +214,10 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     rows = _Rows()
     x = np.array(x0, dtype=float)
     margin = problem.margin if problem.watched else None
-    status, message, exit_point, error, solver_failed = 0, "", None, None, False
+    status, message, exit_point, error = 0, "", None, None
     nfev = njev = nlu = 0
     budget = Budget(max_steps, max_wall_time)
+    mark = (0, t0)           # (steps, t) where the stall window starts
     st = None
     try:
         for a, b in zip(edges[:-1], edges[1:], strict=True):
@@ -206,12 +225,12 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
             x = problem.cut(a, x)
             seg = grid[(grid >= a) & ((grid < b) | (last & (grid <= b)))]
             y, u, mg = problem.observe(a, x)
-            if problem.watched and a > t0 and mg <= 0:
-                rows.add(a, x, y, u)
+            if problem.watched and a > t0 and not mg > 0:
+                rows.add(a, x, y, u, mg)
                 status, exit_point, message = 1, (float(a), x.copy()), "funnel left at a cut"
                 break
             if seg.size and seg[0] == a:
-                rows.add(a, x, y, u)
+                rows.add(a, x, y, u, mg)
             pending, done = seg[seg > a], 0
             # inside [a, b) every block holds its pre-jump value: the stepper reads time at
             # most one bit before the cut (a stage at t = b, Radau's last node, included)
@@ -219,6 +238,11 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
             st = cls(problem.rhs, margin, a, x, b, grid=seg, budget=budget, top=top, **opts)
             while st.t < b:
                 kind, msg = st.step()
+                if kind == OK and margin is not None and budget.steps - mark[0] >= STALL_STEPS:
+                    if _stalled(st, mark, margin):
+                        kind, msg = FAILED, (f"{budget.steps - mark[0]} steps advanced t by "
+                                             f"{st.t - mark[1]:.3g} s only")
+                    mark = (budget.steps, st.t)
                 if kind == BUDGET:
                     status, message = -2, msg
                     break
@@ -232,8 +256,8 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                     X, recorded = st.outputs(ts)
                     Y, U, M = problem.observe_many(ts, X, recorded)
                     n = M.size
-                    rows.extend(ts[:n], X[:n], Y, U)
-                    if problem.watched and n and M[-1] <= 0:
+                    rows.extend(ts[:n], X[:n], Y, U, M)
+                    if problem.watched and n and not M[-1] > 0:
                         # an excursion within one step, seen on the output grid: the
                         # earliest violation wins over a later event
                         status, message = 1, "funnel left at an output time"
@@ -242,8 +266,8 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                 if kind == EVENT:
                     te, xe = st.exit
                     if te > rows.last_t():
-                        y, u, _ = problem.observe(te, xe)
-                        rows.add(te, xe, y, u)
+                        y, u, mg = problem.observe(te, xe)
+                        rows.add(te, xe, y, u, mg)
                     status, exit_point, message = 1, (te, xe), msg
                     break
             nfev, njev, nlu = nfev + st.nfev, njev + st.njev, nlu + st.nlu
@@ -259,15 +283,14 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
         except UserFunctionError:
             pass
         else:
-            rows.add(st.t, st.x, y, u)
-            if status == -1 and problem.watched and mg <= EXIT_MARGIN:
-                # the solver failed on the funnel boundary itself: that is the exit
-                status, exit_point, solver_failed = 1, (st.t, st.x.copy()), True
-    t, xs, ys, us = rows.arrays()
-    return Trajectory(t, xs, ys, us, status, message, exit_point, budget.steps, nfev, njev, nlu,
-                      solver_failed, error)
+            rows.add(st.t, st.x, y, u, mg)
+    t, xs, ys, us, ms = rows.arrays()
+    if status == -1 and problem.watched and ms.size and ms[-1] < NEAR_BOUNDARY:
+        status = -4         # the solver failed next to a boundary it did not cross
+    return Trajectory(t, xs, ys, us, ms, status, message, exit_point, budget.steps, nfev, njev,
+                      nlu, error)
 
 
 __all__ = [
-    "EXIT_MARGIN", "integrate", "Problem", "STATUS", "Trajectory",
+    "integrate", "NEAR_BOUNDARY", "Problem", "STATUS", "Trajectory",
 ]

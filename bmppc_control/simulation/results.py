@@ -5,9 +5,10 @@ from __future__ import annotations
 import warnings
 from dataclasses import dataclass
 
+import numpy as np
 from control import TimeResponseData
 
-from .._warnings import FunnelExitWarning, SolverWarning
+from .._warnings import FunnelExitWarning, FunnelMarginWarning, SolverWarning
 from ..blocks.law import FunnelExit
 
 #: The message of a run that reached its final time (on every path and method).
@@ -49,19 +50,36 @@ class SimulationResponse(TimeResponseData):
     *args, **kwargs
         As for `control.TimeResponseData`.
     funnel_exit : FunnelExit or None
-        Where and when a funnel was left (None: every funnel held).
+        Where and when a funnel was left (None: no funnel was left).
     solver_stats : SolverStats or SampledStats
         The work the run took.
     dt : float or None
         The controller's sample period (None for a continuous loop).
+    margin : ndarray or None
+        The funnel margin 1 - max ``|xi_{i,j}|`` at each time point (the least
+        over the loop's funnel laws; inf without funnels).
+    status : str
+        How the run ended: "finished", "exit", "stalled" (the solver could not
+        advance next to a funnel boundary, and no crossing was located),
+        "failed", "budget" or "error"; see
+        :data:`bmppc_control.simulation.STATUS`.
     """
 
     def __init__(self, *args, funnel_exit: FunnelExit | None = None, solver_stats=None,
-                 dt: float | None = None, **kwargs) -> None:
+                 dt: float | None = None, margin: np.ndarray | None = None,
+                 status: str = "finished", **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.funnel_exit = funnel_exit
         self.solver_stats = solver_stats
         self.dt = dt
+        self.margin = margin
+        self.status = status
+
+    @property
+    def min_margin(self) -> float:
+        """The least funnel margin over the time points (inf without funnels)."""
+        return float(np.min(self.margin)) if self.margin is not None and self.margin.size \
+            else np.inf
 
 
 class FunnelExitError(RuntimeError):
@@ -82,22 +100,32 @@ class FunnelExitError(RuntimeError):
 def outcome(traj, watch, law_inputs, stopped: str) -> tuple[FunnelExit | None, str]:
     """``(funnel exit or None, message)`` of a driver `Trajectory`: the exit recorded at
     its exit point by `watch` (law inputs from ``law_inputs(t, x)``), and the message of
-    a run that held, left a funnel (with the solver's reason when it failed there), or
-    stopped early (`stopped`)."""
-    exit_ = None
+    a run that held, left a funnel, stalled next to a boundary (naming the step and
+    channel nearest it and the margin), or stopped early (`stopped`)."""
     if traj.exit_point is not None:
         te, xe = traj.exit_point
         exit_ = watch.exit(te, law_inputs(te, xe))
+        return exit_, str(exit_)
     if traj.status == 0:
-        return exit_, SUCCESS_MESSAGE
-    if exit_ is not None:
-        return exit_, f"{exit_} (solver: {traj.message})" if traj.solver_failed else str(exit_)
-    return exit_, stopped
+        return None, SUCCESS_MESSAGE
+    if traj.status == -4:
+        t_s = float(traj.t[-1])
+        near = watch.exit(t_s, law_inputs(t_s, traj.x[:, -1]))
+        return None, (
+            f"the solver could not advance at t = {t_s:.9g} s, where law {near.law!r}'s "
+            f"step i={near.step}, channel j={near.channel} is at a funnel margin of "
+            f"{float(traj.margin[-1]):.3g} (|xi| = {abs(near.xi):.9g}); no crossing was "
+            f"located, so this is neither an exit nor a hold (solver: {stopped}). The run "
+            "is valid up to there; a tighter rtol and atol may locate the crossing")
+    return None, stopped
 
 
-def finish(out: SimulationResponse, on_exit: str, failure: str | None) -> SimulationResponse:
+def finish(out: SimulationResponse, on_exit: str, failure: str | None,
+           rtol: float | None = None) -> SimulationResponse:
     """Return `out`, warn or raise per `on_exit` (`failure`: a solver or budget message
-    when the run stopped early without an exit)."""
+    when the run stopped early without an exit). A run that held with its least margin
+    below `rtol`, which its tolerances do not resolve, warns with
+    :class:`FunnelMarginWarning`."""
     exit_ = out.funnel_exit
     if on_exit == "quiet":
         return out
@@ -107,6 +135,13 @@ def finish(out: SimulationResponse, on_exit: str, failure: str | None) -> Simula
         warnings.warn(out.message, FunnelExitWarning, stacklevel=3)
     elif failure:
         warnings.warn(failure, SolverWarning, stacklevel=3)
+    elif rtol is not None and out.min_margin < rtol:
+        k = int(np.argmin(out.margin))
+        warnings.warn(
+            f"every funnel held, but the funnel margin came within {out.min_margin:.3g} of "
+            f"the boundary at t = {float(out.time[k]):.6g} s, below what rtol = {rtol:g} "
+            "resolves; run again with tighter rtol and atol to tell a ride along the "
+            "boundary from a crossing", FunnelMarginWarning, stacklevel=3)
     return out
 
 

@@ -18,7 +18,7 @@ from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from ..blocks.wiring import subsystems
 from .diagram import OrderedDiagram, bound
-from .driver import Problem, integrate
+from .driver import STATUS, Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
 from .watch import FunnelWatch
@@ -259,7 +259,8 @@ def simulate_sampled(
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
         params=eff, success=traj.status == 0, message=message, plot_inputs=False,
         return_x=bool(return_x), squeeze=squeeze, funnel_exit=exit_,
-        solver_stats=SampledStats(updates, traj.nfev, wall, method), dt=dt)
+        solver_stats=SampledStats(updates, traj.nfev, wall, method), dt=dt,
+        margin=traj.margin, status=STATUS[traj.status][0])
     if traj.error is not None:
         traj.error.response = out
         raise traj.error

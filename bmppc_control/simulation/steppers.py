@@ -8,16 +8,21 @@ located belongs to the stepper, as a step controller owns its jumps:
 - :class:`CvodeStepper`: SUNDIALS CVODE (BDF) through scikit-sundae, with
   CVODE's own root finding on the funnel margin;
 - :class:`ScipyStepper`: any ``scipy.integrate.OdeSolver``, the crossing
-  found by Brent's method on the step's dense output (as ``solve_ivp`` does);
+  found by :func:`crossing` on the step's dense output;
 - :class:`CompiledRadauStepper`: Radau IIA compiled with a compiled loop
   (:mod:`bmppc_control.simulation._radau`), which takes up to 256 steps in one
   call, records the output times they pass from their dense output, and
   bisects the crossing on it;
 - :class:`RK4Stepper`: classical fixed-step RK4 through the output times
-  (the sampled-data default), the crossing found by bisection of re-steps.
+  (the sampled-data default), the crossing found by :func:`crossing` on re-steps.
 
-A margin is ``1 - max |xi|`` (> 0 inside every funnel); the event is its
-crossing from positive to non-positive.
+A margin is ``1 - max |xi|`` (> 0 inside every funnel,
+:func:`~bmppc_control.blocks.law.funnel_margin`); the event is its crossing from
+positive to non-positive, and nothing else: a margin that stays positive, however
+small, is a hold. Every stepper reports the crossing at the earliest instant it
+found with a margin <= 0, within a few units in the last place of the root, so
+that the exit record shows the funnel left (a root estimate on the inside would
+show ``|xi|`` < 1, and at a jump of the loop, the value before it).
 """
 
 from __future__ import annotations
@@ -27,7 +32,6 @@ from collections.abc import Callable
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
-from scipy.optimize import brentq
 
 from . import _radau
 
@@ -43,10 +47,27 @@ CVODE = "CVODE"
 
 OK, EVENT, FAILED, BUDGET = "ok", "event", "failed", "budget"
 
-#: A funnel margin 1 - max |xi| at or below this is the funnel boundary: the terminal
-#: event's tolerance, and the test for a solver that stopped on the boundary (its gain
-#: blows up there, so no step across it may be accepted and the event cannot fire).
-BOUNDARY = _radau.RADAU_BOUNDARY
+#: How close to its root :func:`crossing` locates an exit, in units of the time's ulp.
+CROSSING_ULPS = _radau.RADAU_CROSSING_ULPS
+
+
+def crossing(g: Callable[[float], float], lo: float, hi: float) -> float:
+    """The exit instant in (lo, hi] of a margin with ``g(lo) > 0`` and ``not g(hi) > 0``.
+
+    Bisection down to :data:`CROSSING_ULPS` units in the last place of `hi`, keeping
+    the bracket; the right end is returned, so ``g`` there is <= 0 (or NaN): the
+    funnel is left at the instant reported, at a smooth crossing and at a jump alike.
+    """
+    tol = CROSSING_ULPS * np.finfo(float).eps * max(abs(hi), 1.0)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        if g(mid) > 0:
+            lo = mid
+        else:
+            hi = mid
+    return hi
 
 
 class Budget:
@@ -127,7 +148,7 @@ def clipped(fn, top: float | None):
 
 
 class _Stop(Exception):
-    """Raised inside CVODE's root function to end the integration at a budget."""
+    """Raised inside CVODE's callbacks to end the integration at a budget."""
 
 
 class CvodeStepper(Stepper):
@@ -136,9 +157,15 @@ class CvodeStepper(Stepper):
     CVODE advances to the next output time by itself (one Python call per
     output time rather than per step: its per-call cost is what a per-step
     loop would pay). Its root function runs at the end of every step, so the
-    steps are counted and the budgets checked there; a budget ends the
-    integration at the last step end.
+    steps are counted there; the wall-time budget is checked at every
+    right-hand-side call, so that a run CVODE cannot advance (``t + h = t``)
+    still stops at its budget. A call makes at most :attr:`MAX_CALL_STEPS`
+    internal steps: one that ends without moving t is a failure, not a stall
+    without end.
     """
+
+    #: Internal steps per call at most (CVODE's ``max_num_steps``).
+    MAX_CALL_STEPS = 5000
 
     def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
                  t_bound: float, *, budget: Budget, rtol: float, atol: float,
@@ -159,44 +186,45 @@ class CvodeStepper(Stepper):
 
         def f(t, y, yp):
             self.nfev += 1          # counted here: a budget stop returns no result to read
+            if budget.max_wall_time is not None:
+                why = budget.left(self._end[0])
+                if why is not None:
+                    raise _Stop(why)
             yp[:] = rhs(t, np.array(y))
 
         def g(t, y, out):
             x = np.array(y)
             out[0] = 1.0 if margin is None else margin(t, x)
-            if t != self._target and t > self._end[0]:    # the end of an accepted step
+            # the end of an accepted step (one that could not move t counts too)
+            if t != self._target and t >= self._end[0]:
                 self._end = (t, x)
-                if out[0] <= BOUNDARY:
-                    # on the funnel boundary at a step end: CVODE can stall there
-                    # (t + h = t) and step on through, so this is the exit
-                    raise _Stop(None)
                 why = self.budget.spend(t)
                 if why is not None:
                     raise _Stop(why)
 
         g.terminal, g.direction = [True], [-1]
-        self._solver = _CVODE(f, method="BDF", rtol=rtol, atol=atol, max_num_steps=10**9,
-                              max_step=max_step or 0.0, first_step=first_step or 0.0,
-                              eventsfn=g, num_events=1)
+        self._solver = _CVODE(f, method="BDF", rtol=rtol, atol=atol,
+                              max_num_steps=self.MAX_CALL_STEPS, max_step=max_step or 0.0,
+                              first_step=first_step or 0.0, eventsfn=g, num_events=1)
         self._solver.init_step(self.t, self.x)
 
     def step(self) -> tuple[str, str]:
         target = self._targets[0]
         self._target = target
+        start = self._end[0]
         try:
             r = self._solver.step(target, method="normal", tstop=self.t_bound)
         except _Stop as stop:
             self.t_old, (self.t, self.x) = self.t, self._end
-            if stop.args[0] is None:
-                self.exit = (self.t, self.x.copy())
-                return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
             return BUDGET, str(stop.args[0])
         self.njev = int(r.njev)
         if not r.success:
             self.t_old, (self.t, self.x) = self.t, self._end
+            if self._end[0] > start and "mxstep" in str(r.message).lower():
+                return OK, ""        # MAX_CALL_STEPS steps that moved t: go on to the target
             return FAILED, f"CVODE: {r.message}"
         self.t_old, self.t, self.x = self.t, float(np.ravel(r.t)[0]), np.array(r.y).reshape(-1)
-        if r.status == 2:           # CV_ROOT_RETURN: the margin reached zero
+        if r.status == 2:           # CV_ROOT_RETURN: CVODE returns the bracket's far end
             self.exit = (self.t, self.x.copy())
             return EVENT, "a funnel was left"
         self._targets.pop(0)
@@ -221,7 +249,6 @@ class ScipyStepper(Stepper):
                  if v is not None}
         self._solver = solver(rhs, self.t, self.x, t_bound, rtol=rtol, atol=atol, **extra)
         self._margin = margin
-        self._g = None if margin is None else margin(self.t, self.x)
         self._dense = None
 
     def step(self) -> tuple[str, str]:
@@ -238,16 +265,11 @@ class ScipyStepper(Stepper):
         self.budget.steps += 1
         if self._margin is not None:
             g_new = self._margin(self.t, self.x)
-            if self._g > 0 >= g_new:
+            if not g_new > 0:
                 dense = self._interpolant()
-                te = brentq(lambda tt: self._margin(tt, dense(tt)), self.t_old, self.t,
-                            xtol=4 * np.finfo(float).eps)
-                self.exit = (float(te), np.array(dense(te)))
+                te = crossing(lambda tt: self._margin(tt, dense(tt)), self.t_old, self.t)
+                self.exit = (te, self.x.copy() if te == self.t else np.array(dense(te)))
                 return EVENT, "a funnel was left"
-            if g_new <= BOUNDARY:          # a step that ends on the boundary
-                self.exit = (self.t, self.x.copy())
-                return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
-            self._g = g_new
         return OK, ""
 
     def _interpolant(self):
@@ -318,8 +340,6 @@ class CompiledRadauStepper(Stepper):
         if code == _radau.RADAU_EXIT:
             te = float(S[6])
             self.exit = (te, self.at(te))
-            if S[7] > 0:
-                return EVENT, "a funnel was left (its margin reached the boundary at a step end)"
             return EVENT, "a funnel was left"
         return OK, ""       # t_bound reached, or PAUSE steps taken
 
@@ -404,20 +424,15 @@ class RK4Stepper(Stepper):
         xa = self.x
         xb = _rk4_step(self._rhs, a, xa, b - a)
         self.nfev += 4
-        if self._margin is not None and self._margin(b, xb) <= 0:
-            lo, hi, x_hi = a, b, xb        # margin(a) > 0 >= margin(b): bisect
-            for _ in range(40):
-                mid = 0.5 * (lo + hi)
-                xm = _rk4_step(self._rhs, a, xa, mid - a)
+        if self._margin is not None and not self._margin(b, xb) > 0:
+            def g(tt):
                 self.nfev += 4
-                if self._margin(mid, xm) <= 0:
-                    hi, x_hi = mid, xm
-                else:
-                    lo = mid
-                if hi - lo <= 1e-12 * max(1.0, abs(hi)):
-                    break
-            self.t_old, self._x_old, self.t, self.x = a, xa, hi, x_hi
-            self.exit = (hi, x_hi.copy())
+                return self._margin(tt, _rk4_step(self._rhs, a, xa, tt - a))
+
+            te = crossing(g, a, b)
+            xe = xb if te == b else _rk4_step(self._rhs, a, xa, te - a)
+            self.t_old, self._x_old, self.t, self.x = a, xa, te, xe
+            self.exit = (te, xe.copy())
             return EVENT, "a funnel was left"
         self.t_old, self._x_old, self.t, self.x = a, xa, b, xb
         self._k += 1
@@ -448,6 +463,7 @@ def stepper_class(method) -> tuple[type[Stepper], dict, str]:
 
 
 __all__ = [
-    "BOUNDARY", "Budget", "clipped", "CompiledRadauStepper", "CVODE", "CvodeStepper", "Margin",
+    "Budget", "clipped", "CompiledRadauStepper", "crossing", "CROSSING_ULPS", "CVODE",
+    "CvodeStepper", "Margin",
     "Rhs", "RK4Stepper", "SCIPY_METHODS", "ScipyStepper", "Stepper", "stepper_class",
 ]

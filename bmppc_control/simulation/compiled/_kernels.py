@@ -20,7 +20,7 @@ from ...blocks.faults import (
     measured,
     step_value,
 )
-from ...blocks.law import funnel_margin, recursion, split_law_input
+from ...blocks.law import funnel_margin, recursion, split_law_input, step_margins
 from ...blocks.mappings import LOG, TAN, guarded, log_value, tan_value
 from ...blocks.modification import (
     enhancement_term,
@@ -55,24 +55,24 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
 
 #: The blocks' own functions that compiled code calls (registered with numba as they are).
 _KERNELS = (guarded, log_value, tan_value, exponential_rho, recursion, split_law_input,
-            funnel_margin, saturate, input_norm, saturation_deficiency, enhancement_term,
-            sigma_rate, strict_feedback_step, step_value, effective_input, hold_index, measured,
-            refmod_rate, refmod_states, pid_command, pid_rate, interpolated_inputs,
-            disturbed_step)
+            step_margins, funnel_margin, saturate, input_norm, saturation_deficiency,
+            enhancement_term, sigma_rate, strict_feedback_step, step_value, effective_input,
+            hold_index, measured, refmod_rate, refmod_states, pid_command, pid_rate,
+            interpolated_inputs, disturbed_step)
 
 # Block kernels: the wiring of one block's functions to the run-time parameter
 # vector P (its slice starts at o). They are compiled once per machine (numba's
 # disk cache); the generated per-loop code only calls them.
-_LOG_SC, _LOG_TC, _LOG_DC = LOG.guard
-_TAN_SC, _TAN_TC, _TAN_DC = TAN.guard
+_LOG_SC = LOG.guard
+_TAN_SC = TAN.guard
 
 
 def _map_log(s):
-    return guarded(s, log_value, _LOG_SC, _LOG_TC, _LOG_DC)
+    return guarded(s, log_value, _LOG_SC)
 
 
 def _map_tan(s):
-    return guarded(s, tan_value, _TAN_SC, _TAN_TC, _TAN_DC)
+    return guarded(s, tan_value, _TAN_SC)
 
 
 def _law_parts(t, u, P, o, n, m):
