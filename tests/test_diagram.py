@@ -80,21 +80,26 @@ def test_simulate_unchanged_by_the_ordered_pass():
     np.testing.assert_allclose(fast.x, ref.x, atol=1e-12)
 
 
-def test_the_pass_binds_again_when_python_control_replaces_the_parameters():
-    """A block's functions are bound once per parameter dict; the pass follows
-    python-control's ``_update_params`` (a new dict) to the independent right-hand side."""
+def test_the_pass_evaluates_the_parameters_it_is_given_and_changes_no_block():
+    """A pass binds the parameters it is made with (the system's own by default), to the
+    independent right-hand side and to python-control's own evaluation under them; it
+    does not write them into the blocks, nor follow what python-control is given later."""
     from independent import paper_rhs
 
     loop = paper_example().closed_loop
-    loop._update_params({})
-    fast = OrderedDiagram(loop)
+    before = [dict(sub._current_params) for sub in loop.syslist]
+    own, slower = OrderedDiagram(loop), OrderedDiagram(loop, {"sigma.beta": 3.0})
+    assert [sub._current_params for sub in loop.syslist] == before
     x, t = np.array([0.2, 0.8, 0.3, 0.1, 0.3]), 0.4     # inside every funnel
-    np.testing.assert_allclose(fast.dynamics(t, x, []), paper_rhs(t, x), rtol=1e-12)
-    loop._update_params({"sigma.beta": 3.0})      # eq. (8) with beta = 3 instead of 10
     expected = paper_rhs(t, x)
-    expected[4] += (10.0 - 3.0) * x[4]
-    np.testing.assert_allclose(fast.dynamics(t, x, []), expected, rtol=1e-12)
-    np.testing.assert_array_equal(fast.dynamics(t, x, []), loop._rhs(t, x, []))
+    np.testing.assert_allclose(own.dynamics(t, x, []), expected, rtol=1e-12)
+    expected[4] += (10.0 - 3.0) * x[4]                # eq. (8) with beta = 3 instead of 10
+    np.testing.assert_allclose(slower.dynamics(t, x, []), expected, rtol=1e-12)
+    np.testing.assert_array_equal(slower.dynamics(t, x, []),
+                                  loop.dynamics(t, x, [], {"sigma.beta": 3.0}))
+    loop._update_params({"sigma.beta": 5.0})          # the caller's system, changed after
+    np.testing.assert_allclose(own.dynamics(t, x, []), paper_rhs(t, x), rtol=1e-12)
+    np.testing.assert_allclose(slower.dynamics(t, x, []), expected, rtol=1e-12)
 
 
 def test_dynamics_leaves_out_blocks_that_feed_only_loop_outputs():

@@ -25,7 +25,7 @@ from .._warnings import SampledReferenceWarning
 from ..blocks.conditions import merge_params
 from ..blocks.law import FunnelLaw
 from . import compiled as _compiled
-from .diagram import OrderedDiagram
+from .diagram import OrderedDiagram, run_copy
 from .driver import Problem, integrate
 from .options import (
     ALIASES,
@@ -67,35 +67,40 @@ def _blocks(sys: NonlinearIOSystem) -> list[_Block]:
 
 
 class LoopProblem(Problem):
-    """A loop evaluated by its blocks' own numpy functions.
+    """A loop evaluated by its blocks' own numpy functions, under one run's parameters.
 
     One dependency-ordered pass (:class:`~bmppc_control.simulation.diagram.OrderedDiagram`)
-    where the diagram allows it, python-control's repeated passes for a
-    diagram with an algebraic loop, or the system itself when it is one block.
+    where the diagram allows it, else python-control's repeated passes for a
+    diagram with an algebraic loop, or the system itself when it is one block,
+    both on a private copy (:func:`~bmppc_control.simulation.diagram.run_copy`):
+    `sys` is never changed.
     """
 
-    def __init__(self, sys: NonlinearIOSystem, diagram: OrderedDiagram | None,
-                 watch: FunnelWatch, ufun) -> None:
-        self.sys, self.diagram, self.watch, self.ufun = sys, diagram, watch, ufun
+    def __init__(self, sys: NonlinearIOSystem, params: dict, watch: FunnelWatch,
+                 ufun) -> None:
+        self.sys, self.watch, self.ufun = sys, watch, ufun
         self.nx, self.watched = sys.nstates, bool(watch)
-        self.path = "ordered" if diagram is not None else "python-control"
+        self.diagram = _ordered(sys, params)
+        self.path = "ordered" if self.diagram is not None else "python-control"
+        # python-control's own passes evaluate a copy of sys with the run's parameters
+        self._private = run_copy(sys, params) if self.diagram is None else None
         # the margin reads the laws' inputs only: the blocks upstream of them
-        self._law_order = None if diagram is None else diagram.order_for(
+        self._law_order = None if self.diagram is None else self.diagram.order_for(
             [k for k, sub in enumerate(sys.syslist) if isinstance(sub, FunnelLaw)])
 
     def _signals(self, t, x, u):
         """(all block inputs, loop outputs) at (t, x, u)."""
         if self.diagram is not None:
             return self.diagram.inputs_and_outputs(t, x, u)
-        if isinstance(self.sys, InterconnectedSystem):
-            return self.sys._compute_static_io(t, x, u)[0], self.sys._out(t, x, u)
-        return u, self.sys._out(t, x, u)
+        if isinstance(self._private, InterconnectedSystem):
+            return self._private._compute_static_io(t, x, u)[0], self._private._out(t, x, u)
+        return u, self._private._out(t, x, u)
 
     def rhs(self, t, x):
         u = self.ufun(t)
         if self.diagram is not None:
             return self.diagram.dynamics(t, x, u)
-        return np.reshape(self.sys._rhs(t, x, u), -1)
+        return np.reshape(self._private._rhs(t, x, u), -1)
 
     def law_inputs(self, t, x) -> np.ndarray:
         """The block inputs at (t, x); those of the funnel laws are the ones that hold."""
@@ -160,6 +165,17 @@ class CompiledProblem(Problem):
         U = np.array([self._ufun(float(tt)) for tt in ts[:n]]).reshape(n, ni) if ni else \
             np.zeros((n, 0))
         return Yb[:n] @ self._out.T + U @ self._out_u.T, U, M[:n].copy()
+
+
+def _ordered(sys: NonlinearIOSystem, params: dict) -> OrderedDiagram | None:
+    """The dependency-ordered pass over `sys` under `params`, or None for a single block or
+    a diagram with an algebraic loop (python-control's passes then)."""
+    if not isinstance(sys, InterconnectedSystem):
+        return None
+    try:
+        return OrderedDiagram(sys, params)
+    except ValueError:
+        return None
 
 
 def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float, inputs) -> tuple:
@@ -314,16 +330,9 @@ def simulate(
     def ufun(tt):
         return interpolated_inputs(tt, t, U)
 
-    # ---- what evaluates the loop ------------------------------------------------------
-    sys._update_params(eff)
-    diagram = None
-    if isinstance(sys, InterconnectedSystem):
-        try:   # one dependency-ordered pass; an algebraic loop keeps python-control's
-            diagram = OrderedDiagram(sys)
-        except ValueError:
-            diagram = None
+    # ---- what evaluates the loop: eff, given to it (sys is never changed) --------------
     watch = FunnelWatch([b.sys for b in laws], [b.inputs for b in laws], eff)
-    problem: LoopProblem | CompiledProblem = LoopProblem(sys, diagram, watch, ufun)
+    problem: LoopProblem | CompiledProblem = LoopProblem(sys, eff, watch, ufun)
     if watch:
         watch.check_initial(t[0], problem.law_inputs(t[0], x0))
     fast, note = _fast_loop(sys, eff, compiled, float(t[-1]), (t, U))

@@ -8,10 +8,17 @@ blocks in topological order. It calls the blocks' own update and output
 functions, so every equation still lives in its block; a diagram with an
 algebraic loop is left to python-control. A block of this package is called
 through its :class:`~bmppc_control.blocks._bound.Bound` functions, bound once
-to the parameters python-control last gave it rather than at every call.
+to the parameters of the pass rather than at every call.
+
+A pass, like a run, never changes the system it evaluates: its parameters
+are given to it, and the blocks that read theirs from python-control are
+evaluated on a private copy (:func:`run_copy`), so that runs on one system
+object, in one thread after the other or at once, are independent.
 """
 
 from __future__ import annotations
+
+import copy
 
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
@@ -46,16 +53,58 @@ def _own(sys: NonlinearIOSystem, fn, name: str) -> bool:
         getattr(fn, "__func__", None) is getattr(BoundBlock, name)
 
 
-def bound(sys: NonlinearIOSystem) -> Bound:
-    """`sys`'s functions under the parameters python-control last gave it: for a block of
-    this package, its own :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its
-    callback is its own, else python-control's ``_rhs`` and ``_out`` (which read them at
-    each call)."""
+def _copies(sys: NonlinearIOSystem) -> NonlinearIOSystem:
+    """A shallow copy of `sys`, and of its blocks at every level of nesting."""
+    out = copy.copy(sys)
+    if isinstance(sys, InterconnectedSystem):
+        out.syslist = [_copies(sub) for sub in sys.syslist]
+    return out
+
+
+def run_copy(sys: NonlinearIOSystem, params: dict | None = None) -> NonlinearIOSystem:
+    """A private copy of `sys` that python-control evaluates under `params`.
+
+    The copy (of `sys` and of its blocks, at every level of nesting; their
+    functions, matrices and ``params`` are shared, and python-control never
+    writes into them) gets python-control's own ``_update_params(params)``, so
+    that its ``_rhs``, ``_out`` and ``_compute_static_io``, and each copied
+    block's ``_current_params``, are those the run's parameters give. `sys`
+    and its blocks are not changed.
+
+    Parameters
+    ----------
+    sys : control.NonlinearIOSystem
+    params : dict, optional
+        The run's parameters (e.g. from
+        :func:`~bmppc_control.blocks.conditions.merge_params`); None for the
+        system's own.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+    """
+    out = _copies(sys)
+    out._update_params(params)
+    return out
+
+
+def _functions(sys: NonlinearIOSystem, private: NonlinearIOSystem) -> Bound:
+    """`sys`'s functions under the parameters of `private`, its :func:`run_copy`: its own
+    :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its callback is its own,
+    else python-control's ``_rhs`` and ``_out`` of the copy (which read them at each call)."""
     own_rate, own_out = _own(sys, sys.updfcn, "_rate"), _own(sys, sys.outfcn, "_output")
-    b = sys.bind(sys._current_params) if own_rate or own_out else None
-    update = b.update if own_rate else (sys._rhs if sys.nstates else None)
-    output = b.output_or_state() if own_out else sys._out
+    b = sys.bind(private._current_params) if own_rate or own_out else None
+    update = b.update if own_rate else (private._rhs if sys.nstates else None)
+    output = b.output_or_state() if own_out else private._out
     return Bound(update, output)
+
+
+def bound(sys: NonlinearIOSystem, params: dict | None = None) -> Bound:
+    """`sys`'s functions under `params` (those ``sys._update_params(params)`` would set;
+    None for its own), without changing `sys`: for a block of this package, its own
+    :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its callback is its own,
+    else python-control's ``_rhs`` and ``_out`` of a private copy (:func:`run_copy`)."""
+    return _functions(sys, run_copy(sys, params))
 
 
 def _gather(Crows: np.ndarray, Brows: np.ndarray):
@@ -77,6 +126,11 @@ class OrderedDiagram:
     Parameters
     ----------
     sys : control.InterconnectedSystem
+    params : dict, optional
+        The parameters to evaluate it under, as ``sys._update_params`` takes
+        them (a run's merged parameters; None for the system's own). Each
+        block's functions are bound to them once, here; `sys` and its blocks
+        are not changed.
 
     Raises
     ------
@@ -96,7 +150,7 @@ class OrderedDiagram:
     True
     """
 
-    def __init__(self, sys: InterconnectedSystem) -> None:
+    def __init__(self, sys: InterconnectedSystem, params: dict | None = None) -> None:
         if not isinstance(sys, InterconnectedSystem):
             raise TypeError("OrderedDiagram needs a control.InterconnectedSystem")
         self.sys = sys
@@ -136,8 +190,9 @@ class OrderedDiagram:
         stateful = [k for k, b in enumerate(blocks) if b[0].nstates]
         self._dyn_order = self.order_for(stateful, own=True)
         self._blocks = blocks
-        self._bound_to: list = [None] * len(blocks)     # the params dicts _forms were bound to
-        self._forms: list[Bound] = []
+        private = run_copy(sys, params)     # each block's parameters, as python-control sets them
+        self._forms = [_functions(sub, mine) for sub, mine in zip(sys.syslist, private.syslist,
+                                                                 strict=True)]
         self._C, self._B = C, B
         self._ny = yi
         self._out_map = np.asarray(sys.output_map)
@@ -158,15 +213,6 @@ class OrderedDiagram:
         """The blocks' indices in ``sys.syslist``, in evaluation order."""
         return [entry[0] for entry in self._order]
 
-    def _bound(self) -> list[Bound]:
-        """Each block's :func:`bound` functions, bound again for a block whose parameters
-        python-control has replaced (``_update_params`` sets a new dict)."""
-        current = [b[0]._current_params for b in self._blocks]
-        if any(c is not p for c, p in zip(current, self._bound_to, strict=True)):
-            self._forms = [bound(b[0]) for b in self._blocks]
-            self._bound_to = current
-        return self._forms
-
     def signals(self, t: float, x: np.ndarray, u: np.ndarray, order: list | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
         """All block inputs and outputs at (t, x, u), as python-control's ulist, ylist.
@@ -174,7 +220,7 @@ class OrderedDiagram:
         With `order` (from :meth:`order_for`) only those blocks' outputs are evaluated
         and the others are 0, so that only the inputs of the blocks it was made for hold.
         """
-        return self._signals(self._bound(), t, np.asarray(x, dtype=float),
+        return self._signals(self._forms, t, np.asarray(x, dtype=float),
                              np.asarray(u, dtype=float).reshape(-1), order)
 
     def _signals(self, forms, t, x, u, order=None):
@@ -191,18 +237,18 @@ class OrderedDiagram:
         return dx
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
-        """dx/dt of the whole diagram (same as ``sys.dynamics`` with current params).
+        """dx/dt of the whole diagram (``sys.dynamics(t, x, u, params)`` with the pass's params).
 
         For a discrete-time diagram this is the next state x[k+1].
         """
-        forms, x = self._bound(), np.asarray(x, dtype=float)
+        forms, x = self._forms, np.asarray(x, dtype=float)
         ulist, _ = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1),
                                  self._dyn_order)
         return self._blocks_rhs(forms, t, x, ulist)
 
     def evaluate(self, t: float, x: np.ndarray, u: np.ndarray):
         """``(dynamics, output, ulist)`` from one pass (a sampled controller's step)."""
-        forms, x = self._bound(), np.asarray(x, dtype=float)
+        forms, x = self._forms, np.asarray(x, dtype=float)
         ulist, y = self._signals(forms, t, x, np.asarray(u, dtype=float).reshape(-1))
         return self._blocks_rhs(forms, t, x, ulist), self._outputs(y, ulist), ulist
 
@@ -224,8 +270,7 @@ class OrderedDiagram:
     def as_system(self) -> NonlinearIOSystem:
         """A `NonlinearIOSystem` with the diagram's signals, evaluated by this pass.
 
-        Its blocks keep the parameters last set on the diagram (``sys.params``
-        merged with any overrides, as :func:`~bmppc_control.simulate` sets them).
+        Its blocks keep the diagram's parameters (those it was made with).
         """
         s = self.sys
         return NonlinearIOSystem(
@@ -236,5 +281,5 @@ class OrderedDiagram:
 
 
 __all__ = [
-    "bound", "feedthrough_inputs", "OrderedDiagram",
+    "bound", "feedthrough_inputs", "OrderedDiagram", "run_copy",
 ]

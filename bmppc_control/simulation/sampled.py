@@ -17,7 +17,7 @@ from numpy.typing import ArrayLike
 from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from ..blocks.wiring import subsystems
-from .diagram import OrderedDiagram, bound
+from .diagram import OrderedDiagram, bound, run_copy
 from .driver import Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
@@ -61,15 +61,16 @@ class SampledProblem(Problem):
     The funnels are evaluated on the plant state x(t), with y_d(t) and the
     held sigma_k, at every node: the stricter reading, since the law itself
     sees only the samples. The held values are this object's own, replaced
-    at each sample.
+    at each sample. Plant and controller are evaluated under `eff`, the run's
+    parameters, and are never changed.
     """
 
     def __init__(self, loop: SampledLoop, eff: dict, samples: np.ndarray) -> None:
         self.loop, self.plant, self.ctrl = loop, loop.plant, loop.controller
         self._samples = frozenset(float(v) for v in samples)
         self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
-        self._step = _controller_step(self.ctrl)
-        self._plant_rate, self._plant_out = _block_functions(self.plant)
+        self._step = _controller_step(self.ctrl, eff)
+        self._plant_rate, self._plant_out = _block_functions(self.plant, eff)
         self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
         self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
         slices, pos = [], 0
@@ -231,8 +232,6 @@ def simulate_sampled(
         _state(controller_X0, ctrl, "controller_X0")
     eff = merge_params([plant, *subsystems(ctrl)],
                        {**plant.params, **ctrl.params}, params)   # (c1) under the overrides
-    plant._update_params(eff)
-    ctrl._update_params(eff)
     x0 = np.concatenate([xp, xc])
     n_samples = int(np.ceil((t[-1] - t[0]) / dt - 1e-9))
     samples = t[0] + dt * np.arange(n_samples)      # t_0 and the sample instants before t_end
@@ -276,35 +275,37 @@ def _state(X0, sys, label) -> np.ndarray:
     return x
 
 
-def _block_functions(plant):
-    """``(rate, output)`` of the plant (or of a one-block controller) as functions of
-    ``(t, x, u)``: one ordered pass over a diagram (python-control's repeated passes for
-    one with an algebraic loop), else the block's functions bound once
-    (:func:`~.diagram.bound`)."""
+def _block_functions(plant, eff: dict):
+    """``(rate, output)`` of the plant (or of a one-block controller) under `eff` as
+    functions of ``(t, x, u)``: one ordered pass over a diagram (python-control's
+    repeated passes, on a private copy, for one with an algebraic loop), else the block's
+    functions bound once (:func:`~.diagram.bound`)."""
     if isinstance(plant, InterconnectedSystem):
         try:
-            diagram = OrderedDiagram(plant)
+            diagram = OrderedDiagram(plant, eff)
         except ValueError:
-            return plant._rhs, plant._out
+            private = run_copy(plant, eff)
+            return private._rhs, private._out
         return diagram.dynamics, diagram.output
-    functions = bound(plant)
-    return functions.update or plant._rhs, functions.output
+    functions = bound(plant, eff)
+    return functions.update or run_copy(plant, eff)._rhs, functions.output
 
 
-def _controller_step(ctrl):
-    """``(t, x, u) -> (x_next, outputs, block inputs)`` from one pass over the controller."""
+def _controller_step(ctrl, eff: dict):
+    """``(t, x, u) -> (x_next, outputs, block inputs)`` from one pass over the controller
+    under `eff`."""
     if isinstance(ctrl, InterconnectedSystem):
         try:
-            return OrderedDiagram(ctrl).evaluate
+            return OrderedDiagram(ctrl, eff).evaluate
         except ValueError:
-            pass
+            private = run_copy(ctrl, eff)
 
-        def slow(t, x, u):   # an algebraic loop: python-control's repeated passes
-            ulist, _ = ctrl._compute_static_io(t, x, u)
-            return ctrl._rhs(t, x, u), ctrl._out(t, x, u), ulist
+        def slow(t, x, u):   # an algebraic loop: python-control's repeated passes, on a copy
+            ulist, _ = private._compute_static_io(t, x, u)
+            return private._rhs(t, x, u), private._out(t, x, u), ulist
         return slow
 
-    rate, output = _block_functions(ctrl)     # one block: its functions bound once
+    rate, output = _block_functions(ctrl, eff)     # one block: its functions bound once
 
     def single(t, x, u):
         return (np.reshape(rate(t, x, u), -1), np.reshape(output(t, x, u), -1),
