@@ -149,3 +149,35 @@ def test_two_threads_on_one_sampled_loop_run_as_alone():
 
     _same_alone_and_together(run, [{"sat.ubar": u} for u in UBARS])
 
+
+def test_held_noise_drawn_in_two_threads_is_the_noise_of_one():
+    """A sensor-noise block's samples, drawn by two threads at once (as two runs of one
+    noise loop draw them), are those one thread draws: the seed's, in order."""
+    import sys
+    import threading
+
+    from bmppc_control import sensor_noise
+
+    ref = sensor_noise(0.01, 2, 2, dt=0.01, seed=7).noise.table(50.0)
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)         # switch threads often: inside a draw, if it can
+    try:
+        for _ in range(10):
+            noise = sensor_noise(0.01, 2, 2, dt=0.01, seed=7).noise
+            start = threading.Barrier(2)
+
+            def draw(noise=noise, start=start):
+                start.wait()
+                for t in np.arange(0.0, 50.0, 0.25):
+                    noise.table(t)
+
+            threads = [threading.Thread(target=draw) for _ in range(2)]
+            for th in threads:
+                th.start()
+            for th in threads:
+                th.join()
+            got = noise.table(50.0)
+            assert got.shape == ref.shape
+            np.testing.assert_array_equal(got, ref)
+    finally:
+        sys.setswitchinterval(interval)

@@ -19,6 +19,7 @@ Plant parameter uncertainty is the plant factory's business: see
 
 from __future__ import annotations
 
+import threading
 from collections.abc import Callable
 
 import numpy as np
@@ -277,8 +278,19 @@ def disturbance(d: ArrayLike | Schedule, n: int, m: int, *, name: str = "disturb
     return Disturbance(CheckedSchedule(d, "d", (n, m)), n, m, name)
 
 
+#: Held noise draws its samples under this lock, so that runs at once in several threads
+#: extend a block's table in the order one run alone would (one lock for all blocks: a
+#: lock of the block's own would stop it being deep-copied, as ``sys.copy()`` does).
+_DRAW = threading.Lock()
+
+
 class _HeldNoise:
-    """Gaussian samples held over periods of length dt, generated in order from a seed."""
+    """Gaussian samples held over periods of length dt, generated in order from a seed.
+
+    The table of samples drawn so far is a memo of a function of the seed: it is
+    only extended (under :data:`_DRAW`, by a new array, never in place), so that
+    sample k is the same whichever runs, in whichever threads, drew it.
+    """
 
     def __init__(self, std: np.ndarray, dt: float, seed: int) -> None:
         self.std, self.dt = std, dt
@@ -301,9 +313,14 @@ class _HeldNoise:
     def table(self, t: float) -> np.ndarray:
         """The samples w_0 .. w_k (rows) held up to time t (at least)."""
         k = self.index(t)
-        while k >= self._table.shape[0]:  # extend in order: the same seed gives the same noise
-            self._table = np.vstack([self._table, self._rng.standard_normal((256, self.std.size))])
-        return self._table
+        table = self._table
+        if k >= table.shape[0]:
+            with _DRAW:   # extend in order: the same seed gives the same noise
+                while k >= self._table.shape[0]:
+                    self._table = np.vstack([self._table,
+                                             self._rng.standard_normal((256, self.std.size))])
+                table = self._table
+        return table
 
     def measure(self, t: float, true: np.ndarray) -> np.ndarray:
         """The measurement of `true` at time t."""
