@@ -93,7 +93,8 @@ class GenericLoop:
     def rhs(self, t, z):
         n, m = self.n, self.m
         u, _ = self.laws(t, z)
-        us = [max(-self.ubar, min(self.ubar, v)) for v in u]
+        ubar = np.broadcast_to(self.ubar, (m,)).tolist()   # a level, or one per channel
+        us = [max(-ub, min(ub, v)) for v, ub in zip(u, ubar, strict=True)]
         dz = []
         for i in range(n):
             xbar = np.array(z[: m * (i + 1)])
@@ -115,6 +116,24 @@ class GenericLoop:
         exit_event.terminal = True
         return solve_ivp(self.rhs, (t_eval[0], t_eval[-1]), list(z0), method="Radau",
                          t_eval=t_eval, rtol=rtol, atol=atol, events=exit_event)
+
+
+def paper_loop(c=((0.8, 0.8), (1.0, 1.0)), k=(1.0, 1.0), mu=4.1, beta=10.0, gamma=0.02,
+               uhat=20.0, ubar=5.0):
+    """Section V as a :class:`GenericLoop`, its design values as arguments; ``c[i][j]`` is
+    c_{i+1,j} written out in full (step i, channel j)."""
+    def f2(t, x):
+        x11, x12, x21, x22 = x
+        return [-x21 - (2 * x11 - x12 + x11**3 + math.sin(t)),
+                -x22 - (2 * x12 - x11 + x12**3 + math.cos(t))]
+
+    def eye(t, x):
+        return [[1.0, 0.0], [0.0, 1.0]]
+
+    rho0, rho_inf = [[2.01, 2.01]] * 2, [[0.01, 0.01]] * 2
+    return GenericLoop(2, 2, [lambda t, x: [0.0, 0.0], f2], [eye, eye],
+                       lambda t: (math.sin(t), math.cos(t)), rho0, rho_inf, 1.0, list(k),
+                       [list(row) for row in c], mu, beta, gamma, uhat, ubar)
 
 
 def _paper_plant(t, x11, x12, x21, x22, us):

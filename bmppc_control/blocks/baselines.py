@@ -27,7 +27,14 @@ from control import NonlinearIOSystem, StateSpace
 from numpy.typing import ArrayLike
 
 from .._signals import param_key, state_names, vector
-from .._validation import check_int, finite_array, positive_scalar
+from .._validation import (
+    channel_form,
+    check_int,
+    finite_array,
+    positive_scalar,
+    real_scalar,
+    step_form,
+)
 from .law import StaticPPCLaw, channel_count, checked_rho, gain_vector
 from .mappings import Mapping, get_mapping
 from .performance import PerformanceFunction
@@ -39,7 +46,7 @@ class StandardPPCLaw(StaticPPCLaw):
     def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
         """Checked gains ``k`` (n,)."""
         p = self.params if params is None else {**self.params, **params}
-        return {"k": gain_vector(p[self.keys["k"]], self.n)}
+        return {"k": gain_vector(p[self.keys["k"]], self.n, self.keys["k"])}
 
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as at construction."""
@@ -50,8 +57,9 @@ class StandardPPCLaw(StaticPPCLaw):
         self._eta = np.zeros((self.n, self.m))      # sigma = 0: the funnels do not move
 
     def recursion_gains(self, params=None, *, checked=True):
-        k = self.gains(params)["k"] if checked else params[self.keys["k"]]
-        return np.broadcast_to(k, (self.n,)), self._eta
+        k = self.gains(params)["k"] if checked else \
+            step_form(params[self.keys["k"]], self.keys["k"], self.n)
+        return k, self._eta
 
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """The recursion's x (n, m), yd (m,) and funnel centers (None: unshifted)."""
@@ -133,7 +141,7 @@ class ReferenceModification(NonlinearIOSystem):
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as at construction."""
         p = self.params if params is None else {**self.params, **params}
-        return {self.beta_key: positive_scalar(p[self.beta_key], "beta")}
+        return {self.beta_key: positive_scalar(p[self.beta_key], self.beta_key)}
 
 
 def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
@@ -177,7 +185,8 @@ def reference_modification(n: int, m: int, beta: float, name: str = "refmod"
     beta = positive_scalar(beta, "beta")
 
     def updfcn(t, x, u, params):
-        return refmod_rate(x.reshape(n, m), u[:m], u[m:], params[key]).reshape(-1)
+        return refmod_rate(x.reshape(n, m), u[:m], u[m:],
+                           real_scalar(params[key], key)).reshape(-1)
 
     names = modification_names(n, m)
     sys = ReferenceModification(updfcn, None, inputs=vector("u", m) + vector("usat", m),
@@ -349,16 +358,22 @@ class PIDController(NonlinearIOSystem):
                          params={self.keys["kp"]: kp, self.keys["ki"]: ki,
                                  self.keys["kd"]: kd, self.keys["tt"]: tt}, name=name)
 
+    def _gain(self, p, name: str) -> np.ndarray:
+        """Gain `name` of `p` as its (m,) vector (unchecked: python-control's callbacks),
+        by the rule :func:`_pid_gain` checks it with."""
+        return channel_form(p[self.keys[name]], self.keys[name], self.m)
+
     def _signal(self, u, z, p):
         """(e, v): the error yd - x1 and the unsaturated command kp e + z - kd x2."""
-        m, off, k = self.m, self._off, self.keys
+        m, off = self.m, self._off
         x2 = u[m:2 * m] if self.use_d else np.zeros(m)
-        return pid_command(u[:m], x2, u[off:off + m], z, p[k["kp"]], p[k["kd"]])
+        return pid_command(u[:m], x2, u[off:off + m], z, self._gain(p, "kp"),
+                           self._gain(p, "kd"))
 
     def _rate(self, t, z, u, params):
         e, v = self._signal(u, z, params)
-        return pid_rate(e, v, u[self._off + self.m:], params[self.keys["ki"]],
-                        params[self.keys["tt"]])
+        return pid_rate(e, v, u[self._off + self.m:], self._gain(params, "ki"),
+                        self._gain(params, "tt"))
 
     def _output(self, t, z, u, params):
         return self._signal(u, z, params)[1]
@@ -368,10 +383,10 @@ class PIDController(NonlinearIOSystem):
         its zero pattern: the derivative input x2 is part of the block's structure)."""
         p = self.params if params is None else {**self.params, **params}
         k = self.keys
-        out = {k["kp"]: _pid_gain(p[k["kp"]], "kp", self.m),
-               k["ki"]: _pid_gain(p[k["ki"]], "ki", self.m),
-               k["kd"]: _pid_gain(p[k["kd"]], "kd", self.m, allow_zero=True),
-               k["tt"]: _pid_gain(p[k["tt"]], "tt", self.m)}
+        out = {k["kp"]: _pid_gain(p[k["kp"]], k["kp"], self.m),
+               k["ki"]: _pid_gain(p[k["ki"]], k["ki"], self.m),
+               k["kd"]: _pid_gain(p[k["kd"]], k["kd"], self.m, allow_zero=True),
+               k["tt"]: _pid_gain(p[k["tt"]], k["tt"], self.m)}
         if bool(np.any(out[k["kd"]] > 0)) != self.use_d:
             raise ValueError(f"{k['kd']} = {out[k['kd']].tolist()} changes whether the PID "
                              "has a derivative term, which is fixed when the block is built "
@@ -393,12 +408,7 @@ def pid_rate(e: np.ndarray, v: np.ndarray, usat: np.ndarray, ki, tt) -> np.ndarr
 
 
 def _pid_gain(v, label: str, m: int, allow_zero: bool = False) -> np.ndarray:
-    try:
-        arr = np.broadcast_to(finite_array(v, label), (m,)).astype(float)
-    except ValueError as exc:
-        if "finite" in str(exc):
-            raise
-        raise ValueError(f"{label} must be a scalar or shape ({m},), got {v!r}") from None
+    arr = np.array(channel_form(finite_array(v, label), label, m), dtype=float)
     if np.any(arr < 0) or (not allow_zero and np.any(arr == 0)):
         raise ValueError(f"{label} must be {'>= 0' if allow_zero else '> 0'}, "
                          f"got {arr.tolist()}")

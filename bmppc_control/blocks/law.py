@@ -16,7 +16,15 @@ from control import NonlinearIOSystem
 from numpy.typing import ArrayLike
 
 from .._signals import param_key, state_names, vector
-from .._validation import check_int, finite_array, positive_scalar, step_channel_array
+from .._validation import (
+    check_int,
+    finite_array,
+    positive_scalar,
+    real_scalar,
+    step_channel_array,
+    step_channel_form,
+    step_form,
+)
 from ._bound import Bound, BoundBlock
 from .mappings import Mapping, get_mapping
 from .performance import PerformanceFunction, rho_grid
@@ -292,8 +300,10 @@ class StaticPPCLaw(BoundBlock, FunnelLaw):
 
     def recursion_gains(self, params: dict | None = None, *,
                         checked: bool = True) -> tuple[np.ndarray, np.ndarray]:
-        """``(k (n,), eta (n, m))`` under `params` (checked, or only broadcast: the
-        block's output at every call, where python-control passes its params)."""
+        """``(k (n,), eta (n, m))`` under `params`: checked, or (``checked=False``, the
+        block's output at every call, where python-control passes its params) only put in
+        their canonical shapes, by the same rule (:func:`~bmppc_control._validation.step_form`
+        and its kin), so that every form means the same on both paths."""
         raise NotImplementedError
 
     def recursion_inputs(self, u_in: np.ndarray) -> tuple:
@@ -349,19 +359,16 @@ class StaticPPCLaw(BoundBlock, FunnelLaw):
         return Bound(None, lambda t, x, u: self.evaluate(t, u, k, eta).alpha[-1])
 
 
-def _broadcast(value, shape: tuple) -> np.ndarray:
-    return value if np.shape(value) == shape else np.broadcast_to(value, shape)
-
-
 class PPCLaw(StaticPPCLaw):
     """The law u = alpha_n of Section IV-B; created by :func:`ppc_law`."""
 
     def gains(self, params: dict | None = None) -> dict[str, np.ndarray]:
         """Checked gains ``k`` (n,), ``c`` (n, m), ``mu`` and ``eta`` (n, m)."""
         p = self.params if params is None else {**self.params, **params}
-        k = gain_vector(p[self.keys["k"]], self.n)
-        c = step_channel_array(p[self.keys["c"]], "c", self.n, self.m)
-        mu = positive_scalar(p[self.keys["mu"]], "mu")
+        keys = self.keys
+        k = gain_vector(p[keys["k"]], self.n, keys["k"])
+        c = step_channel_array(p[keys["c"]], keys["c"], self.n, self.m)
+        mu = positive_scalar(p[keys["mu"]], keys["mu"])
         return {"k": k, "c": c, "mu": mu, "eta": c / mu}
 
     def checked_params(self, params: dict | None = None) -> dict:
@@ -374,9 +381,10 @@ class PPCLaw(StaticPPCLaw):
         if checked:
             g = self.gains(params)
             return g["k"], g["eta"]
-        k, c = _broadcast(params[self.keys["k"]], (self.n,)), \
-            _broadcast(params[self.keys["c"]], (self.n, self.m))
-        return k, c / params[self.keys["mu"]]
+        keys = self.keys
+        k = step_form(params[keys["k"]], keys["k"], self.n)
+        c = step_channel_form(params[keys["c"]], keys["c"], self.n, self.m)
+        return k, c / real_scalar(params[keys["mu"]], keys["mu"])
 
     def split(self, u_in: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
         """Split the input vector into x (n, m), yd (m,), sigma."""
@@ -387,16 +395,13 @@ class PPCLaw(StaticPPCLaw):
         return (*self.split(u_in), None)
 
 
-def gain_vector(k, n: int) -> np.ndarray:
-    """The gains k_i as a checked (n,) array (a scalar applies to every step)."""
-    arr = finite_array(k, "k")
-    if arr.ndim == 0:
-        arr = np.full(n, float(arr))
-    if arr.shape != (n,):
-        raise ValueError(f"k must be a scalar or shape ({n},) (one gain per step), got {arr.shape}")
+def gain_vector(k, n: int, name: str = "k") -> np.ndarray:
+    """The gains k_i as a checked (n,) array (a scalar applies to every step); `name` is
+    what the errors call them."""
+    arr = step_form(finite_array(k, name), name, n)
     if np.any(arr <= 0):
-        raise ValueError(f"k must be > 0, got {arr.tolist()}")
-    return arr
+        raise ValueError(f"{name} must be > 0, got {arr.tolist()}")
+    return np.array(arr, dtype=float)
 
 
 def channel_count(c, rho, m) -> int:

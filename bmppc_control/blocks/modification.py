@@ -6,7 +6,7 @@ import numpy as np
 from control import NonlinearIOSystem
 
 from .._signals import param_key, vector
-from .._validation import check_int, positive_scalar
+from .._validation import check_int, positive_scalar, real_scalar
 from ._bound import Bound, BoundBlock
 
 _NORMS = {"l1": 1, "l2": 2}
@@ -72,8 +72,8 @@ class SigmaGenerator(BoundBlock, NonlinearIOSystem):
         """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (8), its output the
         state sigma."""
         m, norm = self.m, self.norm
-        beta, mu, gamma, uhat = (params[self.keys[name]] for name in ("beta", "mu", "gamma",
-                                                                       "uhat"))
+        beta, mu, gamma, uhat = (real_scalar(params[key], key) for key in (
+            self.keys[name] for name in ("beta", "mu", "gamma", "uhat")))
 
         def update(t, x, u):
             return np.array([sigma_rate(x[0], u[:m], u[m:], beta, mu, gamma, uhat, norm)])
@@ -84,7 +84,7 @@ class SigmaGenerator(BoundBlock, NonlinearIOSystem):
         """The parameters beta, mu, gamma, uhat under `params` (checked)."""
         p = self.params if params is None else {**self.params, **params}
         out = {k: p[key] for k, key in self.keys.items()}
-        _check(out)
+        _check(out, self.keys)
         return out
 
     def checked_params(self, params: dict | None = None) -> dict:
@@ -94,11 +94,13 @@ class SigmaGenerator(BoundBlock, NonlinearIOSystem):
         return {key: float(vals[k]) for k, key in self.keys.items()}
 
 
-def _check(vals: dict) -> None:
-    positive_scalar(vals["beta"], "beta")
-    positive_scalar(vals["mu"], "mu")
-    positive_scalar(vals["gamma"], "gamma", allow_zero=True)
-    positive_scalar(vals["uhat"], "uhat", allow_zero=True)
+def _check(vals: dict, names: dict | None = None) -> None:
+    """Check beta, mu > 0 and gamma, uhat >= 0; `names` says what the errors call them."""
+    names = names or {k: k for k in vals}
+    positive_scalar(vals["beta"], names["beta"])
+    positive_scalar(vals["mu"], names["mu"])
+    positive_scalar(vals["gamma"], names["gamma"], allow_zero=True)
+    positive_scalar(vals["uhat"], names["uhat"], allow_zero=True)
 
 
 def sigma_generator(

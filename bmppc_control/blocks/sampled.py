@@ -21,6 +21,7 @@ import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
 
 from .._signals import vector
+from .._validation import real_scalar
 from .conditions import check_conditions
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
@@ -99,7 +100,7 @@ def sampled(block: NonlinearIOSystem, dt: float) -> NonlinearIOSystem:
         beta_key = block.keys["beta"]
 
         def updfcn(t, x, u, params):
-            beta = params[beta_key]
+            beta = real_scalar(params[beta_key], beta_key)
             return x + (-np.expm1(-beta * dt) / beta) * rate(t, x, u, params)   # exact zoh
     else:
         def updfcn(t, x, u, params):

@@ -8,7 +8,7 @@ import numpy as np
 from control import NonlinearIOSystem
 
 from .._signals import param_key, vector
-from .._validation import check_int, positive_vector
+from .._validation import channel_form, check_int, positive_vector
 from ._bound import Bound, BoundBlock
 
 SaturationLevel = float | np.ndarray | Callable[[float], np.ndarray]
@@ -45,7 +45,8 @@ class Saturation(BoundBlock, NonlinearIOSystem):
         level, m = params[self.level_key], self.m
         if callable(level):
             return Bound(None, lambda t, x, u: saturate(u, _level(level, t, m)))
-        return Bound(None, lambda t, x, u: saturate(u, level))
+        ubar = channel_form(level, self.level_key, m)   # the checked path's reading, unchecked
+        return Bound(None, lambda t, x, u: saturate(u, ubar))
 
     def checked_params(self, params: dict | None = None) -> dict:
         """This block's ``params`` under `params`, checked as :func:`saturation` checks
@@ -60,10 +61,11 @@ class Saturation(BoundBlock, NonlinearIOSystem):
     def level(self, t: float, params: dict | None = None) -> np.ndarray:
         """Saturation levels ubar_j(t) (length m) under `params`."""
         p = self.params if params is None else {**self.params, **params}
-        return _level(p[self.level_key], t, self.m)
+        return _level(p[self.level_key], t, self.m, self.level_key)
 
 
-def _level(ubar: SaturationLevel, t: float, m: int) -> np.ndarray:
+def _level(ubar: SaturationLevel, t: float, m: int, name: str = "ubar") -> np.ndarray:
+    """The levels (m,) at t: a callable's value, checked, or a value's per-channel form."""
     if callable(ubar):
         val = np.asarray(ubar(t), dtype=float)
         if val.shape == ():
@@ -74,7 +76,7 @@ def _level(ubar: SaturationLevel, t: float, m: int) -> np.ndarray:
                 f"at t={t} it returned {val!r}"
             )
         return val
-    return ubar
+    return channel_form(ubar, name, m)
 
 
 def saturation(ubar: SaturationLevel, *, m: int | None = None, name: str = "sat") -> Saturation:
