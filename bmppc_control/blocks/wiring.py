@@ -42,6 +42,39 @@ def _default_name_captures(blk, role: str, owners: dict[str, str]) -> None:
             "outputs=['ua[0]']) or blk.update_names(inputs=[...], outputs=[...])")
 
 
+def loop_signal_writers(plant, law, sat, sigma, m: int, has_reference: bool) -> dict[str, str]:
+    """What writes each signal of the loop :func:`closed_loop` builds, said for a message:
+    the plant's outputs, the saturation's, the law's, the modification block's, the
+    reference ``yd[j]`` (a block, or the loop's inputs) and the error ``e[j]``."""
+    out = {s: f"a state output of the plant {plant.name!r}" for s in plant.output_labels}
+    out.update({s: f"the output of the saturation {sat.name!r}" for s in sat.output_labels})
+    out.update({s: f"the output of the law {law.name!r} (the command before saturation)"
+                for s in law.output_labels})
+    if sigma is not None:
+        out.update({s: f"the output of the modification block {sigma.name!r}"
+                    for s in sigma.output_labels})
+    ref = "the reference" if has_reference else \
+        "the reference (an input of the loop, since no reference= was given)"
+    out.update({s: ref for s in vector("yd", m)})
+    out.update({s: "the tracking error e = x1 - yd (closed_loop's error junction)"
+                for s in vector("e", m)})
+    return out
+
+
+def _written_twice(blk, role: str, writers: dict[str, str]) -> None:
+    """Refuse an extra block with an output some other block already writes: `control.interconnect`
+    would add the two into the signal without a word. Records `blk`'s outputs in `writers`."""
+    for s in blk.output_labels:
+        if s in writers:
+            raise ValueError(
+                f"{role} ({blk.name!r}) outputs {s!r}, which is already {writers[s]}, so "
+                "interconnect would add the two. Give the block an output of its own (e.g. "
+                "blk.update_names(outputs=[...])) and build the block that should read it to "
+                "read that name, as strict_feedback_plant(..., input='ua') reads an actuator "
+                "block's 'ua[j]'")
+    writers.update({s: f"the output of {role} ({blk.name!r})" for s in blk.output_labels})
+
+
 def subsystems(sys: NonlinearIOSystem) -> list[NonlinearIOSystem]:
     """The blocks of `sys`: its ``syslist`` when it is an interconnection, else `sys`
     itself (a loop or a controller may be either)."""
@@ -111,7 +144,10 @@ def closed_loop(
     ------
     TypeError, ValueError
         For a missing or misnamed signal, a default-named extra block that
-        would capture a loop signal, a dimension mismatch between blocks, a
+        would capture a loop signal, an extra block output that some other
+        block already writes (interconnect would sum the two: the plant's,
+        saturation's, law's, modification block's outputs, ``yd[j]``,
+        ``e[j]`` or another extra block's), a dimension mismatch between blocks, a
         law and generator with different ``mu``, or a violation of
         condition (c1).
 
@@ -135,15 +171,14 @@ def closed_loop(
     extras = [as_iosystem(blk, f"blocks[{k}]") for k, blk in enumerate(blocks)]
     m = plant.m if isinstance(plant, StrictFeedbackPlant) else plant.ninputs
     usat, u, yd = vector("usat", m), vector("u", m), vector("yd", m)
-    # what each loop signal is, for the message (the more precise owner written last)
+    writers = loop_signal_writers(plant, law, sat, sigma, m, reference is not None)
+    # what each loop signal is, for the messages (the more precise owner written last)
     owners = {s: f"an input of the plant {plant.name!r}" for s in plant.input_labels}
-    owners.update({s: f"a state output of the plant {plant.name!r}" for s in plant.output_labels})
-    owners.update({s: f"the output of the saturation {sat.name!r}" for s in sat.output_labels})
-    owners.update({s: f"the output of the law {law.name!r} (the command before saturation)"
-                   for s in law.output_labels})
-    owners.update({s: "the reference" for s in yd})
+    owners.update(writers)
     for k, blk in enumerate(extras):
         _default_name_captures(blk, f"blocks[{k}]", owners)
+    for k, blk in enumerate(extras):
+        _written_twice(blk, f"blocks[{k}]", writers)
     extra_outputs = [s for blk in extras for s in blk.output_labels]
     if not extras:
         require_signals(plant, "plant", inputs=usat, outputs=vector("x1", m))
