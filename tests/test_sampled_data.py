@@ -11,6 +11,7 @@ import warnings
 import control as ct
 import numpy as np
 import pytest
+from independent import paper_signals
 
 import bmppc_control as bm
 from bmppc_control.blocks.sampled import SampledLoop, sampled, sampled_controller, sampled_loop
@@ -326,3 +327,38 @@ def test_a_sampled_block_is_bound_once_by_the_ordered_pass(monkeypatch):
         np.testing.assert_array_equal(got, want)
     np.testing.assert_array_equal(again[1], ctrl._out(0.2, x, u))
     np.testing.assert_array_equal(again[0], ctrl._rhs(0.2, x, u))
+
+
+# --- the checks read a sampled-data response (issue 25, item 11) ------------------------------
+
+def test_a_held_sampled_run_is_checked_and_reported_like_a_continuous_one():
+    sc, loop = paper_sampled(2e-4)
+    resp = simulate_sampled(loop, T1, sc.X0)
+    assert resp.success and resp.funnel_exit is None
+    lab = resp.output_labels
+    x = resp.outputs[[lab.index(s) for s in sc.plant.output_labels]]
+    sigma = resp.outputs[lab.index("sigma")]
+    # e[j] = x1[j](t) - yd_j(t), as closed_loop's error junction, on the live plant state
+    e = resp.outputs[[lab.index(f"e[{j}]") for j in range(2)]]
+    np.testing.assert_array_equal(e, x[:2] - np.array([paper_reference(t) for t in T1]).T)
+    chk = bm.check_response(resp, sc.law)
+    assert chk.status == "held" and chk.valid_until == 1.0
+    rep = bm.constraint_report(resp, sc.law, sc.sigma)
+    assert rep.held and str(rep).startswith("HELD: run on [0, 1] s")
+    assert rep.theorem2_held is True
+    # independent: xi_{i,j} of (12)/(15) by hand on the live x(t) and the held sigma_k, the
+    # values the run's own funnel watch judged between the samples
+    by_hand = np.array([[[c[2], c[3]] for c in paper_signals(t, np.r_[x[:, k], sigma[k]])]
+                        for k, t in enumerate(T1)])             # (N, channel, step)
+    np.testing.assert_allclose(rep.xi, by_hand.transpose(2, 1, 0), rtol=0, atol=1e-12)
+    assert np.max(np.abs(by_hand)) < 1
+
+
+def test_a_sampled_run_that_leaves_its_funnel_is_reported_as_an_exit():
+    sc, loop = paper_sampled(1e-3)
+    resp = simulate_sampled(loop, T1, sc.X0, on_exit="quiet")
+    ex = resp.funnel_exit
+    assert ex is not None
+    for chk in (bm.check_response(resp, sc.law), bm.constraint_report(resp, sc.law).check):
+        assert chk.status == "exit" and chk.exit == ex and chk.valid_until == ex.time
+    assert bm.constraint_report(resp, sc.law, sc.sigma).held is False

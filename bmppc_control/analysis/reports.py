@@ -213,7 +213,9 @@ def check_response(resp: TimeResponseData, law: FunnelLaw, *, params: dict | Non
     ----------
     resp : TimeResponseData
         A closed-loop response whose outputs include the law's inputs
-        (``x{i}[j]``, ``sigma``, and ``yd[j]`` or ``e[j]``).
+        (``x{i}[j]``, ``sigma``, and ``yd[j]`` or ``e[j]``): from
+        :func:`~bmppc_control.simulate`, :func:`~bmppc_control.simulate_sampled` or
+        plain python-control.
     law : FunnelLaw
         The loop's funnel law.
     params : dict, optional

@@ -192,6 +192,10 @@ class SampledLoop:
         The controller's sample period.
     laws : list of FunnelLaw
         The funnel laws inside the controller, watched by :func:`simulate_sampled`.
+    reference : callable or None
+        ``yd(t)`` of the controller's reference block, if it has one.
+    reference_channels : int
+        Its number of channels m (0 without a reference block).
     """
 
     def __init__(self, plant: NonlinearIOSystem, controller: NonlinearIOSystem) -> None:
@@ -218,6 +222,7 @@ class SampledLoop:
         self.laws = [s for s in subs if isinstance(s, FunnelLaw)]
         refs = [s for s in subs if isinstance(s, ReferenceSignal)]
         self.reference = refs[0].yd if refs else None
+        self.reference_channels = refs[0].m if refs else 0
 
     def __repr__(self) -> str:
         return (f"SampledLoop(plant={self.plant.name!r}, controller={self.controller.name!r}, "

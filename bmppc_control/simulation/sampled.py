@@ -14,6 +14,7 @@ import numpy as np
 from control import InterconnectedSystem
 from numpy.typing import ArrayLike
 
+from .._signals import vector
 from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from ..blocks.wiring import subsystems
@@ -90,6 +91,7 @@ class SampledProblem(Problem):
                       for law in loop.laws]
         self._refs = [[(q, int(s[3:-1])) for q, s in enumerate(law.input_labels)
                        if s.startswith("yd[") and s not in outs] for law in loop.laws]
+        self.error_labels, self._x1 = error_outputs(loop)
         self._xc_next = None
         self.up, self.yc = np.zeros(self.plant.ninputs), np.zeros(self.ctrl.noutputs)
         self._held = np.zeros(pos)
@@ -134,9 +136,26 @@ class SampledProblem(Problem):
         return self.watch.worst(t, self.law_inputs(t, x))[0]
 
     def observe(self, t, x):
-        y = np.concatenate([np.reshape(self._plant_out(t, x[:self.n_plant], self.up), -1),
-                            self.yc])
+        yp = np.reshape(self._plant_out(t, x[:self.n_plant], self.up), -1)
+        parts = [yp, self.yc]
+        if self._x1:      # e = x1 - yd, live, as closed_loop's error junction has it
+            parts.append(yp[self._x1] - np.asarray(self.loop.reference(t), dtype=float))
+        y = np.concatenate(parts)
         return y, np.zeros(0), (self.margin(t, x) if self.watched else np.inf)
+
+
+def error_outputs(loop: SampledLoop) -> tuple[list[str], list[int]]:
+    """The tracking errors ``e[j] = x1[j](t) - yd_j(t)`` a sampled response carries, as a
+    :func:`~bmppc_control.closed_loop` response does: their names, and the plant outputs
+    ``x1[j]`` they are taken from. None (two empty lists) without a reference block in the
+    controller, when the plant does not output every ``x1[j]``, or when the loop already
+    outputs an ``e[j]``."""
+    m, outs = loop.reference_channels, list(loop.plant.output_labels)
+    names, x1 = vector("e", m), vector("x1", m)
+    if not m or any(s not in outs for s in x1) or \
+            set(names) & set(outs + list(loop.controller.output_labels)):
+        return [], []
+    return names, [outs.index(s) for s in x1]
 
 
 def simulate_sampled(
@@ -204,8 +223,15 @@ def simulate_sampled(
     Returns
     -------
     SimulationResponse
-        Outputs: the plant outputs then the controller outputs (held
-        values); states: plant then controller. Declared fields
+        Outputs: the plant outputs, the controller outputs (held values),
+        then, when the controller has a reference block and the plant
+        outputs ``x1[j]``, the tracking errors ``e[j] = x1[j](t) - yd_j(t)``
+        on the live state, as :func:`~bmppc_control.closed_loop` outputs
+        them; so :func:`~bmppc_control.check_response`,
+        :func:`~bmppc_control.constraint_report` and
+        :func:`~bmppc_control.compare` read it as they read a continuous
+        response, with the values the funnel watch judged (live x(t) and
+        y_d(t), held sigma_k). States: plant then controller. Declared fields
         ``funnel_exit`` (:class:`~bmppc_control.simulation.FunnelExit` or
         None), ``solver_stats`` (:class:`SampledStats`) and ``dt``.
 
@@ -254,7 +280,8 @@ def simulate_sampled(
     updates = int(np.searchsorted(samples, traj.t[-1], side="right")) if traj.t.size else 0
     out = SimulationResponse(
         traj.t, traj.y, traj.x, np.zeros((0, traj.t.size)), issiso=False,
-        output_labels=list(plant.output_labels) + list(ctrl.output_labels),
+        output_labels=list(plant.output_labels) + list(ctrl.output_labels)
+        + problem.error_labels,
         state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
         params=eff, success=traj.status == 0, message=message, plot_inputs=False,
@@ -313,5 +340,5 @@ def _controller_step(ctrl):
 
 
 __all__ = [
-    "SAMPLED_METHODS", "SampledProblem", "SampledStats", "simulate_sampled",
+    "error_outputs", "SAMPLED_METHODS", "SampledProblem", "SampledStats", "simulate_sampled",
 ]
