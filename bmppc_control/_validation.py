@@ -66,8 +66,7 @@ def channel_form(value: Any, name: str, m: int | None) -> np.ndarray:
     The one reading of these forms: :func:`positive_vector` checks its result, and the
     blocks' python-control callbacks shape their parameters with it unchecked.
     """
-    arr = value if isinstance(value, np.ndarray) and value.dtype == float else \
-        float_array(value, name)
+    arr = float_array(value, name)
     if arr.ndim == 1 and (m is None or arr.shape[0] == m):
         return arr
     if arr.ndim == 0:
@@ -93,8 +92,7 @@ def step_form(value: Any, name: str, n: int) -> np.ndarray:
     """The (n,) float array a per-step value stands for (a gain k_i): a scalar is every
     step's, shape (n,) is itself; any other shape is a ValueError. The one reading of
     these forms, checked or not (see :func:`channel_form`)."""
-    arr = value if isinstance(value, np.ndarray) and value.dtype == float else \
-        float_array(value, name)
+    arr = float_array(value, name)
     if arr.shape == (n,):
         return arr
     if arr.ndim == 0:
@@ -109,8 +107,7 @@ def step_channel_form(value: Any, name: str, n: int, m: int) -> np.ndarray:
     (n, m) is itself; any other shape is a ValueError. The one reading of these forms,
     checked (:func:`step_channel_array`) or not (see :func:`channel_form`); for n = m a
     vector is per step, never per channel."""
-    arr = value if isinstance(value, np.ndarray) and value.dtype == float else \
-        float_array(value, name)
+    arr = float_array(value, name)
     if arr.shape == (n, m):
         return arr
     if arr.ndim == 0:
