@@ -63,6 +63,8 @@ RADAU_NEWTON_MAXITER = 6
 RADAU_MIN_FACTOR = 0.2
 RADAU_MAX_FACTOR = 10.0
 RADAU_EPS = 2.220446049250313e-16
+RADAU_JAC_DIFF_BIG = RADAU_EPS ** 0.25     # as scipy's num_jac: a column change this large
+RADAU_JAC_MIN_FACTOR = 1e3 * RADAU_EPS     # shrinks the increment, down to this factor
 RADAU_CROSSING_ULPS = 4.0   # an exit is located to this many ulps of t (see steppers)
 
 # return codes of radau_advance
@@ -176,15 +178,31 @@ def _radau_f(t, z, P, top, K):
 
 
 def _radau_jac(t, y, f, P, top, K, J):
-    """J[:, k] = (f(y + d e_k) - f(y)) / d, in place."""
+    """J[:, k] = (f(y + d e_k) - f(y)) / d, in place.
+
+    d starts at sqrt(eps) max(|y_k|, 1); a column whose largest change exceeds
+    eps^(1/4) of the larger |f| there (the change is not linear in d: next to a funnel
+    boundary, where dT/dxi ~ 1/margin, the step crosses into the mapping's guard) is
+    differenced again with d / 10, down to 1e3 eps max(|y_k|, 1), as scipy's num_jac
+    shrinks such a column's factor.
+    """
     n = y.size
     z = y.copy()
     for k in range(n):
-        z[k] = y[k] + 1.4901161193847656e-08 * max(abs(y[k]), 1.0)
-        d = z[k] - y[k]
-        fk = _radau_f(t, z, P, top, K)[0]
-        for i in range(n):
-            J[i, k] = (fk[i] - f[i]) / d
+        factor = 1.4901161193847656e-08
+        while True:
+            z[k] = y[k] + factor * max(abs(y[k]), 1.0)
+            d = z[k] - y[k]
+            fk = _radau_f(t, z, P, top, K)[0]
+            big = 0.0
+            for i in range(n):
+                J[i, k] = (fk[i] - f[i]) / d
+                scale = max(abs(f[i]), abs(fk[i]))
+                if abs(fk[i] - f[i]) > RADAU_JAC_DIFF_BIG * scale:
+                    big = 1.0
+            if big == 0.0 or factor * 0.1 < RADAU_JAC_MIN_FACTOR:
+                break
+            factor *= 0.1
         z[k] = y[k]
     K[2] += 1
     K[4] = 1
