@@ -166,6 +166,7 @@ class CvodeStepper(Stepper):
 
     #: Internal steps per call at most (CVODE's ``max_num_steps``).
     MAX_CALL_STEPS = 5000
+    _TOO_MUCH_WORK = -1          # CV_TOO_MUCH_WORK: MAX_CALL_STEPS steps before the target
 
     def __init__(self, rhs: Rhs, margin: Margin | None, t0: float, x0: np.ndarray,
                  t_bound: float, *, budget: Budget, rtol: float, atol: float,
@@ -220,7 +221,7 @@ class CvodeStepper(Stepper):
         self.njev = int(r.njev)
         if not r.success:
             self.t_old, (self.t, self.x) = self.t, self._end
-            if self._end[0] > start and "mxstep" in str(r.message).lower():
+            if r.status == self._TOO_MUCH_WORK and self._end[0] > start:
                 return OK, ""        # MAX_CALL_STEPS steps that moved t: go on to the target
             return FAILED, f"CVODE: {r.message}"
         self.t_old, self.t, self.x = self.t, float(np.ravel(r.t)[0]), np.array(r.y).reshape(-1)
