@@ -20,7 +20,17 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import BUDGET, EVENT, FAILED, OK, Budget, RK4Stepper, Stepper, stepper_class
+from .steppers import (
+    BUDGET,
+    EVENT,
+    FAILED,
+    OK,
+    STALL_SPAN,
+    Budget,
+    RK4Stepper,
+    Stepper,
+    stepper_class,
+)
 
 #: A solver that fails where the funnel margin is below this has stalled at a funnel
 #: boundary (status -4): it could not advance, and no crossing was located. Above it,
@@ -29,7 +39,7 @@ NEAR_BOUNDARY = 1e-3
 #: A solver has stalled when its last STALL_STEPS accepted steps advanced t by less than
 #: STALL_SPAN * max(1, |t|) while the margin is below NEAR_BOUNDARY: it is creeping up to a
 #: boundary (steps of 1e-14 s, on the flexible-joint chain at rtol 1e-8) without crossing.
-STALL_STEPS, STALL_SPAN = 100, 1e-9
+STALL_STEPS = 100
 
 #: What a :class:`Trajectory`'s ``status`` means, and its name in a response.
 STATUS = {

@@ -47,6 +47,10 @@ CVODE = "CVODE"
 
 OK, EVENT, FAILED, BUDGET = "ok", "event", "failed", "budget"
 
+#: Steps that advance t by less than STALL_SPAN * max(1, |t|) all told are not getting on:
+#: the driver's stall test, and CVODE's after a call of MAX_CALL_STEPS steps.
+STALL_SPAN = 1e-9
+
 #: How close to its root :func:`crossing` locates an exit, in units of the time's ulp.
 CROSSING_ULPS = _radau.RADAU_CROSSING_ULPS
 
@@ -160,8 +164,8 @@ class CvodeStepper(Stepper):
     steps are counted there; the wall-time budget is checked at every
     right-hand-side call, so that a run CVODE cannot advance (``t + h = t``)
     still stops at its budget. A call makes at most :attr:`MAX_CALL_STEPS`
-    internal steps: one that ends without moving t is a failure, not a stall
-    without end.
+    internal steps: one that ends without moving t by :data:`STALL_SPAN` is a
+    failure, not a stall without end.
     """
 
     #: Internal steps per call at most (CVODE's ``max_num_steps``).
@@ -221,7 +225,8 @@ class CvodeStepper(Stepper):
         self.njev = int(r.njev)
         if not r.success:
             self.t_old, (self.t, self.x) = self.t, self._end
-            if r.status == self._TOO_MUCH_WORK and self._end[0] > start:
+            if r.status == self._TOO_MUCH_WORK and \
+                    self._end[0] - start >= STALL_SPAN * max(1.0, abs(start)):
                 return OK, ""        # MAX_CALL_STEPS steps that moved t: go on to the target
             return FAILED, f"CVODE: {r.message}"
         self.t_old, self.t, self.x = self.t, float(np.ravel(r.t)[0]), np.array(r.y).reshape(-1)
@@ -464,7 +469,7 @@ def stepper_class(method) -> tuple[type[Stepper], dict, str]:
 
 
 __all__ = [
-    "Budget", "clipped", "CompiledRadauStepper", "crossing", "CROSSING_ULPS", "CVODE",
+    "Budget", "clipped", "STALL_SPAN", "CompiledRadauStepper", "crossing", "CROSSING_ULPS", "CVODE",
     "CvodeStepper", "Margin",
     "Rhs", "RK4Stepper", "SCIPY_METHODS", "ScipyStepper", "Stepper", "stepper_class",
 ]
