@@ -111,6 +111,13 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits)
     np.testing.assert_allclose(got.x, want.x, atol=1e-4)
     assert (want.funnel_exit is not None) == exits   # standard PPC at 0.3277 s, faults 7.445 s
     if exits:
+        # the two Radau implementations differ by their own error: at the defaults the
+        # faults loop's exit times differ by 1.3e-6 s on one machine, 3e-9 s at rtol 1e-9;
+        # so the instants are compared at rtol 1e-8, where each is within 1e-6 s
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            got, want = (bm.simulate(loop, t, PAPER_X0, rtol=1e-8, atol=1e-10, compiled=c)
+                         for c in (True, False))
         assert got.funnel_exit.time == pytest.approx(want.funnel_exit.time, abs=1e-6)
         assert (got.funnel_exit.step, got.funnel_exit.channel) == \
             (want.funnel_exit.step, want.funnel_exit.channel)
