@@ -39,7 +39,7 @@ class SweepResult:
         iterating over the result gives them.
     rows : list of dict
         Per case: its parameters (``case.*`` for a dict case, else ``case``),
-        ``status`` ("held", "exit", "stopped" as
+        ``status`` ("held", "exit", "stalled", "stopped" as
         :data:`~bmppc_control.analysis.STATUS`, or "failed" for a case that
         raised), ``success``, ``t_end`` (the last time the run covers),
         ``exit_time``, ``message``, ``held`` (True only for a run that reached
@@ -62,11 +62,14 @@ class SweepResult:
         return cols, [[cell(r.get(c)) for c in cols] for r in self.rows]
 
     def summary(self) -> str:
-        """One line: how many runs held, left a funnel, stopped early or failed."""
+        """One line: how many runs held, left a funnel, stalled at a boundary, stopped early
+        or failed."""
         status = self.column("status")
-        counts = {k: status.count(k) for k in ("held", "exit", "stopped", "failed", "not run")}
+        counts = {k: status.count(k)
+                  for k in ("held", "exit", "stalled", "stopped", "failed", "not run")}
         text = (f"{len(self)} runs: {counts['held']} held to the final time, {counts['exit']} "
-                f"left a funnel, {counts['stopped']} stopped early, {counts['failed']} failed "
+                f"left a funnel, {counts['stalled']} stalled at a funnel boundary, "
+                f"{counts['stopped']} stopped early, {counts['failed']} failed "
                 "before or while simulating")
         return text + (f", {counts['not run']} not run" if counts["not run"] else "")
 
