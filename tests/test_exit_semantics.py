@@ -236,3 +236,13 @@ def test_cvode_without_a_budget_fails_where_it_cannot_advance_instead_of_grindin
     assert resp.status == "failed" and not resp.success
     # one call of CvodeStepper.MAX_CALL_STEPS steps that cannot move t, maybe one before it
     assert resp.solver_stats.nsteps <= 2 * 5000 + 100 and resp.t[-1] == pytest.approx(0.5)
+
+
+def test_an_initial_state_outside_names_only_the_step_that_is_out():
+    """x1(0) = 3.1 leaves step 1 of channel 1 (|x - yd| = 2.1 > 2.01); its alpha_1 is then
+    undefined and step 2's xi is the guard's, so the message names step 1 alone."""
+    sc = paper_example()
+    with pytest.raises(ValueError, match="outside the funnels") as info:
+        simulate(sc.closed_loop, [0.0, 1.0], [-1.0, 3.1, 0.0, 0.0])
+    assert "step i=1, channel j=1" in str(info.value)
+    assert "step i=2, channel j=1" not in str(info.value)

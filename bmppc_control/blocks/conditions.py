@@ -9,7 +9,7 @@ from control import NonlinearIOSystem
 from numpy.typing import ArrayLike
 
 from .._validation import finite_array, step_channel_array
-from .law import FunnelLaw, PPCLaw, ppc_signals
+from .law import FunnelLaw, PPCLaw, ppc_signals, step_margins
 from .mappings import Mapping, get_mapping
 from .modification import SigmaGenerator
 
@@ -175,11 +175,15 @@ def initial_violations(law: FunnelLaw, t0: float, u_in: np.ndarray,
     -------
     list of str
         One description per (i, j) with ``|xi_{i,j}(t0)|`` >= 1 or a
-        non-positive funnel; empty when the initial state is feasible.
+        non-positive funnel, up to each channel's first such step (as
+        :func:`~bmppc_control.blocks.law.step_margins` counts them); empty when
+        the initial state is feasible.
     """
     sig = law.signals(t0, u_in, params)
     out = []
-    for i, j in np.argwhere((np.abs(sig.xi) >= 1) | (sig.funnel <= 0)):
+    # the exit's own rule (step_margins): a step after its channel's first one out is
+    # not listed, since its xi is a value the mapping's guard made
+    for i, j in np.argwhere(~(step_margins(sig.xi, sig.funnel) > 0)):
         out.append(f"step i={i + 1}, channel j={j}: |x - alpha| = "
                    f"{abs(sig.xi[i, j] * sig.funnel[i, j]):.6g} but the funnel is "
                    f"{sig.funnel[i, j]:.6g}")

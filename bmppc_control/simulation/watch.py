@@ -1,8 +1,10 @@
 """The funnel watch: one margin, one initial check, one exit record for every run.
 
-A law's margin is 1 - max ``|xi_{i,j}|`` (:func:`~bmppc_control.blocks.law.funnel_margin`,
-after (12)/(15)); a loop's is the smallest over its funnel laws, so the
-run stops at the first law to leave its funnel.
+A law's margin is 1 - max ``|xi_{i,j}|`` over the steps that count
+(:func:`~bmppc_control.blocks.law.funnel_margin`, after (12)/(15): each channel's steps
+up to its first one out of its funnel); a loop's is the smallest over its funnel laws,
+so the run stops at the first law to leave its funnel. The initial check reads the
+same rule: an initial state is refused exactly where a run would record an exit.
 """
 
 from __future__ import annotations
