@@ -246,3 +246,36 @@ def test_an_initial_state_outside_names_only_the_step_that_is_out():
         simulate(sc.closed_loop, [0.0, 1.0], [-1.0, 3.1, 0.0, 0.0])
     assert "step i=1, channel j=1" in str(info.value)
     assert "step i=2, channel j=1" not in str(info.value)
+
+
+def test_an_exit_after_a_ride_below_rtol_says_the_tolerances_do_not_resolve_it():
+    """CVODE, less accurate on these loops, crosses the deep-saturation ride numerically;
+    the exit's message says the margin had been below what its rtol resolves."""
+    sc = paper_example()
+    with pytest.warns(FunnelExitWarning, match="below what rtol = 1e-08 resolves"):
+        resp = simulate(sc.closed_loop, np.linspace(0, 2, 201), sc.X0, method="CVODE",
+                        params={"sat.ubar": 1e-3}, rtol=1e-8, atol=1e-10)
+    assert resp.status == "exit" and 0 < np.min(resp.margin[:-1]) < 1e-8
+
+
+def test_an_excursion_seen_only_at_an_output_time_is_located_on_every_method():
+    """A reference bump of 2 ms peaks on the output time 0.5 s; x stays at 0 (ubar 1e-14),
+    so |xi_1| = yd(t) / rho(t) crosses 1 where 0.8 exp(-((t - 0.5)/1e-3)^2) = rho(t)."""
+    from scipy.optimize import brentq
+
+    def yd(t):
+        return np.array([0.8 * math.exp(-(((t - 0.5) / 1e-3) ** 2))])
+
+    def rho(t):
+        return 0.95 * math.exp(-t) + 0.05
+
+    t_cross = brentq(lambda t: yd(t)[0] - rho(t), 0.49, 0.5, xtol=1e-15)
+    plant = strict_feedback_plant([lambda t, x: np.zeros(1)], [lambda t, x: np.eye(1)], m=1)
+    law = ppc_law(1.0, 1e-300, 1.0, [ExponentialPerformance(1.0, 0.05, 1.0)], m=1)
+    loop = closed_loop(plant, law, saturation(1e-14, m=1),
+                       sigma_generator(1, 1.0, 1.0, 0.0, 10.0), reference=yd)
+    for method in ("Radau", "RK45", "LSODA", "CVODE"):
+        with pytest.warns(FunnelExitWarning):
+            resp = simulate(loop, np.linspace(0, 1, 11), [0.0], method=method, compiled=False)
+        assert resp.funnel_exit.time == pytest.approx(t_cross, abs=1e-9), method
+        assert resp.t[-1] == resp.funnel_exit.time

@@ -105,10 +105,13 @@ def test_excursion_between_solver_steps_is_not_a_silent_success():
     plant = ct.nlsys(lambda t, x, u, p: -x + u, None, inputs=["u[0]"], states=["x1[0]"],
                      outputs=["x1[0]"], name="p")
     loop = ct.interconnect([plant, law], inplist=[], outlist=["x1[0]"])
-    with pytest.warns(FunnelExitWarning, match="law 'spike' at t = 0.5 s"):
+    # seen at the output time 0.5, located at the spike's rising edge, where it is 1
+    t_cross = 0.5 - 1e-3 * np.sqrt(np.log(1.5))
+    with pytest.warns(FunnelExitWarning, match="law 'spike' at t = 0.49936"):
         resp = simulate(loop, np.linspace(0, 1, 11), [1.0])
-    assert resp.success is False and resp.funnel_exit.time == 0.5
-    assert resp.t[-1] == 0.5 and resp.solver_stats.nsteps < 50
+    assert resp.success is False
+    assert resp.funnel_exit.time == pytest.approx(t_cross, abs=1e-12)
+    assert resp.t[-1] == resp.funnel_exit.time and resp.solver_stats.nsteps < 50
 
 
 def test_solver_statistics_and_params_recorded():
@@ -191,9 +194,13 @@ def test_earliest_violation_wins_over_a_later_event():
     plant = ct.nlsys(lambda t, x, u, p: -x + u, None, inputs=["u[0]"], states=["x1[0]"],
                      outputs=["x1[0]"], name="p")
     loop = ct.interconnect([plant, law], inplist=[], outlist=["x1[0]"])
-    with pytest.warns(FunnelExitWarning, match="t = 0.5 s"):
+    # the spike 1.5 exp(-((t - 0.5) / 1e-3)^2) reaches |xi| = 1 at 0.5 - 1e-3 sqrt(ln 1.5):
+    # seen at the output time 0.5, and located between it and the last point inside
+    t_cross = 0.5 - 1e-3 * np.sqrt(np.log(1.5))
+    with pytest.warns(FunnelExitWarning, match="t = 0.49936"):
         resp = simulate(loop, np.linspace(0, 1, 11), [1.0])
-    assert resp.funnel_exit.time == 0.5 and resp.t[-1] == 0.5
+    assert resp.funnel_exit.time == pytest.approx(t_cross, abs=1e-12)
+    assert resp.t[-1] == resp.funnel_exit.time and abs(resp.funnel_exit.xi) >= 1
 
 
 def flexible_joint():

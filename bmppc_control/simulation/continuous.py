@@ -37,7 +37,7 @@ from .options import (
     run_options,
     time_grid,
 )
-from .results import SimulationResponse, SolverStats, finish, outcome
+from .results import SimulationResponse, SolverStats, finish, margin_note, outcome
 from .steppers import CompiledRadauStepper, stepper_class
 from .watch import FunnelWatch
 
@@ -349,6 +349,9 @@ def simulate(
 
     # ---- the response -----------------------------------------------------------------
     exit_, message = outcome(traj, watch, problem.law_inputs, traj.message)
+    if exit_ is not None and watch:     # a crossing after a stretch the tolerances blur
+        note = margin_note(traj.margin[:-1], traj.t[:-1], opts["rtol"])
+        message += f" (before it, {note})" if note else ""
     resp = SimulationResponse(
         traj.t, traj.y, traj.x, traj.u, issiso=sys.issiso(), output_labels=sys.output_labels,
         state_labels=sys.state_labels, input_labels=sys.input_labels,
@@ -360,7 +363,7 @@ def simulate(
         traj.error.response = resp
         raise traj.error
     failure = None if traj.status == 0 or exit_ is not None else \
-        message if traj.status == -4 else f"{message} (at t = {traj.t[-1]:.6g} s)"
+        message if traj.status in (-2, -4) else f"{message} (at t = {traj.t[-1]:.6g} s)"
     return finish(resp, on_exit, failure, opts["rtol"] if watch else None)
 
 

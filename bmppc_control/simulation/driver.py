@@ -29,6 +29,7 @@ from .steppers import (
     Budget,
     RK4Stepper,
     Stepper,
+    crossing,
     stepper_class,
 )
 
@@ -178,6 +179,17 @@ class _Rows:
                 np.concatenate(self.m))
 
 
+def _located(st: Stepper, margin, lo: float, hi: float, x_hi: np.ndarray
+             ) -> tuple[float, np.ndarray]:
+    """The crossing in (lo, hi] on the stepper's interpolant (:func:`~.steppers.crossing`),
+    where the margin is positive at `lo` and not at `hi` (state `x_hi`); `hi` itself where
+    the interpolant does not reach back to `lo` (a compiled batch's earlier step)."""
+    if not st.dense or lo < st.t_old or lo >= hi:
+        return hi, x_hi
+    te = crossing(lambda tt: margin(tt, st.at(tt)), lo, hi)
+    return te, (x_hi if te == hi else st.at(te))
+
+
 def _stalled(st: Stepper, mark: tuple[int, float], margin) -> bool:
     """Whether `st` crept (see :data:`STALL_STEPS`) next to a boundary since `mark`."""
     return st.t - mark[1] < STALL_SPAN * max(1.0, abs(st.t)) and \
@@ -266,13 +278,19 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
                     X, recorded = st.outputs(ts)
                     Y, U, M = problem.observe_many(ts, X, recorded)
                     n = M.size
-                    rows.extend(ts[:n], X[:n], Y, U, M)
                     if problem.watched and n and not M[-1] > 0:
                         # an excursion within one step, seen on the output grid: the
-                        # earliest violation wins over a later event
-                        status, message = 1, "funnel left at an output time"
-                        exit_point = (float(ts[n - 1]), X[n - 1].copy())
+                        # earliest violation wins over a later event, and its crossing
+                        # is located between the last point known inside and that time
+                        lo = max(rows.last_t() if n == 1 else float(ts[n - 2]), st.t_old)
+                        te, xe = _located(st, margin, lo, float(ts[n - 1]), X[n - 1])
+                        rows.extend(ts[:n - 1], X[:n - 1], Y[:n - 1], U[:n - 1], M[:n - 1])
+                        y, u, mg = problem.observe(te, xe)
+                        rows.add(te, xe, y, u, mg)
+                        status, message = 1, "funnel left between two output times"
+                        exit_point = (te, xe.copy())
                         break
+                    rows.extend(ts[:n], X[:n], Y, U, M)
                 if kind == EVENT:
                     te, xe = st.exit
                     if te > rows.last_t():

@@ -136,16 +136,23 @@ def finish(out: SimulationResponse, on_exit: str, failure: str | None,
     elif failure:
         warnings.warn(failure, SolverWarning, stacklevel=3)
     elif rtol is not None and out.min_margin < rtol:
-        k = int(np.argmin(out.margin))
-        warnings.warn(
-            f"every funnel held, but the funnel margin came within {out.min_margin:.3g} of "
-            f"the boundary at t = {float(out.time[k]):.6g} s, below what rtol = {rtol:g} "
-            "resolves; run again with tighter rtol and atol to tell a ride along the "
-            "boundary from a crossing", FunnelMarginWarning, stacklevel=3)
+        warnings.warn("every funnel held, but " + margin_note(out.margin, out.time, rtol),
+                      FunnelMarginWarning, stacklevel=3)
     return out
 
 
+def margin_note(margin: np.ndarray, time: np.ndarray, rtol: float) -> str:
+    """Where the least of `margin` (at the times `time`) came below `rtol`, which the
+    tolerances do not resolve, said for a message; "" when it did not."""
+    if not margin.size or not np.min(margin) < rtol:
+        return ""
+    k = int(np.argmin(margin))
+    return (f"the funnel margin came within {float(margin[k]):.3g} of the boundary at "
+            f"t = {float(time[k]):.6g} s, below what rtol = {rtol:g} resolves; run again "
+            "with tighter rtol and atol to tell a ride along the boundary from a crossing")
+
+
 __all__ = [
-    "finish", "FunnelExitError", "outcome", "SimulationResponse", "SolverStats",
+    "finish", "FunnelExitError", "margin_note", "outcome", "SimulationResponse", "SolverStats",
     "SUCCESS_MESSAGE",
 ]

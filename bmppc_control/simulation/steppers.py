@@ -121,6 +121,10 @@ class Stepper:
         Work counters of this segment.
     """
 
+    #: Whether :meth:`at` serves any time in [t_old, t] (CVODE's reaches back only within
+    #: its last internal step, which may start after t_old).
+    dense: bool = True
+
     def __init__(self, t0: float, x0: np.ndarray, budget: Budget) -> None:
         self.t, self.x, self.t_old = float(t0), np.array(x0, dtype=float), float(t0)
         self.budget = budget
@@ -168,6 +172,7 @@ class CvodeStepper(Stepper):
     failure, not a stall without end.
     """
 
+    dense = False
     #: Internal steps per call at most (CVODE's ``max_num_steps``).
     MAX_CALL_STEPS = 5000
     _TOO_MUCH_WORK = -1          # CV_TOO_MUCH_WORK: MAX_CALL_STEPS steps before the target
