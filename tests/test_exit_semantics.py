@@ -18,7 +18,9 @@ from independent import GenericLoop, solve_paper
 from bmppc_control import (
     ExponentialPerformance,
     FunnelExitWarning,
+    FunnelLaw,
     FunnelMarginWarning,
+    PPCSignals,
     check_response,
     closed_loop,
     paper_example,
@@ -248,14 +250,30 @@ def test_an_initial_state_outside_names_only_the_step_that_is_out():
     assert "step i=2, channel j=1" not in str(info.value)
 
 
+class _RideThenLeave(FunnelLaw):
+    """Test double: |xi| rides at 1 - 1e-9 on [0.2, 0.6), then grows through 1 at 0.7 s."""
+
+    n, m = 1, 1
+
+    def signals(self, t, u_in, params=None):
+        ride = 0.5 + 2.5 * t if t < 0.2 else 1 - 1e-9 if t < 0.6 else 1 - 1e-9 + (t - 0.6) * 1e-8
+        return PPCSignals(np.array([[ride]]), np.zeros((1, 1)), np.ones((1, 1)))
+
+
 def test_an_exit_after_a_ride_below_rtol_says_the_tolerances_do_not_resolve_it():
-    """CVODE, less accurate on these loops, crosses the deep-saturation ride numerically;
-    the exit's message says the margin had been below what its rtol resolves."""
-    sc = paper_example()
-    with pytest.warns(FunnelExitWarning, match="below what rtol = 1e-08 resolves"):
-        resp = simulate(sc.closed_loop, np.linspace(0, 2, 201), sc.X0, method="CVODE",
-                        params={"sat.ubar": 1e-3}, rtol=1e-8, atol=1e-10)
-    assert resp.status == "exit" and 0 < np.min(resp.margin[:-1]) < 1e-8
+    """A crossing after a stretch whose margin (1e-9) is below rtol: the exit's message
+    says the tolerances did not resolve that stretch."""
+    law = _RideThenLeave(None, lambda t, x, u, p: np.zeros(1), inputs=["x1[0]"],
+                         outputs=["u[0]"], name="ride")
+    plant = ct.nlsys(lambda t, x, u, p: -x + u, None, inputs=["u[0]"], states=["x1[0]"],
+                     outputs=["x1[0]"], name="p")
+    loop = ct.interconnect([plant, law], inplist=[], outlist=["x1[0]"])
+    note = r"before it, the funnel margin came within .* below what rtol = 1e-06 resolves"
+    with pytest.warns(FunnelExitWarning, match=note):
+        resp = simulate(loop, np.linspace(0, 1, 101), [1.0])
+    # xi moves 1e-8 per second near 1, where its spacing is 1.1e-16: the crossing instant
+    # is resolved to about 1e-8 s
+    assert resp.funnel_exit.time == pytest.approx(0.7, abs=1e-7)
 
 
 def test_an_excursion_seen_only_at_an_output_time_is_located_on_every_method():
