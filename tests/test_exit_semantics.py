@@ -45,7 +45,8 @@ def _paper_oracle(ubar):
                        0.02, 20.0, ubar)
 
 
-def test_a_loop_riding_its_boundary_in_deep_saturation_holds():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_loop_riding_its_boundary_in_deep_saturation_holds(compiled):
     """ubar = 1e-3: sigma widens the funnels as fast as the deficiency grows, and the
     loop rides its step-2 boundary at a margin of about 1e-9 without crossing it (the
     oracle at rtol 1e-8). A hold, with a warning that the margin is below rtol."""
@@ -58,7 +59,8 @@ def test_a_loop_riding_its_boundary_in_deep_saturation_holds():
     assert 1e-10 < want < 1e-8
     with pytest.warns(FunnelMarginWarning, match="below what rtol = 1e-08 resolves"):
         resp = simulate(sc.closed_loop, T, sc.X0, params={"sat.ubar": 1e-3}, rtol=1e-8,
-                        atol=1e-10)
+                        atol=1e-10, compiled=compiled)
+    assert resp.solver_stats.path == ("compiled" if compiled else "ordered")
     assert resp.success and resp.status == "finished" and resp.funnel_exit is None
     assert resp.min_margin == pytest.approx(want, rel=0.05)
     np.testing.assert_allclose(resp.x, sol.y, atol=1e-5)
