@@ -25,11 +25,11 @@ from .steppers import (
     EVENT,
     FAILED,
     OK,
-    STALL_SPAN,
     Budget,
     RK4Stepper,
     Stepper,
     crossing,
+    moved,
     stepper_class,
 )
 
@@ -37,9 +37,10 @@ from .steppers import (
 #: boundary (status -4): it could not advance, and no crossing was located. Above it,
 #: the failure is the solver's own (status -1), a jump the loop did not declare, say.
 NEAR_BOUNDARY = 1e-3
-#: A solver has stalled when its last STALL_STEPS accepted steps advanced t by less than
-#: STALL_SPAN * max(1, |t|) while the margin is below NEAR_BOUNDARY: it is creeping up to a
-#: boundary (steps of 1e-14 s, on the flexible-joint chain at rtol 1e-8) without crossing.
+#: A solver has stalled when its last STALL_STEPS accepted steps did not get on
+#: (:func:`~.steppers.moved`: t advanced by less than 1e-9 of max(1, |t|)) while the margin
+#: is below NEAR_BOUNDARY: it is creeping up to a boundary (steps of 1e-14 s, on the
+#: flexible-joint chain at rtol 1e-8) without crossing.
 STALL_STEPS = 100
 
 #: What a :class:`Trajectory`'s ``status`` means, and its name in a response.
@@ -192,8 +193,7 @@ def _located(st: Stepper, margin, lo: float, hi: float, x_hi: np.ndarray
 
 def _stalled(st: Stepper, mark: tuple[int, float], margin) -> bool:
     """Whether `st` crept (see :data:`STALL_STEPS`) next to a boundary since `mark`."""
-    return st.t - mark[1] < STALL_SPAN * max(1.0, abs(st.t)) and \
-        margin(st.t, st.x) < NEAR_BOUNDARY
+    return not moved(mark[1], st.t) and margin(st.t, st.x) < NEAR_BOUNDARY
 
 
 def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.ndarray,

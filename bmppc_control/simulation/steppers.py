@@ -51,6 +51,11 @@ OK, EVENT, FAILED, BUDGET = "ok", "event", "failed", "budget"
 #: the driver's stall test, and CVODE's after a call of MAX_CALL_STEPS steps.
 STALL_SPAN = 1e-9
 
+
+def moved(t0: float, t1: float) -> bool:
+    """Whether steps from `t0` to `t1` got on: t advanced by STALL_SPAN * max(1, |t1|)."""
+    return t1 - t0 >= STALL_SPAN * max(1.0, abs(t1))
+
 #: How close to its root :func:`crossing` locates an exit, in units of the time's ulp.
 CROSSING_ULPS = _radau.RADAU_CROSSING_ULPS
 
@@ -230,8 +235,7 @@ class CvodeStepper(Stepper):
         self.njev = int(r.njev)
         if not r.success:
             self.t_old, (self.t, self.x) = self.t, self._end
-            if r.status == self._TOO_MUCH_WORK and \
-                    self._end[0] - start >= STALL_SPAN * max(1.0, abs(start)):
+            if r.status == self._TOO_MUCH_WORK and moved(start, self._end[0]):
                 return OK, ""        # MAX_CALL_STEPS steps that moved t: go on to the target
             return FAILED, f"CVODE: {r.message}"
         self.t_old, self.t, self.x = self.t, float(np.ravel(r.t)[0]), np.array(r.y).reshape(-1)
@@ -474,7 +478,8 @@ def stepper_class(method) -> tuple[type[Stepper], dict, str]:
 
 
 __all__ = [
-    "Budget", "clipped", "STALL_SPAN", "CompiledRadauStepper", "crossing", "CROSSING_ULPS", "CVODE",
+    "Budget", "clipped", "moved", "STALL_SPAN", "CompiledRadauStepper", "crossing",
+    "CROSSING_ULPS", "CVODE",
     "CvodeStepper", "Margin",
     "Rhs", "RK4Stepper", "SCIPY_METHODS", "ScipyStepper", "Stepper", "stepper_class",
 ]
