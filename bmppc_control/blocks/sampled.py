@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import copy
 import types
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import control as ct
 import numpy as np
@@ -112,7 +112,7 @@ def sampled(block: NonlinearIOSystem, dt: float) -> NonlinearIOSystem:
 def sampled_controller(
     law: NonlinearIOSystem, sat: NonlinearIOSystem, sigma: NonlinearIOSystem | None = None,
     reference: Callable[[float], np.ndarray] | None = None, *, dt: float,
-    name: str = "controller",
+    blocks: Sequence[NonlinearIOSystem] = (), name: str = "controller",
 ) -> InterconnectedSystem:
     """The BM-PPC controller (law, saturation, sigma-generator, reference) at period `dt`.
 
@@ -131,13 +131,16 @@ def sampled_controller(
         ``yd(t) -> (m,)``.
     dt : float
         Sample period (s).
+    blocks : sequence of NonlinearIOSystem, optional
+        Further controller blocks wired in by signal name and sampled with
+        the rest (a baseline's reference-derivative filter, for example).
     name : str, optional
         Name of the interconnection.
 
     Returns
     -------
     control.InterconnectedSystem
-        Discrete-time, inputs: the law's inputs that no block outputs
+        Discrete-time, inputs: the blocks' inputs that no block outputs
         (``x{i}[j]``); outputs ``usat[j]``, ``u[j]`` and the modification
         block's outputs.
 
@@ -157,15 +160,17 @@ def sampled_controller(
     require_signals(law, "law", outputs=vector("u", law.noutputs))
     m = law.noutputs
     require_signals(sat, "sat", inputs=vector("u", m), outputs=vector("usat", m))
+    extra = list(blocks)
     blocks = [law, sat, reference_signal(reference, m)]
     if sigma is not None:
         require_signals(sigma, "sigma", inputs=vector("u", m) + vector("usat", m))
         blocks.append(sigma)
         if isinstance(law, PPCLaw) and isinstance(sigma, SigmaGenerator):
             check_conditions(law, sigma)
-    blocks = [sampled(b, dt) for b in blocks]
+    blocks = [sampled(b, dt) for b in blocks + extra]
     produced = {s for b in blocks for s in b.output_labels}
-    inplist = [s for s in law.input_labels if s not in produced]
+    inplist = list(dict.fromkeys(s for b in blocks for s in b.input_labels
+                                 if s not in produced))
     outlist = vector("usat", m) + vector("u", m) + ([] if sigma is None
                                                      else list(sigma.output_labels))
     return ct.interconnect(blocks, inplist=inplist, outlist=outlist, inputs=inplist,
@@ -232,6 +237,7 @@ class SampledLoop:
 def sampled_loop(
     plant: NonlinearIOSystem, law: NonlinearIOSystem, sat: NonlinearIOSystem,
     sigma: NonlinearIOSystem | None, reference: Callable[[float], np.ndarray], *, dt: float,
+    blocks: Sequence[NonlinearIOSystem] = (),
 ) -> SampledLoop:
     """The sampled-data counterpart of :func:`~bmppc_control.closed_loop`.
 
@@ -243,6 +249,8 @@ def sampled_loop(
         As for :func:`sampled_controller`.
     dt : float
         Sample period (s).
+    blocks : sequence of NonlinearIOSystem, optional
+        Further controller blocks, as for :func:`sampled_controller`.
 
     Returns
     -------
@@ -263,7 +271,8 @@ def sampled_loop(
     >>> ex.step, round(ex.time, 2)
     (2, 0.33)
     """
-    return SampledLoop(plant, sampled_controller(law, sat, sigma, reference, dt=dt))
+    return SampledLoop(plant, sampled_controller(law, sat, sigma, reference, dt=dt,
+                                                 blocks=blocks))
 
 
 __all__ = [

@@ -37,6 +37,10 @@ class Scenario:
         Plant initial state.
     controller : str
         Which controller the loop uses.
+    blocks : tuple of NonlinearIOSystem
+        Further controller blocks in the loop (a baseline's reference-derivative
+        filter, for example); pass them on with ``closed_loop(..., blocks=...)``
+        when the loop is built again around another plant.
     """
 
     plant: NonlinearIOSystem
@@ -47,6 +51,7 @@ class Scenario:
     closed_loop: InterconnectedSystem
     X0: np.ndarray
     controller: str
+    blocks: tuple = ()
 
     def __str__(self) -> str:
         loop = self.closed_loop
