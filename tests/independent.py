@@ -173,6 +173,51 @@ def linear_rhs(K, N):
     return rhs
 
 
+def _filter(yd, w, tau):
+    """One hand-written differentiator s / (tau s + 1) per channel: (output, w')."""
+    d = [(yd[j] - w[j]) / tau for j in range(2)]
+    return d, d
+
+
+def lqr2dof_rhs(K, tau, Ki=None, tt=None):
+    """Section V with the two-degree-of-freedom LQR (LQI when Ki is given), written out:
+    yd' and yd'' from two chained filters s / (tau s + 1) started at rest on yd(0);
+    x_r = [yd, yd'], u_r = yd'' + yd' + [2 yd0 - yd1, 2 yd1 - yd0] (the linearization at 0
+    inverted by hand), u = u_r - K (x - x_r) (- Ki z), usat = clip(u, 5);
+    z' = (x1 - yd) + Ki^-1 (u - usat) / tt. State [x (4), w1 (2), w2 (2), (z (2))]."""
+    def rhs(t, s):
+        x, w1, w2 = np.asarray(s[:4]), s[4:6], s[6:8]
+        yd = [math.sin(t), math.cos(t)]
+        d1, dw1 = _filter(yd, w1, tau)
+        d2, dw2 = _filter(d1, w2, tau)
+        xr = np.array([yd[0], yd[1], d1[0], d1[1]])
+        ur = np.array([d2[0] + d1[0] + 2 * yd[0] - yd[1], d2[1] + d1[1] + 2 * yd[1] - yd[0]])
+        u = ur - K @ (x - xr)
+        if Ki is not None:
+            u = u - Ki @ np.asarray(s[8:10])
+        us = np.clip(u, -5.0, 5.0)
+        out = _paper_plant(t, *x, list(us)) + list(dw1) + list(dw2)
+        if Ki is not None:
+            out += list(x[:2] - yd + np.linalg.solve(Ki, u - us) / tt)
+        return out
+    return rhs
+
+
+def pid_error_rhs(kp, ki, kd, tt, tau):
+    """Section V with per-channel PID, derivative on the error kd (yd' - x2) with yd' from
+    a hand-written s / (tau s + 1) at rest on yd(0), back-calculation; state [x, w, z]."""
+    def rhs(t, s):
+        x11, x12, x21, x22, w0, w1, z0, z1 = s
+        yd = (math.sin(t), math.cos(t))
+        d, dw = _filter(yd, (w0, w1), tau)
+        e = (yd[0] - x11, yd[1] - x12)
+        u = (kp * e[0] + z0 + kd * (d[0] - x21), kp * e[1] + z1 + kd * (d[1] - x22))
+        us = [max(-5.0, min(5.0, v)) for v in u]
+        return _paper_plant(t, x11, x12, x21, x22, us) + list(dw) + [
+            ki * e[0] + (us[0] - u[0]) / tt, ki * e[1] + (us[1] - u[1]) / tt]
+    return rhs
+
+
 def pid_rhs(kp, ki, kd, tt):
     """Section V with per-channel PID (derivative on x2) and back-calculation; state [x, z]."""
     def rhs(t, z):

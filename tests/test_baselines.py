@@ -5,12 +5,20 @@ import warnings
 
 import numpy as np
 import pytest
-from independent import linear_rhs, pid_rhs, refmod_rhs, refmod_xi, solve_paper
+from independent import (
+    linear_rhs,
+    lqr2dof_rhs,
+    pid_error_rhs,
+    pid_rhs,
+    refmod_rhs,
+    refmod_xi,
+    solve_paper,
+)
 from scipy.integrate import solve_ivp
 from scipy.linalg import solve_continuous_are
 
 from bmppc_control import FunnelExitWarning, paper_example, simulate
-from bmppc_control.paper.example import CONTROLLERS
+from bmppc_control.paper.example import CONTROLLERS, DERIVATIVE_TAU, TUNED
 
 T = np.linspace(0.0, 20.0, 2001)
 T_STAR = math.log(2.0 / (0.02 * 0.01))
@@ -67,35 +75,86 @@ def test_bmppc_band_tighter_than_refmod(runs):
     assert rm.held and bm.held
 
 
+A_LIN = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-2, 1, -1, 0], [1, -2, 0, -1]], dtype=float)
+B_LIN = np.vstack([np.zeros((2, 2)), np.eye(2)])
+R_LIN = np.eye(2) / 25.0                    # Bryson: 1/5^2
+
+
+def _bryson(p):
+    return np.diag([1 / p["x1_max"] ** 2] * 2 + [1 / p.get("x2_max", 1.0) ** 2] * 2)
+
+
+def _rest(n_filters):
+    """X0 with every hand-written filter at rest on yd(0) = (0, 1)."""
+    return [*X0, 0.0, 1.0] + [0.0, 0.0] * (n_filters - 1)
+
+
 def test_lqr_gain_and_trajectory_against_riccati_by_hand(runs):
-    A = np.array([[0, 0, 1, 0], [0, 0, 0, 1], [-2, 1, -1, 0], [1, -2, 0, -1]], dtype=float)
-    B = np.vstack([np.zeros((2, 2)), np.eye(2)])
-    Q = np.diag([400.0, 400.0, 1.0, 1.0])  # Bryson: 1/0.05^2, 1/1^2
-    R = np.eye(2) / 25.0                    # Bryson: 1/5^2
-    P = solve_continuous_are(A, B, Q, R)
-    K = np.linalg.solve(R, B.T @ P)
+    p = TUNED["lqr"]
+    P = solve_continuous_are(A_LIN, B_LIN, _bryson(p), R_LIN)
+    K = np.linalg.solve(R_LIN, B_LIN.T @ P)
     sc, resp = runs["lqr"]
     np.testing.assert_allclose(sc.law.K, K, rtol=1e-6)
-    # unit DC gain from yd to x1 on the linearization
-    C = np.hstack([np.eye(2), np.zeros((2, 2))])
-    np.testing.assert_allclose(-C @ np.linalg.solve(A - B @ K, B) @ sc.law.N, np.eye(2),
-                               atol=1e-9)
-    sol = solve_ivp(linear_rhs(K, sc.law.N), (0, 20), X0, method="Radau", t_eval=T,
-                    rtol=1e-10, atol=1e-12)
+    sol = solve_ivp(lqr2dof_rhs(K, DERIVATIVE_TAU), (0, 20), _rest(2), method="Radau",
+                    t_eval=T, rtol=1e-10, atol=1e-12)
+    assert sol.success and resp.x.shape == sol.y.shape
     assert np.max(np.abs(resp.x - sol.y)) < 1e-4
+    # the one-degree-of-freedom form keeps its unit DC gain from yd to x1
+    from bmppc_control import lqr_controller, paper_plant
+    dc = lqr_controller(paper_plant(), _bryson(p), R_LIN, feedforward="dc")
+    C = np.hstack([np.eye(2), np.zeros((2, 2))])
+    np.testing.assert_allclose(-C @ np.linalg.solve(A_LIN - B_LIN @ K, B_LIN) @ dc.N,
+                               np.eye(2), atol=1e-9)
+    resp_dc = simulate(_loop_with(dc), T, X0)
+    sol = solve_ivp(linear_rhs(K, dc.N), (0, 20), X0, method="Radau", t_eval=T,
+                    rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(resp_dc.x - sol.y)) < 1e-4
+
+
+def _loop_with(law, blocks=()):
+    from bmppc_control import closed_loop, paper_plant, saturation
+    from bmppc_control.paper.example import paper_reference
+    return closed_loop(paper_plant(), law, saturation(5.0, m=2), None,
+                       reference=paper_reference, blocks=blocks)
+
+
+def test_lqi_gain_and_trajectory_against_augmented_riccati_by_hand(runs):
+    p = TUNED["lqi"]
+    Aa = np.block([[A_LIN, np.zeros((4, 2))], [np.eye(2, 4), np.zeros((2, 2))]])
+    Ba = np.vstack([B_LIN, np.zeros((2, 2))])
+    Qa = np.diag([1 / p["x1_max"] ** 2] * 2 + [1.0] * 2 + [1 / p["z_max"] ** 2] * 2)
+    Ka = np.linalg.solve(R_LIN, Ba.T @ solve_continuous_are(Aa, Ba, Qa, R_LIN))
+    K, Ki = Ka[:, :4], Ka[:, 4:]
+    sc, resp = runs["lqi"]
+    np.testing.assert_allclose(sc.law.K, K, rtol=1e-6)
+    np.testing.assert_allclose(sc.law.Ki, Ki, rtol=1e-6)
+    # the default tracking time is the slowest closed-loop pole's time constant
+    poles = np.linalg.eigvals(Aa - Ba @ Ka)
+    assert sc.law.tt == pytest.approx(1 / np.min(np.abs(poles.real)), rel=1e-9)
+    sol = solve_ivp(lqr2dof_rhs(K, DERIVATIVE_TAU, Ki, sc.law.tt), (0, 20), [*_rest(2), 0, 0],
+                    method="Radau", t_eval=T, rtol=1e-10, atol=1e-12)
+    assert sol.success and np.max(np.abs(resp.x - sol.y)) < 1e-4
 
 
 def test_pid_matches_independent(runs):
-    kp, ki, kd = 25.0, 27.0, 8.0
-    tt = math.sqrt((kp / ki) * (kd / kp))
-    sol = solve_ivp(pid_rhs(kp, ki, kd, tt), (0, 20), [*X0, 0, 0], method="Radau", t_eval=T,
-                    rtol=1e-10, atol=1e-12)
+    w = TUNED["pid"]["omega"]
+    kp, ki, kd = 3 * w**2 - 2, w**3, 3 * w - 1
+    tt = TUNED["pid"]["tt_scale"] * math.sqrt((kp / ki) * (kd / kp))
+    sol = solve_ivp(pid_error_rhs(kp, ki, kd, tt, DERIVATIVE_TAU), (0, 20), [*_rest(1), 0, 0],
+                    method="Radau", t_eval=T, rtol=1e-10, atol=1e-12)
     sc, resp = runs["pid"]
-    assert sc.law.nstates == 2
+    assert sc.law.nstates == 2 and sc.law.input_labels[4:6] == ["yd[0]", "yd[1]"]
     assert np.max(np.abs(resp.x - sol.y)) < 1e-4
-    # the linearization x'' + x' + 2x = u under this PID has a triple pole at -3
+    # the linearization x'' + x' + 2x = u under this PID has a triple pole at -omega
     char = np.poly1d([1, 1 + kd, 2 + kp, ki])
-    np.testing.assert_allclose(np.sort(char.r.real), [-3, -3, -3], atol=1e-4)
+    np.testing.assert_allclose(np.sort(char.r.real), [-w] * 3, rtol=1e-3)
+    # the derivative on the measurement (no yd') against its own hand-written loop
+    from bmppc_control import pid_controller
+    meas = pid_controller(25.0, 27.0, 8.0, m=2)
+    resp = simulate(_loop_with(meas), T, X0)
+    sol = solve_ivp(pid_rhs(25.0, 27.0, 8.0, math.sqrt(8.0 / 27.0)), (0, 20), [*X0, 0, 0],
+                    method="Radau", t_eval=T, rtol=1e-10, atol=1e-12)
+    assert np.max(np.abs(resp.x - sol.y)) < 1e-4
 
 
 def test_baselines_drop_into_interconnect_by_name():
@@ -105,10 +164,10 @@ def test_baselines_drop_into_interconnect_by_name():
     from bmppc_control import paper_plant, reference_signal, saturation
     from bmppc_control.paper.example import paper_reference
 
-    for name in ("lqr", "pid"):
-        law = paper_example(name).law
-        loop = ct.interconnect([paper_plant(), saturation(5.0, m=2), law,
+    for name in ("lqr", "lqi", "pid"):
+        sc = paper_example(name)
+        loop = ct.interconnect([paper_plant(), saturation(5.0, m=2), sc.law, *sc.blocks,
                                 reference_signal(paper_reference, 2)], inplist=[],
                                outlist=["x1[0]", "x1[1]"])
-        resp = simulate(loop, np.linspace(0, 2, 21), X0)
+        resp = simulate(loop, np.linspace(0, 2, 21), sc.X0)
         assert resp.success and resp.x.shape[1] == 21

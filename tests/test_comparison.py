@@ -35,26 +35,54 @@ def test_compare_figures(runs):
         row = table[name]
         e = np.array([resp.outputs[resp.output_labels.index(f"e[{j}]")] for j in range(2)])
         u = np.array([resp.outputs[resp.output_labels.index(f"u[{j}]")] for j in range(2)])
+        us = np.array([resp.outputs[resp.output_labels.index(f"usat[{j}]")] for j in range(2)])
+        assert row["cost per call [us]"] > 0
+        assert row["peak|u| commanded"] == pytest.approx(np.max(np.abs(u)), rel=1e-12)
+        if name == "standard_ppc":
+            continue
         assert row["IAE"] == pytest.approx(_trapz(resp.t, np.abs(e).sum(axis=0)), rel=1e-9)
         assert row["ISE"] == pytest.approx(_trapz(resp.t, (e**2).sum(axis=0)), rel=1e-9)
-        assert row["int|u|"] == pytest.approx(_trapz(resp.t, np.abs(u).sum(axis=0)), rel=1e-9)
-        assert 0 <= row["saturated fraction"] <= 1
-        assert row["cost per call [us]"] > 0
+        assert row["int|u| commanded"] == pytest.approx(_trapz(resp.t, np.abs(u).sum(axis=0)),
+                                                        rel=1e-9)
+        assert row["int|usat|"] == pytest.approx(_trapz(resp.t, np.abs(us).sum(axis=0)),
+                                                 rel=1e-9)
+        assert row["int usat^2"] == pytest.approx(_trapz(resp.t, (us**2).sum(axis=0)), rel=1e-9)
+        tv = sum(abs(us[j, k + 1] - us[j, k]) for j in range(2) for k in range(len(T) - 1))
+        assert row["TV(usat)"] == pytest.approx(tv, rel=1e-9)
+        # transient window [1 s, t*) and the settling instant, by hand on the grid
+        emax = np.abs(e).max(axis=0)
+        t_star = np.log(2.0 / (0.02 * 0.01))
+        mid = (T >= 1.0) & (T < t_star)
+        assert row["max|e| [1 s, t*)"] == pytest.approx(emax[mid].max(), rel=1e-12)
+        last_out = max(k for k in range(len(T)) if emax[k] >= 0.01)
+        assert row["settling time"] == pytest.approx(T[last_out + 1], rel=1e-12)
+        sat = [float(np.any(np.abs(u[:, k] - us[:, k]) > 1e-12)) for k in range(len(T))]
+        assert row["saturated time [s]"] == pytest.approx(_trapz(resp.t, np.array(sat)),
+                                                          rel=1e-9)
+        # the commanded effort of a static-gain baseline exceeds what the plant receives
+        assert row["int|u| commanded"] >= row["int|usat|"] - 1e-9
     states = {n: table[n]["controller states"] for n in CONTROLLERS}
-    assert states == {"bmppc": 1, "standard_ppc": 0, "refmod_ppc": 4, "lqr": 0, "pid": 2}
+    # the derivative filters count: 2 per order per channel
+    assert states == {"bmppc": 1, "standard_ppc": 0, "refmod_ppc": 4, "lqr": 4, "lqi": 6,
+                      "pid": 4}
     assert table["standard_ppc"]["exit time"] == pytest.approx(0.3277, abs=1e-3)
     assert table["standard_ppc"]["own funnel held"] is False
-    assert table["standard_ppc"]["max|e| steady"] is None  # ended before t*
+    # a run that ended early fills no column that needs the horizon, and says so
+    for col in ("IAE", "max|e| steady", "int|usat|", "settling time", "nominal funnel held"):
+        assert table["standard_ppc"][col] is None
+    assert table.horizon == pytest.approx(T[-1])
+    row_text = next(line for line in str(table).splitlines() if line.startswith("standard_ppc"))
+    assert row_text.count("ended") >= 9
     assert table["bmppc"]["own funnel held"] and table["refmod_ppc"]["own funnel held"]
     assert table["bmppc"]["own steady width"] < 0.005 < 0.01 < table["refmod_ppc"][
         "own steady width"]
     assert table["bmppc"]["max|e| steady"] < 0.005
-    assert table["lqr"]["own funnel held"] is None and table["lqr"]["nominal funnel held"] is False
+    assert table["lqr"]["own funnel held"] is None
     text = str(table)
     assert all(n in text for n in CONTROLLERS) and all(c in text for c in COLUMNS)
     assert "<table>" in table._repr_html_()
     csv = table.to_csv()
-    assert csv.splitlines()[0].split(",")[0] == "controller" and len(csv.splitlines()) == 6
+    assert csv.splitlines()[0].split(",")[0] == "controller" and len(csv.splitlines()) == 1 + len(CONTROLLERS)
 
 
 def test_compare_without_scenarios_and_from_a_list(runs):

@@ -4,7 +4,8 @@
 - :mod:`.modification`: the sigma-generator (8)-(10);
 - :mod:`.performance`: performance functions (19); :mod:`.mappings`: T;
 - :mod:`.law`: the PPC recursion (12)-(18) and the law block;
-- :mod:`.baselines`: standard PPC, reference modification, LQR and PID;
+- :mod:`.baselines`: standard PPC and reference modification;
+  :mod:`.linear`: two-degree-of-freedom LQR, LQI and PID, the reference-derivative filter;
 - :mod:`.faults`: actuator faults, disturbances and sensor noise;
 - :mod:`.reference`: the reference y_d as a block; :mod:`.wiring`: :func:`closed_loop`;
   :mod:`.adapters`: python-control controllers on the same signals;
@@ -20,8 +21,10 @@ from .baselines import (
     ReferenceModification,
     RefModPPCLaw,
     StandardPPCLaw,
+    lqi_controller,
     lqr_controller,
     pid_controller,
+    reference_derivatives,
     reference_modification,
     refmod_ppc_law,
     standard_ppc_law,
@@ -49,13 +52,13 @@ from .wiring import closed_loop
 
 __all__ = [
     "actuator_effectiveness", "ActuatorEffectiveness", "check_conditions", "closed_loop",
-    "Disturbance", "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0",
-    "FunnelExit", "FunnelLaw", "get_mapping", "initial_violations", "lqr_controller",
-    "Mapping", "PerformanceFunction", "pid_controller", "PIDController", "ppc_law", "PPCLaw",
-    "PPCSignals", "reference_modification", "reference_signal", "ReferenceModification",
-    "ReferenceSignal", "refmod_ppc_law", "RefModPPCLaw", "sampled", "sampled_controller",
-    "sampled_loop", "SampledLoop", "Saturation", "saturation", "sensor_noise", "SensorNoise",
-    "sigma_generator", "SigmaGenerator", "standard_ppc_law", "StandardPPCLaw",
-    "state_feedback", "StaticPPCLaw", "step_change", "StepChange", "strict_feedback_plant",
-    "StrictFeedbackPlant",
+    "disturbance", "Disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0",
+    "FunnelExit", "FunnelLaw", "get_mapping", "initial_violations", "lqi_controller",
+    "lqr_controller", "Mapping", "PerformanceFunction", "pid_controller", "PIDController",
+    "ppc_law", "PPCLaw", "PPCSignals", "reference_derivatives", "reference_modification",
+    "reference_signal", "ReferenceModification", "ReferenceSignal", "refmod_ppc_law",
+    "RefModPPCLaw", "sampled", "sampled_controller", "sampled_loop", "SampledLoop",
+    "Saturation", "saturation", "sensor_noise", "SensorNoise", "sigma_generator",
+    "SigmaGenerator", "standard_ppc_law", "StandardPPCLaw", "state_feedback", "StaticPPCLaw",
+    "step_change", "StepChange", "strict_feedback_plant", "StrictFeedbackPlant",
 ]

@@ -10,6 +10,7 @@ from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
 
 from .._display import text_html
+from ..analysis.specification import Specification
 from ..blocks.law import ppc_law
 from ..blocks.modification import sigma_generator
 from ..blocks.performance import ExponentialPerformance
@@ -120,16 +121,44 @@ def paper_plant(
 
 
 #: Controllers :func:`paper_example` can put in the loop.
-CONTROLLERS = ("bmppc", "standard_ppc", "refmod_ppc", "lqr", "pid")
+CONTROLLERS = ("bmppc", "standard_ppc", "refmod_ppc", "lqr", "lqi", "pid")
 
-#: LQR tuning (Bryson's rule): largest acceptable |x1|, |x2| and |u|.
-LQR_BRYSON = {"x1_max": 0.05, "x2_max": 1.0, "u_max": 5.0}
-#: PID tuning: triple closed-loop pole at -omega on x'' + x' + 2x = u.
-PID_OMEGA = 3.0
+#: The Section V task every controller is scored against (docs/baselines.md):
+#: |e_j| < rho_1(t) = 2 e^{-t} + 0.01 for 20 s, and |e_j| < 0.01 from t* = 9.21 s.
+PAPER_SPEC = Specification(ExponentialPerformance(2.01, 0.01, 1.0), band=0.01, T=20.0)
+
+#: Time constant of the filter that gives the linear baselines y_d's derivatives (s).
+DERIVATIVE_TAU = 0.01
+
+#: Each controller's tuning parameters and the ranges the protocol searches
+#: (:func:`~bmppc_control.design.tune_baseline`, log-spaced, the same budget for all).
+#: LQR and LQI: Bryson's rule, the largest acceptable |x1|, |x2| (and integral |z|),
+#: with |u| <= 5; PID: the triple closed-loop pole -omega on x'' + x' + 2x = u and the
+#: back-calculation time tt as a multiple of sqrt(Ti Td); BM-PPC: the gain k of every
+#: step (above 1.84, x(0) is outside the step-2 funnel: |alpha_1(0)| = 1.092 k > 2.01)
+#: and gamma as a fraction of its (c1) bound.
+TUNING_SPACE = {
+    "bmppc": {"k": (0.5, 1.8), "gamma_fraction": (0.1, 0.98)},
+    "lqr": {"x1_max": (1e-3, 0.1), "x2_max": (3e-3, 3.0)},
+    "lqi": {"x1_max": (1e-3, 0.1), "z_max": (1e-4, 1e-1)},
+    "pid": {"omega": (3.0, 60.0), "tt_scale": (0.03, 3.0)},
+}
+
+#: The parameters the protocol keeps (measured by ``tests/test_tuning_protocol.py``,
+#: which runs the search again and fails if these are not its result or if a
+#: baseline stops meeting :data:`PAPER_SPEC`). BM-PPC's are the paper's: k = 1 and
+#: gamma = 0.02, 0.976 of its (c1) bound.
+TUNED = {
+    "bmppc": {"k": 1.0, "gamma_fraction": 0.02 * 20.0 / 4.1 / 0.1},
+    "lqr": {"x1_max": 0.01, "x2_max": 1.0},
+    "lqi": {"x1_max": 0.01, "z_max": 0.01},
+    "pid": {"omega": 10.0, "tt_scale": 1.0},
+}
 
 
-def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Scenario:
-    """The numerical example of Section V with one of five controllers.
+def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
+                  tuning: dict | None = None) -> Scenario:
+    """The numerical example of Section V with one of the comparison's controllers.
 
     The plant, saturation (ubar = 5), reference yd = [sin t, cos t] and
     initial state x1(0) = [-1, 1.6], x2(0) = 0 are those of Section V.
@@ -142,25 +171,39 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
     - ``"refmod_ppc"``: the reconstructed second-order reference
       modification (k_{i,j} = 1, beta_{i,j} = 10, the same rho); see
       :mod:`bmppc_control.blocks.baselines`.
-    - ``"lqr"``: LQR on the linearization at the origin, tuned by Bryson's
-      rule Q = diag(1/0.05^2 I, 1/1^2 I), R = I/5^2 (:data:`LQR_BRYSON`),
-      with a unit-DC-gain reference gain.
-    - ``"pid"``: decentralized PID per channel, derivative on x2 = x1',
-      back-calculation anti-windup; gains place a triple pole at -3 on the
-      per-channel linearization x'' + x' + 2 x = u (kp = 3w^2 - 2 = 25,
-      ki = w^3 = 27, kd = 3w - 1 = 8, tt = sqrt(Ti Td)).
+    - ``"lqr"``: two-degree-of-freedom LQR on the linearization at the
+      origin, u = u_r - K (x - x_r), Bryson's rule
+      Q = diag(1/x1_max^2 I, 1/x2_max^2 I), R = I/5^2, with x_r, u_r from
+      y_d and its derivatives filtered by s^k / (0.01 s + 1)^k.
+    - ``"lqi"``: the same with integral action on e and back-calculation,
+      Qi = I / z_max^2.
+    - ``"pid"``: decentralized PID per channel, derivative on the error
+      (kd (yd_d1 - x2), yd_d1 filtered as above), back-calculation; gains
+      place a triple pole at -omega on the per-channel linearization
+      x'' + x' + 2 x = u (kp = 3w^2 - 2, ki = w^3, kd = 3w - 1,
+      tt = tt_scale sqrt(Ti Td)).
+
+    The linear baselines' parameters are those the tuning protocol keeps
+    (:data:`TUNED`, searched over :data:`TUNING_SPACE` against
+    :data:`PAPER_SPEC`); BM-PPC's are the paper's.
 
     Parameters
     ----------
-    controller : {"bmppc", "standard_ppc", "refmod_ppc", "lqr", "pid"}, optional
+    controller : {"bmppc", "standard_ppc", "refmod_ppc", "lqr", "lqi", "pid"}, optional
     X0 : array_like, optional
-        Plant initial state (default x1(0) = [-1, 1.6], x2(0) = 0).
+        Plant initial state (default x1(0) = [-1, 1.6], x2(0) = 0). A
+        derivative filter starts at rest on y_d(0), so the scenario's
+        ``X0`` then holds every state of the loop.
+    tuning : dict, optional
+        Overrides of the controller's :data:`TUNED` parameters (the names of
+        :data:`TUNING_SPACE`).
 
     Returns
     -------
     Scenario
         ``sigma`` holds the modification block (the sigma-generator for
-        BM-PPC, the filter chain for ``refmod_ppc``) or None.
+        BM-PPC, the filter chain for ``refmod_ppc``) or None; ``blocks`` the
+        derivative filter of a linear baseline.
 
     Examples
     --------
@@ -170,17 +213,27 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
     ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]']
     >>> paper_example("refmod_ppc").closed_loop.nstates   # 4 plant + 2m filter states
     8
+    >>> lqr = paper_example("lqr")                         # 4 plant + 2 x 2 filter states
+    >>> lqr.closed_loop.nstates, lqr.X0.tolist()[4:]      # the filter at rest on yd(0)
+    (8, [0.0, 1.0, 0.0, 0.0])
     """
-    from ..blocks.baselines import (
+    from ..blocks.baselines import reference_modification, refmod_ppc_law, standard_ppc_law
+    from ..blocks.linear import (
+        lqi_controller,
         lqr_controller,
         pid_controller,
-        reference_modification,
-        refmod_ppc_law,
-        standard_ppc_law,
+        reference_derivatives,
     )
 
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; available: {list(CONTROLLERS)}")
+    p = dict(TUNED.get(controller, {}))
+    if tuning:
+        unknown = set(tuning) - set(p)
+        if unknown:
+            raise ValueError(f"tuning of {controller!r} takes {sorted(p)}, got "
+                             f"{sorted(unknown)}")
+        p.update(tuning)
     x0 = PAPER_X0.copy() if X0 is None else np.asarray(X0, dtype=float).reshape(-1)
     if x0.shape != (4,):
         raise ValueError(f"X0 must hold the 4 plant states [x11, x12, x21, x22], got {x0.shape}")
@@ -188,24 +241,60 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None) -> Sce
     rho = ExponentialPerformance(rho0=2.01, rho_inf=0.01, rate=1.0)
     plant = paper_plant()
     sat = saturation(5.0, m=2)
-    mod = None
+    mod, blocks = None, ()
     if controller == "bmppc":
-        mod = sigma_generator(2, beta=10.0, mu=mu, gamma=0.02, uhat=20.0)
-        law = ppc_law(k=1.0, c=[0.8, 1.0], mu=mu, rho=[rho, rho], m=2)
+        c = [0.8, 1.0]
+        bound = min(10.0 * 0.01 / ci for ci in c)          # (c1): gamma uhat / mu < it
+        mod = sigma_generator(2, beta=10.0, mu=mu, gamma=p["gamma_fraction"] * bound * mu / 20.0,
+                              uhat=20.0)
+        law = ppc_law(k=p["k"], c=c, mu=mu, rho=[rho, rho], m=2)
     elif controller == "standard_ppc":
         law = standard_ppc_law(1.0, [rho, rho], m=2)
     elif controller == "refmod_ppc":
         mod = reference_modification(2, 2, beta=10.0)
         law = refmod_ppc_law(1.0, [rho, rho], m=2)
-    elif controller == "lqr":
-        b = LQR_BRYSON
-        Q = np.diag([1 / b["x1_max"] ** 2] * 2 + [1 / b["x2_max"] ** 2] * 2)
-        law = lqr_controller(plant, Q, np.eye(2) / b["u_max"] ** 2)
+    elif controller in ("lqr", "lqi"):
+        Q = np.diag([1 / p["x1_max"] ** 2] * 2 + [1 / p.get("x2_max", 1.0) ** 2] * 2)
+        R = np.eye(2) / 5.0**2
+        law = (lqr_controller(plant, Q, R) if controller == "lqr" else
+               lqi_controller(plant, Q, R, np.eye(2) / p["z_max"] ** 2))
+        blocks = (reference_derivatives(2, order=2, tau=DERIVATIVE_TAU),)
     else:
-        w = PID_OMEGA
-        law = pid_controller(3 * w**2 - 2, w**3, 3 * w - 1, m=2)
-    loop = closed_loop(plant, law, sat, mod, reference=paper_reference)
-    return Scenario(plant, sat, mod, law, paper_reference, loop, x0, controller)
+        w = p["omega"]
+        kp, ki, kd = 3 * w**2 - 2, w**3, 3 * w - 1
+        law = pid_controller(kp, ki, kd, m=2, tt=p["tt_scale"] * np.sqrt(kd / ki),
+                             derivative="error")
+        blocks = (reference_derivatives(2, order=1, tau=DERIVATIVE_TAU),)
+    loop = closed_loop(plant, law, sat, mod, reference=paper_reference, blocks=blocks)
+    if blocks:
+        x0 = loop_initial_state(loop, x0, paper_reference(0.0))
+    return Scenario(plant, sat, mod, law, paper_reference, loop, x0, controller, blocks)
+
+
+def loop_initial_state(loop: InterconnectedSystem, plant_X0: ArrayLike,
+                       yd0: ArrayLike) -> np.ndarray:
+    """The whole loop's initial state: the plant at `plant_X0`, every
+    :func:`~bmppc_control.reference_derivatives` filter at rest on y_d(0) = `yd0`
+    (:func:`~bmppc_control.blocks.linear.filter_rest_state`), the rest at zero.
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example
+    >>> from bmppc_control.paper.example import loop_initial_state
+    >>> sc = paper_example("pid")
+    >>> loop_initial_state(sc.closed_loop, [-1, 1.6, 0, 0], [0.0, 1.0]).tolist()
+    [-1.0, 1.6, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
+    """
+    from ..blocks.linear import filter_rest_state
+
+    x0 = np.zeros(loop.nstates)
+    plant_X0 = np.asarray(plant_X0, dtype=float).reshape(-1)
+    x0[:plant_X0.size] = plant_X0                    # the plant comes first (closed_loop)
+    for sub, at in zip(loop.syslist, loop.state_offset, strict=True):
+        if sub.nstates and all(s.startswith("yd_d") for s in sub.output_labels) \
+                and list(sub.input_labels) == [f"yd[{j}]" for j in range(len(yd0))]:
+            x0[at:at + sub.nstates] = filter_rest_state(sub, yd0)
+    return x0
 
 
 def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
@@ -254,6 +343,7 @@ def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
 
 
 __all__ = [
-    "CONTROLLERS", "LQR_BRYSON", "paper_example", "paper_fault_checks", "paper_plant",
-    "paper_reference", "PAPER_X0", "PID_OMEGA", "Scenario",
+    "CONTROLLERS", "DERIVATIVE_TAU", "loop_initial_state", "PAPER_SPEC", "paper_example",
+    "paper_fault_checks", "paper_plant", "paper_reference", "PAPER_X0", "Scenario", "TUNED",
+    "TUNING_SPACE",
 ]

@@ -38,9 +38,10 @@ from ._user import stable
 
 #: The package's files whose text compiled code depends on (the block functions, the
 #: integrator, and this compiler), relative to the package's root.
-_SOURCES = ("blocks/law.py", "blocks/mappings.py", "blocks/performance.py", "blocks/baselines.py",
-            "blocks/saturation.py", "blocks/modification.py", "blocks/plants.py",
-            "blocks/faults.py", "simulation/_radau.py", "simulation/compiled/_cache.py",
+_SOURCES = ("blocks/law.py", "blocks/mappings.py", "blocks/performance.py",
+            "blocks/baselines.py", "blocks/linear.py", "blocks/saturation.py",
+            "blocks/modification.py", "blocks/plants.py", "blocks/faults.py",
+            "simulation/_radau.py", "simulation/compiled/_cache.py",
             "simulation/compiled/_codegen.py", "simulation/compiled/_kernels.py",
             "simulation/compiled/_loop.py", "simulation/compiled/_user.py",
             "simulation/options.py")

@@ -224,9 +224,9 @@ def _pid(b: Builder, sub: PIDController, at: Site) -> None:
     o = b.size
     for gain in ("kp", "ki", "kd", "tt"):
         b.param(v[names[gain]])
-    b.keys.append(("pid", sub.m, sub.use_d))
+    b.keys.append(("pid", sub.m, sub.use_d, sub.use_ref_d, sub.aw))
     args = (f"z[{_sl(at.xs)}], {at.u}, P, {b.offset(o)}, {b.offset(sub.m)}, "
-            f"{b.offset(int(sub.use_d))}")
+            f"{b.offset(int(sub.use_d))}, {b.offset(int(sub.use_ref_d))}, {b.offset(sub.aw)}")
     b.out.append(f"y[{_sl(at.ys)}] = _pid_out({args})")
     b.rhs.append(f"dz[{_sl(at.xs)}] = _pid({args})")
 

@@ -13,7 +13,7 @@ import threading
 
 import numpy as np
 
-from ...blocks.baselines import pid_command, pid_rate, refmod_rate, refmod_states
+from ...blocks.baselines import refmod_rate, refmod_states
 from ...blocks.faults import (
     effective_input,
     hold_index,
@@ -21,6 +21,7 @@ from ...blocks.faults import (
     step_value,
 )
 from ...blocks.law import funnel_margin, recursion, split_law_input, step_margins
+from ...blocks.linear import pid_command, pid_inputs, pid_rate
 from ...blocks.mappings import LOG, TAN, guarded, log_value, tan_value
 from ...blocks.modification import (
     enhancement_term,
@@ -57,7 +58,7 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
 _KERNELS = (guarded, log_value, tan_value, exponential_rho, recursion, split_law_input,
             step_margins, funnel_margin, saturate, input_norm, saturation_deficiency,
             enhancement_term, sigma_rate, strict_feedback_step, step_value, effective_input,
-            hold_index, measured, refmod_rate, refmod_states, pid_command, pid_rate,
+            hold_index, measured, refmod_rate, refmod_states, pid_command, pid_inputs, pid_rate,
             interpolated_inputs, disturbed_step)
 
 # Block kernels: the wiring of one block's functions to the run-time parameter
@@ -119,23 +120,20 @@ def _refmod(z, u, P, o, n, m):
                        P[o]).reshape(n * m)
 
 
-def _pid_parts(z, u, P, o, m, d):
-    # P[o:]: kp, ki, kd, tt (m each); inputs x1, (x2 when d), yd, usat
-    off = 2 * m if d else m
-    x2 = np.zeros(m)
-    if d:
-        x2[:] = u[m:2 * m]
-    return pid_command(u[:m], x2, u[off:off + m], z, P[o:o + m], P[o + 2 * m:o + 3 * m])
+def _pid_parts(z, u, P, o, m, d, rd):
+    # P[o:]: kp, ki, kd, tt (m each); inputs x1, (x2 when d), yd, (yd_d1 when rd), usat
+    x1, x2, yd, ydd, usat = pid_inputs(u, m, d, rd)
+    e, v = pid_command(x1, x2, yd, ydd, z, P[o:o + m], P[o + 2 * m:o + 3 * m])
+    return e, v, usat
 
 
-def _pid_out(z, u, P, o, m, d):
-    return _pid_parts(z, u, P, o, m, d)[1]
+def _pid_out(z, u, P, o, m, d, rd, aw):
+    return _pid_parts(z, u, P, o, m, d, rd)[1]
 
 
-def _pid(z, u, P, o, m, d):
-    e, v = _pid_parts(z, u, P, o, m, d)
-    off = 2 * m if d else m
-    return pid_rate(e, v, u[off + m:off + 2 * m], P[o + m:o + 2 * m], P[o + 3 * m:o + 4 * m])
+def _pid(z, u, P, o, m, d, rd, aw):
+    e, v, usat = _pid_parts(z, u, P, o, m, d, rd)
+    return pid_rate(e, v, usat, P[o + m:o + 2 * m], P[o + 3 * m:o + 4 * m], aw)
 
 
 def _inputs(t, P, o, ni):
