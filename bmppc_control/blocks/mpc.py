@@ -1,0 +1,512 @@
+"""A constrained MPC baseline through python-control's optimal-control module.
+
+:func:`mpc_controller` builds a discrete-time model predictive controller
+with the hard input constraint |u_j| <= ubar_j, on the problem that
+`control.optimal` solves (:class:`control.optimal.OptimalControlProblem`,
+the problem :func:`control.optimal.create_mpc_iosystem` wraps):
+
+- model: the plant's linearization (`control.linearize` at (xeq, ueq, t))
+  discretized under zero-order hold (`control.sample_system`), augmented
+  with the reference as exogenous states r_{k+1} = r_k + dt v_k,
+  v_{k+1} = v_k: y_d is extrapolated linearly over the horizon from its
+  current sample and a filtered derivative of it. No preview of the future
+  reference is used; the controller gets y_d and what a causal filter of
+  y_d gives, as BM-PPC gets y_d;
+- cost: sum_{k<N} e_k' Q e_k + (u_k - ueq)' R (u_k - ueq) + e_N' P e_N
+  with e = x - [r; v; 0; ...] (`control.optimal.quadratic_cost` on the
+  augmented state) and P the discrete LQR Riccati solution by default;
+- constraint: |u_k| <= ubar at every step of the horizon, as bounds on the
+  decision variables (the inputs of the shooting problem) or as
+  `control.optimal.input_range_constraint`.
+
+:func:`reference_derivative` is the discrete filter of y_d samples that
+gives v, and :func:`mpc_loop` wires plant, saturation, reference, filter
+and MPC into a :class:`~bmppc_control.blocks.sampled.SampledLoop` for
+:func:`~bmppc_control.simulate_sampled`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import control as ct
+import control.optimal as opt
+import numpy as np
+from control import NonlinearIOSystem
+from numpy.typing import ArrayLike
+
+from .._signals import param_key, vector
+from .._validation import check_int, finite_array, positive_scalar, real_scalar
+from .reference import reference_signal
+from .sampled import SampledLoop, check_dt, sampled
+from .saturation import saturation
+from .wiring import require_signals
+
+#: Ways :func:`mpc_controller` imposes |u| <= ubar.
+CONSTRAINT_FORMS = ("bounds", "trajectory")
+
+
+class ReferenceDerivative(NonlinearIOSystem):
+    """Discrete filtered derivative of y_d samples; created by :func:`reference_derivative`."""
+
+    m: int
+    tau_key: str
+    #: yd_dot[j] depends on the current sample yd[j].
+    feedthrough = True
+
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as at construction."""
+        p = self.params if params is None else {**self.params, **params}
+        return {self.tau_key: positive_scalar(p[self.tau_key], self.tau_key, allow_zero=True)}
+
+
+def reference_derivative(m: int, dt: float, tau: float = 0.0, *, name: str = "yd_filter"
+                         ) -> ReferenceDerivative:
+    """Create the discrete filtered derivative of the reference samples y_d[k].
+
+    v_k = a v_{k-1} + (1 - a) (y_d[k] - y_d[k-1]) / dt with a = tau / (tau + dt):
+    the backward-Euler discretization of s / (tau s + 1) (tau = 0: the plain
+    backward difference). At the first sample (state ``started`` = 0) there
+    is no previous sample and v = 0. Only past and present samples of y_d
+    are used.
+
+    Parameters
+    ----------
+    m : int
+        Channels.
+    dt : float
+        Sample period (s), > 0.
+    tau : float, optional
+        Filter time constant (s), >= 0 (default 0).
+    name : str, optional
+        Block name; ``params["<name>.tau"]``.
+
+    Returns
+    -------
+    ReferenceDerivative
+        Discrete-time block, inputs ``yd[j]``, outputs ``yd_dot[j]``, states
+        ``<name>.prev[j]``, ``<name>.v[j]``, ``<name>.started``.
+
+    Examples
+    --------
+    >>> from bmppc_control.blocks.mpc import reference_derivative
+    >>> f = reference_derivative(1, 0.1)
+    >>> x = f.dynamics(0.0, [0.0, 0.0, 0.0], [1.0])      # first sample: v = 0
+    >>> f.output(0.1, x, [1.5]).tolist()                # (1.5 - 1.0) / 0.1
+    [5.0]
+    """
+    m, dt = check_int(m, "m"), check_dt(dt)
+    key = param_key(name, "tau")
+    tau = positive_scalar(tau, "tau", allow_zero=True)
+
+    def rate(t, x, u, params):
+        tau_ = real_scalar(params[key], key)
+        if x[2 * m] == 0:
+            return np.concatenate([u[:m], np.zeros(m), [1.0]])
+        a = tau_ / (tau_ + dt)
+        v = a * x[m:2 * m] + (1 - a) * (u[:m] - x[:m]) / dt
+        return np.concatenate([u[:m], v, [1.0]])
+
+    def out(t, x, u, params):
+        return rate(t, x, u, params)[m:2 * m]
+
+    states = vector(f"{name}.prev", m) + vector(f"{name}.v", m) + [f"{name}.started"]
+    sys = ReferenceDerivative(rate, out, inputs=vector("yd", m), outputs=vector("yd_dot", m),
+                              states=states, params={key: tau}, name=name, dt=dt)
+    sys.m, sys.tau_key = m, key
+    return sys
+
+
+class MPCController(NonlinearIOSystem):
+    """The receding-horizon controller of :func:`mpc_controller`.
+
+    One :meth:`control.optimal.OptimalControlProblem.compute_trajectory` per
+    sample: the output (first move) and the next state (the optimal input
+    plan, the state python-control's own MPC block keeps) come from the same
+    solve, warm-started by the previous plan shifted by one step.
+
+    Attributes
+    ----------
+    ocp : control.optimal.OptimalControlProblem
+        The finite-horizon problem, on the augmented model ``model``.
+    model : control.StateSpace
+        Discrete augmented model, states [x, r, v].
+    Ad, Bd : ndarray
+        The plant's discretized linearization.
+    P : ndarray
+        Terminal weight on the error e_N.
+    ubar : ndarray, shape (m,)
+    horizon : int
+        N: the number of moves optimized (N + 1 time points, the last move
+        only enters the terminal point and is not used).
+    stats : dict
+        ``solves``, ``failures`` (solver not successful), ``solve_time``
+        (seconds, total), measured at each solve; :meth:`reset_stats`.
+    """
+
+    def reset_stats(self) -> None:
+        """Set ``stats`` to zero."""
+        self.stats = {"solves": 0, "failures": 0, "solve_time": 0.0}
+
+    def plan(self, t: float, xplan: ArrayLike, u: ArrayLike) -> np.ndarray:
+        """The optimal input plan (m, N + 1) at the sample (t, plan state, inputs)."""
+        xplan = np.asarray(xplan, dtype=float).reshape(-1)
+        u = np.asarray(u, dtype=float).reshape(-1)
+        key = (float(t), xplan.tobytes(), u.tobytes())
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        m, nx = self.m, self.nx
+        z0 = np.concatenate([u[:nx], u[nx:nx + m], u[nx + m:nx + 2 * m]])
+        if not np.all(np.isfinite(z0)):
+            raise ValueError(f"{self.name}: non-finite input at t = {t}: {u.tolist()}")
+        guess = xplan.reshape(m, -1)
+        guess = np.clip(np.hstack([guess[:, 1:], guess[:, -1:]]), -self.ubar[:, None],
+                        self.ubar[:, None])
+        start = time.perf_counter()
+        res = self.ocp.compute_trajectory(z0, initial_guess=guess, print_summary=False)
+        self.stats["solve_time"] += time.perf_counter() - start
+        self.stats["solves"] += 1
+        inputs = np.asarray(res.inputs, dtype=float).reshape(m, -1)
+        if not res.success or not np.all(np.isfinite(inputs)):
+            self.stats["failures"] += 1
+            if not np.all(np.isfinite(inputs)):
+                inputs = guess
+        # the solver meets the bounds to its tolerance; the command meets them exactly
+        inputs = np.clip(inputs, -self.ubar[:, None], self.ubar[:, None])
+        self._cache = (key, inputs)
+        return inputs
+
+
+def _cost_gradient(Phi: np.ndarray, Gam: np.ndarray, Qbar: np.ndarray, Rbar: np.ndarray,
+                   ocp_ref: list) -> Callable[[np.ndarray], np.ndarray]:
+    """The exact gradient of the shooting cost of `control.optimal` for the linear model:
+    with Z = Phi z0 + Gam U (U input-major as python-control orders its coefficients),
+    J = Z' Qbar Z + U' Rbar U and dJ/dU = 2 Gam' Qbar Z + 2 Rbar U; z0 is the
+    problem's current initial state (``ocp.x``, set by ``compute_trajectory``)."""
+    GQ = Gam.T @ Qbar
+
+    def jac(U):
+        z0 = np.asarray(ocp_ref[0].x, dtype=float)
+        return 2.0 * (GQ @ (Phi @ z0 + Gam @ U) + Rbar @ U)
+
+    return jac
+
+
+def prediction_matrices(A: np.ndarray, B: np.ndarray, N: int
+                        ) -> tuple[np.ndarray, np.ndarray]:
+    """(Phi, Gam) with [z_0; ...; z_N] = Phi z_0 + Gam U for z_{k+1} = A z_k + B u_k.
+
+    U stacks the N + 1 inputs input-major, U = [u_0(0..N), u_1(0..N), ...], as
+    `control.optimal` orders its shooting coefficients; u_N enters no state.
+    """
+    nz, m = B.shape
+    Phi = np.zeros(((N + 1) * nz, nz))
+    Gam = np.zeros(((N + 1) * nz, m * (N + 1)))
+    Ak = np.eye(nz)
+    for k in range(N + 1):
+        Phi[k * nz:(k + 1) * nz] = Ak
+        Ak = A @ Ak
+    for k in range(1, N + 1):
+        for i in range(k):
+            blk = np.linalg.matrix_power(A, k - 1 - i) @ B
+            for j in range(m):
+                Gam[k * nz:(k + 1) * nz, j * (N + 1) + i] = blk[:, j]
+    return Phi, Gam
+
+
+def mpc_controller(
+    plant: NonlinearIOSystem, ubar: ArrayLike, *, dt: float, horizon: int, Q: ArrayLike,
+    R: ArrayLike, P: ArrayLike | None = None, xeq: ArrayLike | None = None,
+    ueq: ArrayLike | None = None, t: float = 0.0, constraint: str = "bounds",
+    gradient: bool = True, minimize_options: dict | None = None, name: str = "mpc",
+) -> MPCController:
+    """Constrained linear MPC on the plant's discretized linearization, tracking y_d.
+
+    The model is ``control.linearize(plant, xeq, ueq, t)`` sampled by
+    ``control.sample_system(..., dt, "zoh")``: (Ad, Bd). The plant's
+    nonlinearity and any drift it has at (xeq, ueq) (for the Section V plant,
+    the cubic terms and the -[sin t, cos t] term) are not in the model; the
+    feedback has to absorb them. The model is augmented with the reference
+    as exogenous states, z = [x, r, v]:
+
+        x_{k+1} = Ad x_k + Bd u_k,  r_{k+1} = r_k + dt v_k,  v_{k+1} = v_k,
+
+    with r_0 = y_d(t_k) and v_0 = yd_dot[k] (a filtered derivative of the y_d
+    samples, :func:`reference_derivative`): the reference is extrapolated
+    linearly, with no preview. At each sample the controller solves, with
+    `control.optimal` (an :class:`~control.optimal.OptimalControlProblem`,
+    shooting over the N + 1 inputs of the time points 0, dt, ..., N dt,
+    scipy's SLSQP),
+
+        min sum_{k=0}^{N-1} [e_k' Q e_k + (u_k - ueq)' R (u_k - ueq)] + e_N' P e_N
+        s.t. |u_{k,j}| <= ubar_j,  e_k = x_k - [r_k; v_k; 0; ...]
+
+    and applies u_0. Both quadratic terms are
+    `control.optimal.quadratic_cost` on z. This is the problem
+    `control.optimal.create_mpc_iosystem` builds; the block here solves it
+    once per sample (python-control's block solves it in its output and again
+    in its update), with the same state (the input plan) and warm start.
+
+    Parameters
+    ----------
+    plant : NonlinearIOSystem
+        Continuous plant, inputs ``usat[j]``, states ``x1[j], x2[j], ...``
+        (step-major, m = ``plant.ninputs`` channels).
+    ubar : float or array_like, shape (m,)
+        Input bound(s) > 0 the controller imposes on its own command.
+    dt : float
+        Sample period (s).
+    horizon : int
+        N >= 1 moves.
+    Q : array_like, shape (nx, nx)
+        Weight on the error e = x - x_ref (positive semidefinite).
+    R : array_like, shape (m, m)
+        Weight on u - ueq (positive definite).
+    P : array_like, shape (nx, nx), optional
+        Terminal weight (default: the discrete LQR Riccati solution of
+        (Ad, Bd, Q, R), ``control.dlqr``).
+    xeq, ueq : array_like, optional
+        Linearization point (default the origin); ueq is also the input the
+        cost is centred on.
+    t : float, optional
+        Linearization time.
+    constraint : {"bounds", "trajectory"}, optional
+        ``"bounds"`` (default): |u| <= ubar as bounds on the decision
+        variables (passed to `scipy.optimize.minimize` through the problem's
+        ``minimize_kwargs``; for shooting without a basis the variables are
+        the inputs). ``"trajectory"``: `control.optimal.input_range_constraint`
+        at every time point (the same set, evaluated by simulating the model;
+        slower).
+    gradient : bool, optional
+        Give the solver the exact gradient of the problem's cost (it is
+        quadratic in the inputs; see :func:`prediction_matrices`) instead of
+        finite differences (default True). The cost and constraints the
+        solver sees are python-control's either way.
+    minimize_options : dict, optional
+        ``options`` of `scipy.optimize.minimize` (default ``{"ftol": 1e-9,
+        "maxiter": 200}``).
+    name : str, optional
+        Block name (default ``"mpc"``).
+
+    Returns
+    -------
+    MPCController
+        Discrete-time (``dt > 0``) block with inputs ``plant.state_labels``,
+        ``yd[j]``, ``yd_dot[j]``, states ``<name>.plan{k}[j]`` (the input plan,
+        k = 0..N), outputs ``u[j]``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad plant, shapes, weights or option; each message names the
+        argument.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control import paper_plant
+    >>> from bmppc_control.blocks.mpc import mpc_controller
+    >>> ctrl = mpc_controller(paper_plant(), 5.0, dt=0.1, horizon=5,
+    ...                       Q=np.diag([100.0, 100.0, 1.0, 1.0]), R=0.01 * np.eye(2))
+    >>> ctrl.dt, ctrl.input_labels[4:], ctrl.output_labels
+    (0.1, ['yd[0]', 'yd[1]', 'yd_dot[0]', 'yd_dot[1]'], ['u[0]', 'u[1]'])
+    >>> u = ctrl.output(0.0, ctrl.x0, [-1.0, 1.6, 0, 0, 0, 1, 1, 0])
+    >>> bool(np.all(np.abs(u) <= 5.0))
+    True
+    """
+    if not isinstance(plant, NonlinearIOSystem):
+        raise TypeError(f"plant must be a control.NonlinearIOSystem, got {type(plant).__name__}")
+    if not plant.isctime(strict=True):
+        raise ValueError(f"plant {plant.name!r} must be continuous-time (dt = 0); the MPC "
+                         "samples its linearization itself")
+    dt, N = check_dt(dt), check_int(horizon, "horizon")
+    nx, m = plant.nstates, plant.ninputs
+    if m == 0 or nx % m:
+        raise ValueError(f"plant must have n*m states for its m inputs (step-major x{{i}}[j]); "
+                         f"got {nx} states and {m} inputs")
+    ub = finite_array(ubar, "ubar")
+    ub = np.broadcast_to(ub, (m,)).astype(float) if ub.ndim == 0 or ub.shape == (1,) else ub
+    if ub.shape != (m,):
+        raise ValueError(f"ubar must be a scalar or have shape ({m},), got {ub.shape}")
+    if np.any(ub <= 0):
+        raise ValueError(f"ubar must be > 0, got {ub.tolist()}")
+    xeq = np.zeros(nx) if xeq is None else finite_array(xeq, "xeq").reshape(-1)
+    ueq = np.zeros(m) if ueq is None else finite_array(ueq, "ueq").reshape(-1)
+    if xeq.shape != (nx,) or ueq.shape != (m,):
+        raise ValueError(f"xeq must have shape ({nx},) and ueq shape ({m},), got "
+                         f"{xeq.shape} and {ueq.shape}")
+    Q, R = finite_array(Q, "Q"), finite_array(R, "R")
+    if Q.shape != (nx, nx):
+        raise ValueError(f"Q must have shape ({nx}, {nx}) (one row per plant state), got {Q.shape}")
+    if R.shape != (m, m):
+        raise ValueError(f"R must have shape ({m}, {m}) (one row per input), got {R.shape}")
+    Q, R = (Q + Q.T) / 2, (R + R.T) / 2
+    if np.any(np.linalg.eigvalsh(Q) < -1e-12 * max(1.0, np.abs(Q).max())):
+        raise ValueError("Q must be positive semidefinite")
+    if np.any(np.linalg.eigvalsh(R) <= 0):
+        raise ValueError("R must be positive definite")
+    if constraint not in CONSTRAINT_FORMS:
+        raise ValueError(f"constraint must be one of {list(CONSTRAINT_FORMS)}, got {constraint!r}")
+    real_scalar(t, "t")
+
+    lin = ct.linearize(plant, xeq, ueq, t=float(t))
+    disc = ct.sample_system(ct.ss(lin.A, lin.B, np.eye(nx), 0), dt, method="zoh")
+    Ad, Bd = np.asarray(disc.A), np.asarray(disc.B)
+    if P is None:
+        _, P, _ = ct.dlqr(Ad, Bd, Q, R)
+        P = np.asarray(P)
+    else:
+        P = finite_array(P, "P")
+        if P.shape != (nx, nx):
+            raise ValueError(f"P must have shape ({nx}, {nx}), got {P.shape}")
+        P = (P + P.T) / 2
+        if np.any(np.linalg.eigvalsh(P) < -1e-12 * max(1.0, np.abs(P).max())):
+            raise ValueError("P must be positive semidefinite")
+
+    nz = nx + 2 * m
+    A = np.zeros((nz, nz))
+    A[:nx, :nx] = Ad
+    A[nx:nx + m, nx:nx + m] = np.eye(m)
+    A[nx:nx + m, nx + m:] = dt * np.eye(m)
+    A[nx + m:, nx + m:] = np.eye(m)
+    B = np.zeros((nz, m))
+    B[:nx] = Bd
+    E = np.zeros((nx, 2 * m))                  # x_ref = E [r; v]
+    E[:m, :m] = np.eye(m)
+    if nx >= 2 * m:
+        E[m:2 * m, m:] = np.eye(m)
+    C = np.hstack([np.eye(nx), -E])            # e = C z
+    Qa, Pa = C.T @ Q @ C, C.T @ P @ C
+    zlabels = list(plant.state_labels) + vector("r", m) + vector("v", m)
+    model = ct.ss(A, B, np.eye(nz), 0, dt=dt, states=zlabels, outputs=zlabels,
+                  inputs=vector("u", m), name=f"{name}_model")
+    timepts = dt * np.arange(N + 1)
+    kwargs: dict = {"minimize_method": "SLSQP",
+                    "minimize_options": {"ftol": 1e-9, "maxiter": 200}
+                    if minimize_options is None else dict(minimize_options)}
+    mk: dict = {}
+    cons = None
+    if constraint == "bounds":
+        mk["bounds"] = [(-ub[j], ub[j]) for j in range(m) for _ in range(N + 1)]
+    else:
+        cons = [opt.input_range_constraint(model, -ub, ub)]
+    ocp_ref: list = []
+    if gradient:
+        Phi, Gam = prediction_matrices(A, B, N)
+        Qbar = np.zeros(((N + 1) * nz,) * 2)
+        for k in range(N):
+            Qbar[k * nz:(k + 1) * nz, k * nz:(k + 1) * nz] = Qa
+        Qbar[N * nz:, N * nz:] = Pa
+        Rbar = np.kron(R, np.eye(N + 1))
+        # the gradient of (u - ueq)' R (u - ueq) summed over k < N
+        ueq_vec = np.repeat(ueq, N + 1)
+        base = _cost_gradient(Phi, Gam, Qbar, Rbar, ocp_ref)
+
+        def jac(U, _base=base, _off=Rbar @ ueq_vec):
+            return _base(U) - 2.0 * _off
+        mk["jac"] = jac
+    if mk:
+        kwargs["minimize_kwargs"] = mk
+    ocp = opt.OptimalControlProblem(
+        model, timepts, opt.quadratic_cost(model, Qa, R, u0=ueq), trajectory_constraints=cons,
+        terminal_cost=opt.quadratic_cost(model, Pa, R, u0=ueq), **kwargs)
+    ocp_ref.append(ocp)
+
+    inputs = list(plant.state_labels) + vector("yd", m) + vector("yd_dot", m)
+    states = [f"{name}.plan{k}[{j}]" for j in range(m) for k in range(N + 1)]
+
+    def update(t, x, u, params):
+        return self_.plan(t, x, u).reshape(-1)
+
+    def output(t, x, u, params):
+        return self_.plan(t, x, u)[:, 0]
+
+    self_ = MPCController(update, output, inputs=inputs, outputs=vector("u", m), states=states,
+                          params={}, name=name, dt=dt)
+    self_.ocp, self_.model, self_.Ad, self_.Bd, self_.P = ocp, model, Ad, Bd, P
+    self_.Q, self_.R, self_.ueq, self_.ubar, self_.horizon = Q, R, ueq, ub, N
+    self_.m, self_.nx, self_.constraint = m, nx, constraint
+    self_.x0 = np.zeros(len(states))
+    self_._cache = None
+    self_.reset_stats()
+    return self_
+
+
+def mpc_loop(
+    plant: NonlinearIOSystem, reference: Callable[[float], np.ndarray], *,
+    ubar: ArrayLike, dt: float, horizon: int, Q: ArrayLike, R: ArrayLike, tau: float = 0.0,
+    sat: NonlinearIOSystem | None = None, name: str = "controller", **mpc_options,
+) -> SampledLoop:
+    """The sampled loop of an MPC baseline: reference, derivative filter, MPC and saturation.
+
+    The discrete controller (period `dt`) is the interconnection, by signal
+    name, of :func:`~bmppc_control.blocks.reference.reference_signal` made
+    discrete by :func:`~bmppc_control.blocks.sampled.sampled`,
+    :func:`reference_derivative` (``yd[j]`` -> ``yd_dot[j]``),
+    :func:`mpc_controller` and the saturation (by default
+    ``saturation(ubar, m=m)``, sampled); the plant receives the held
+    ``usat[j]``. Simulate it with :func:`~bmppc_control.simulate_sampled`;
+    the response carries ``e[j] = x1[j] - yd[j]``, ``u[j]`` and ``usat[j]``,
+    as :func:`~bmppc_control.compare` reads them.
+
+    Parameters
+    ----------
+    plant : NonlinearIOSystem
+        Continuous plant, inputs ``usat[j]``, outputs its states ``x{i}[j]``.
+    reference : callable
+        ``yd(t) -> (m,)``.
+    ubar, dt, horizon, Q, R
+        As for :func:`mpc_controller`; `ubar` also sets the default saturation.
+    tau : float, optional
+        Time constant of the derivative filter (default 0: backward difference).
+    sat : NonlinearIOSystem, optional
+        Continuous saturation block (``u[j]`` -> ``usat[j]``) to use instead.
+    name : str, optional
+        Name of the controller interconnection.
+    **mpc_options
+        Further keywords of :func:`mpc_controller` (``P``, ``xeq``, ``ueq``,
+        ``constraint``, ``gradient``, ``minimize_options``, ``name``).
+
+    Returns
+    -------
+    SampledLoop
+        ``loop.controller.mpc`` is the :class:`MPCController` (its ``stats``
+        count the solves of the runs).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control import paper_plant, simulate_sampled
+    >>> from bmppc_control.paper.example import paper_reference, PAPER_X0
+    >>> from bmppc_control.blocks.mpc import mpc_loop
+    >>> loop = mpc_loop(paper_plant(), paper_reference, ubar=5.0, dt=0.1, horizon=5,
+    ...                 Q=np.diag([100.0, 100.0, 1.0, 1.0]), R=0.01 * np.eye(2))
+    >>> resp = simulate_sampled(loop, np.linspace(0, 0.3, 4), PAPER_X0)
+    >>> resp.success, bool(np.all(np.abs(resp.outputs[6:8]) <= 5.0))
+    (True, True)
+    """
+    require_signals(plant, "plant")
+    m = plant.ninputs
+    dt = check_dt(dt)
+    if not callable(reference):
+        raise TypeError("reference must be a callable yd(t) -> (m,)")
+    ctrl = mpc_controller(plant, ubar, dt=dt, horizon=horizon, Q=Q, R=R, **mpc_options)
+    if sat is None:
+        sat = saturation(np.broadcast_to(np.asarray(ubar, dtype=float), (m,)).copy(), m=m)
+    require_signals(sat, "sat", inputs=vector("u", m), outputs=vector("usat", m))
+    blocks = [sampled(reference_signal(reference, m), dt),
+              reference_derivative(m, dt, tau, name=f"{ctrl.name}_yd_filter"), ctrl,
+              sampled(sat, dt)]
+    inplist = list(plant.state_labels)
+    outlist = vector("usat", m) + vector("u", m) + vector("yd_dot", m)
+    con = ct.interconnect(blocks, inplist=inplist, outlist=outlist, inputs=inplist,
+                          outputs=outlist, name=name, dt=dt)
+    con.mpc = ctrl
+    return SampledLoop(plant, con)
+
+
+__all__ = [
+    "CONSTRAINT_FORMS", "mpc_controller", "mpc_loop", "MPCController", "prediction_matrices",
+    "reference_derivative", "ReferenceDerivative",
+]
