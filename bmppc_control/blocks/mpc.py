@@ -302,6 +302,16 @@ def mpc_controller(
         For a bad plant, shapes, weights or option; each message names the
         argument.
 
+    Notes
+    -----
+    Cost: one SLSQP solve over m (N + 1) variables per sample, each cost
+    evaluation a python-control simulation of the model over the horizon.
+    On Section V (dt = 0.05 s, N = 10) a solve took about 40 ms with one BLAS
+    thread (``OPENBLAS_NUM_THREADS=1``); with a multithreaded BLAS on a
+    loaded 2-core machine, 5-10x more (its threads spin between the
+    solver's small operations). The solver's bounds are met to its
+    tolerance and the command is clipped to them exactly.
+
     Examples
     --------
     >>> import numpy as np
