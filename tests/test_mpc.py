@@ -126,11 +126,11 @@ def test_trajectory_constraint_form_agrees(ctrl):
 def test_signal_names(ctrl):
     assert ctrl.dt == DT
     assert ctrl.input_labels == ["x1[0]", "x1[1]", "x2[0]", "x2[1]", "yd[0]", "yd[1]",
-                                 "yd_dot[0]", "yd_dot[1]"]
+                                 "yd_d1[0]", "yd_d1[1]"]
     assert ctrl.output_labels == ["u[0]", "u[1]"]
     assert ctrl.nstates == 2 * (N + 1) and ctrl.state_labels[0] == "mpc.plan0[0]"
     f = reference_derivative(2, DT)
-    assert f.input_labels == ["yd[0]", "yd[1]"] and f.output_labels == ["yd_dot[0]", "yd_dot[1]"]
+    assert f.input_labels == ["yd[0]", "yd[1]"] and f.output_labels == ["yd_d1[0]", "yd_d1[1]"]
     assert list(f.params) == ["yd_filter.tau"]
 
 
@@ -179,7 +179,7 @@ def test_short_closed_loop_run():
     resp = simulate_sampled(loop, np.linspace(0, 1.5, 16), PAPER_X0)
     assert resp.success
     labels = list(resp.output_labels)
-    for s in ["usat[0]", "u[0]", "yd_dot[0]", "e[0]", "e[1]"]:
+    for s in ["usat[0]", "u[0]", "yd_d1[0]", "e[0]", "e[1]"]:
         assert s in labels
     y = resp.outputs
     assert np.all(np.isfinite(y))

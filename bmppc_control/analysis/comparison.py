@@ -120,22 +120,27 @@ def _integral(t, y) -> float:
 
 
 def _cost_us(blocks: list[NonlinearIOSystem], inputs: list[np.ndarray], t: float,
-             calls: int = 500, repeats: int = 5) -> float:
-    """Median wall time (us) of one evaluation of every controller block."""
+             calls: int = 500, repeats: int = 5, budget: float = 0.05) -> float:
+    """Median wall time (us) of one evaluation of every controller block: `calls` calls
+    per repeat, fewer for a block slower than `budget` s per repeat (an MPC solve), each
+    at its own instant, so that a block that caches its last solve (the MPC) solves anew."""
     states = [np.zeros(b.nstates) for b in blocks]
 
-    def once():
+    def once(tk):
         for b, x, u in zip(blocks, states, inputs, strict=True):
-            b.output(t, x, u)
+            b.output(tk, x, u)
             if b.nstates:
-                b.dynamics(t, x, u)
+                b.dynamics(tk, x, u)
 
-    once()
+    start = time.perf_counter()
+    once(t)
+    first = time.perf_counter() - start
+    calls = max(1, min(calls, int(budget / max(first, 1e-9))))
     times = []
-    for _ in range(repeats):
+    for r in range(repeats):
         start = time.perf_counter()
-        for _ in range(calls):
-            once()
+        for k in range(calls):
+            once(t + 1e-9 * (1 + k + r * calls))
         times.append((time.perf_counter() - start) / calls)
     return float(np.median(times) * 1e6)
 

@@ -52,7 +52,7 @@ class ReferenceDerivative(NonlinearIOSystem):
 
     m: int
     tau_key: str
-    #: yd_dot[j] depends on the current sample yd[j].
+    #: yd_d1[j] depends on the current sample yd[j].
     feedthrough = True
 
     def checked_params(self, params: dict | None = None) -> dict:
@@ -85,7 +85,7 @@ def reference_derivative(m: int, dt: float, tau: float = 0.0, *, name: str = "yd
     Returns
     -------
     ReferenceDerivative
-        Discrete-time block, inputs ``yd[j]``, outputs ``yd_dot[j]``, states
+        Discrete-time block, inputs ``yd[j]``, outputs ``yd_d1[j]``, states
         ``<name>.prev[j]``, ``<name>.v[j]``, ``<name>.started``.
 
     Examples
@@ -112,10 +112,25 @@ def reference_derivative(m: int, dt: float, tau: float = 0.0, *, name: str = "yd
         return rate(t, x, u, params)[m:2 * m]
 
     states = vector(f"{name}.prev", m) + vector(f"{name}.v", m) + [f"{name}.started"]
-    sys = ReferenceDerivative(rate, out, inputs=vector("yd", m), outputs=vector("yd_dot", m),
+    sys = ReferenceDerivative(rate, out, inputs=vector("yd", m), outputs=vector("yd_d1", m),
                               states=states, params={key: tau}, name=name, dt=dt)
     sys.m, sys.tau_key = m, key
     return sys
+
+
+_BLAS = None
+
+
+def _one_blas_thread():
+    """A context in which BLAS runs on one thread. The shooting problem's linear algebra
+    is small: a multithreaded BLAS spinning between SLSQP's steps made each solve about
+    10x slower on a 2-core machine (45 s against 4.7 s for 5 s of Section V)."""
+    global _BLAS
+    from threadpoolctl import ThreadpoolController
+
+    if _BLAS is None:
+        _BLAS = ThreadpoolController()
+    return _BLAS.limit(limits=1, user_api="blas")
 
 
 class MPCController(NonlinearIOSystem):
@@ -164,7 +179,8 @@ class MPCController(NonlinearIOSystem):
         guess = np.clip(np.hstack([guess[:, 1:], guess[:, -1:]]), -self.ubar[:, None],
                         self.ubar[:, None])
         start = time.perf_counter()
-        res = self.ocp.compute_trajectory(z0, initial_guess=guess, print_summary=False)
+        with _one_blas_thread():
+            res = self.ocp.compute_trajectory(z0, initial_guess=guess, print_summary=False)
         self.stats["solve_time"] += time.perf_counter() - start
         self.stats["solves"] += 1
         inputs = np.asarray(res.inputs, dtype=float).reshape(m, -1)
@@ -232,7 +248,7 @@ def mpc_controller(
 
         x_{k+1} = Ad x_k + Bd u_k,  r_{k+1} = r_k + dt v_k,  v_{k+1} = v_k,
 
-    with r_0 = y_d(t_k) and v_0 = yd_dot[k] (a filtered derivative of the y_d
+    with r_0 = y_d(t_k) and v_0 = yd_d1[k] (a filtered derivative of the y_d
     samples, :func:`reference_derivative`): the reference is extrapolated
     linearly, with no preview. At each sample the controller solves, with
     `control.optimal` (an :class:`~control.optimal.OptimalControlProblem`,
@@ -293,7 +309,7 @@ def mpc_controller(
     -------
     MPCController
         Discrete-time (``dt > 0``) block with inputs ``plant.state_labels``,
-        ``yd[j]``, ``yd_dot[j]``, states ``<name>.plan{k}[j]`` (the input plan,
+        ``yd[j]``, ``yd_d1[j]``, states ``<name>.plan{k}[j]`` (the input plan,
         k = 0..N), outputs ``u[j]``.
 
     Raises
@@ -320,7 +336,7 @@ def mpc_controller(
     >>> ctrl = mpc_controller(paper_plant(), 5.0, dt=0.1, horizon=5,
     ...                       Q=np.diag([100.0, 100.0, 1.0, 1.0]), R=0.01 * np.eye(2))
     >>> ctrl.dt, ctrl.input_labels[4:], ctrl.output_labels
-    (0.1, ['yd[0]', 'yd[1]', 'yd_dot[0]', 'yd_dot[1]'], ['u[0]', 'u[1]'])
+    (0.1, ['yd[0]', 'yd[1]', 'yd_d1[0]', 'yd_d1[1]'], ['u[0]', 'u[1]'])
     >>> u = ctrl.output(0.0, ctrl.x0, [-1.0, 1.6, 0, 0, 0, 1, 1, 0])
     >>> bool(np.all(np.abs(u) <= 5.0))
     True
@@ -423,7 +439,7 @@ def mpc_controller(
         terminal_cost=opt.quadratic_cost(model, Pa, R, u0=ueq), **kwargs)
     ocp_ref.append(ocp)
 
-    inputs = list(plant.state_labels) + vector("yd", m) + vector("yd_dot", m)
+    inputs = list(plant.state_labels) + vector("yd", m) + vector("yd_d1", m)
     states = [f"{name}.plan{k}[{j}]" for j in range(m) for k in range(N + 1)]
 
     def update(t, x, u, params):
@@ -453,7 +469,7 @@ def mpc_loop(
     The discrete controller (period `dt`) is the interconnection, by signal
     name, of :func:`~bmppc_control.blocks.reference.reference_signal` made
     discrete by :func:`~bmppc_control.blocks.sampled.sampled`,
-    :func:`reference_derivative` (``yd[j]`` -> ``yd_dot[j]``),
+    :func:`reference_derivative` (``yd[j]`` -> ``yd_d1[j]``),
     :func:`mpc_controller` and the saturation (by default
     ``saturation(ubar, m=m)``, sampled); the plant receives the held
     ``usat[j]``. Simulate it with :func:`~bmppc_control.simulate_sampled`;
@@ -509,7 +525,7 @@ def mpc_loop(
               reference_derivative(m, dt, tau, name=f"{ctrl.name}_yd_filter"), ctrl,
               sampled(sat, dt)]
     inplist = list(plant.state_labels)
-    outlist = vector("usat", m) + vector("u", m) + vector("yd_dot", m)
+    outlist = vector("usat", m) + vector("u", m) + vector("yd_d1", m)
     con = ct.interconnect(blocks, inplist=inplist, outlist=outlist, inputs=inplist,
                           outputs=outlist, name=name, dt=dt)
     con.mpc = ctrl

@@ -28,7 +28,7 @@ import numpy as np
 
 from .._display import cell, html_table, text_table
 from ..analysis.specification import Specification
-from ..simulation import BMPPCWarning, simulate
+from ..simulation import BMPPCWarning
 
 #: Simulations per controller in :func:`tune_baseline` (the same for every controller):
 #: half on a grid over the whole space, half on a finer grid around the best of those.
@@ -175,7 +175,7 @@ def tune_baseline(name: str, build: Callable[..., object], space: Mapping[str, t
             sc = build(**params)
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", BMPPCWarning)
-                resp = simulate(sc.closed_loop, t, sc.X0, **options)
+                resp = sc.simulate(t, **options)
         except ValueError:            # refused by the blocks' own checks: (c1), X0 outside
             trials.append((params, float("inf"), float("inf")))
             continue

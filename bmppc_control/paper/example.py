@@ -32,8 +32,10 @@ class Scenario:
         The blocks (``sigma`` is None for laws without modification).
     reference : callable
         ``yd(t) -> (m,)``.
-    closed_loop : InterconnectedSystem
-        The four blocks, the reference and the error junction, interconnected.
+    closed_loop : InterconnectedSystem or SampledLoop
+        The four blocks, the reference and the error junction, interconnected
+        (a :class:`~bmppc_control.SampledLoop` for a sampled controller; run
+        either with :meth:`simulate`).
     X0 : ndarray
         Plant initial state.
     controller : str
@@ -54,21 +56,46 @@ class Scenario:
     controller: str
     blocks: tuple = ()
 
+    def simulate(self, T: ArrayLike, **options):
+        """Run the scenario's loop from its X0: :func:`~bmppc_control.simulate`, or
+        :func:`~bmppc_control.simulate_sampled` for a sampled loop (an MPC baseline).
+
+        Parameters
+        ----------
+        T : array_like or float
+            Output times, or a final time.
+        **options
+            Options of the simulate function that runs the loop.
+
+        Returns
+        -------
+        SimulationResponse
+        """
+        from ..blocks.sampled import SampledLoop
+        from ..simulation import simulate, simulate_sampled
+
+        run = simulate_sampled if isinstance(self.closed_loop, SampledLoop) else simulate
+        return run(self.closed_loop, T, self.X0, **options)
+
     def __str__(self) -> str:
         loop = self.closed_loop
         blocks = ", ".join(f"{role} {b.name!r} ({type(b).__name__})" for role, b in (
             ("plant", self.plant), ("saturation", self.saturation), ("sigma", self.sigma),
             ("law", self.law)) if b is not None)
+        if isinstance(loop, NonlinearIOSystem):
+            what = (f"  closed loop {loop.name!r}: {loop.nstates} states {loop.state_labels}, "
+                    f"{loop.ninputs} inputs, outputs {loop.output_labels}")
+        else:
+            what = f"  {loop!r}"
         return "\n".join([
-            f"Scenario {self.controller!r}: {blocks}",
-            f"  closed loop {loop.name!r}: {loop.nstates} states {loop.state_labels}, "
-            f"{loop.ninputs} inputs, outputs {loop.output_labels}",
+            f"Scenario {self.controller!r}: {blocks}", what,
             f"  X0 = {np.asarray(self.X0).tolist()}, yd(0) = "
             f"{np.asarray(self.reference(0.0)).tolist()}",
         ])
 
     def __repr__(self) -> str:
-        return f"<Scenario {self.controller!r}: loop {self.closed_loop.name!r}>"
+        name = getattr(self.closed_loop, "name", type(self.closed_loop).__name__)
+        return f"<Scenario {self.controller!r}: loop {name!r}>"
 
     def _repr_html_(self) -> str:
         return text_html(str(self))
@@ -121,7 +148,7 @@ def paper_plant(
 
 
 #: Controllers :func:`paper_example` can put in the loop.
-CONTROLLERS = ("bmppc", "standard_ppc", "refmod_ppc", "lqr", "lqi", "pid")
+CONTROLLERS = ("bmppc", "standard_ppc", "refmod_ppc", "lqr", "lqi", "pid", "mpc")
 
 #: The Section V task every controller is scored against (docs/baselines.md):
 #: |e_j| < rho_1(t) = 2 e^{-t} + 0.01 for 20 s, and |e_j| < 0.01 from t* = 9.21 s.
@@ -142,7 +169,13 @@ TUNING_SPACE = {
     "lqr": {"x1_max": (1e-3, 0.1), "x2_max": (3e-3, 3.0)},
     "lqi": {"x1_max": (1e-3, 0.1), "z_max": (1e-4, 1e-1)},
     "pid": {"omega": (3.0, 60.0), "tt_scale": (0.03, 3.0)},
+    "mpc": {"x1_max": (1e-3, 0.1), "x2_max": (3e-3, 3.0)},
 }
+
+#: The MPC baseline's sample period and horizon (s, steps): a 0.5 s horizon at 20 Hz,
+#: where a longer horizon or a shorter period stopped paying for its solve time
+#: (docs/baselines.md has the study).
+MPC_DT, MPC_HORIZON = 0.05, 10
 
 #: The parameters the protocol keeps (measured by ``tests/test_tuning_protocol.py``,
 #: which runs the search again and fails if these are not its result or if a
@@ -153,6 +186,7 @@ TUNED = {
     "lqr": {"x1_max": 0.01, "x2_max": 1.0},
     "lqi": {"x1_max": 0.01, "z_max": 0.01},
     "pid": {"omega": 10.0, "tt_scale": 1.0},
+    "mpc": {"x1_max": 0.01, "x2_max": 1.0},
 }
 
 
@@ -177,6 +211,10 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
       y_d and its derivatives filtered by s^k / (0.01 s + 1)^k.
     - ``"lqi"``: the same with integral action on e and back-calculation,
       Qi = I / z_max^2.
+    - ``"mpc"``: constrained linear MPC (:func:`~bmppc_control.blocks.mpc.mpc_controller`,
+      python-control's optimal-control problem) at dt = 0.05 s over 10 steps,
+      |u| <= 5, Bryson's weights as for the LQR, y_d extrapolated from its
+      sample and a filtered difference; a sampled loop.
     - ``"pid"``: decentralized PID per channel, derivative on the error
       (kd (yd_d1 - x2), yd_d1 filtered as above), back-calculation; gains
       place a triple pole at -omega on the per-channel linearization
@@ -189,7 +227,7 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
 
     Parameters
     ----------
-    controller : {"bmppc", "standard_ppc", "refmod_ppc", "lqr", "lqi", "pid"}, optional
+    controller : {"bmppc", "standard_ppc", "refmod_ppc", "lqr", "lqi", "pid", "mpc"}, optional
     X0 : array_like, optional
         Plant initial state (default x1(0) = [-1, 1.6], x2(0) = 0). A
         derivative filter starts at rest on y_d(0), so the scenario's
@@ -259,6 +297,14 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
         law = (lqr_controller(plant, Q, R) if controller == "lqr" else
                lqi_controller(plant, Q, R, np.eye(2) / p["z_max"] ** 2))
         blocks = (reference_derivatives(2, order=2, tau=DERIVATIVE_TAU),)
+    elif controller == "mpc":
+        from ..blocks.mpc import mpc_loop
+
+        Q = np.diag([1 / p["x1_max"] ** 2] * 2 + [1 / p["x2_max"] ** 2] * 2)
+        loop = mpc_loop(plant, paper_reference, ubar=5.0, dt=MPC_DT, horizon=MPC_HORIZON, Q=Q,
+                        R=np.eye(2) / 5.0**2, tau=DERIVATIVE_TAU, sat=sat)
+        return Scenario(plant, sat, None, loop.controller.mpc, paper_reference, loop, x0,
+                        controller)
     else:
         w = p["omega"]
         kp, ki, kd = 3 * w**2 - 2, w**3, 3 * w - 1
@@ -344,6 +390,7 @@ def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
 
 __all__ = [
     "CONTROLLERS", "DERIVATIVE_TAU", "loop_initial_state", "PAPER_SPEC", "paper_example",
-    "paper_fault_checks", "paper_plant", "paper_reference", "PAPER_X0", "Scenario", "TUNED",
+    "paper_fault_checks", "paper_plant", "paper_reference", "PAPER_X0", "MPC_DT", "MPC_HORIZON",
+    "Scenario", "TUNED",
     "TUNING_SPACE",
 ]
