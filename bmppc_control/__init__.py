@@ -28,11 +28,13 @@ from .analysis import (
     ComparisonTable,
     ConstraintReport,
     ResponseCheck,
+    Specification,
     Theorem2Bounds,
     check_response,
     compare,
     constraint_report,
     plot_comparison,
+    plot_error_overlay,
     plot_monte_carlo,
     plot_response,
     theorem2_bounds,
@@ -85,6 +87,7 @@ from .blocks import (
     strict_feedback_plant,
 )
 from .design import (
+    BaselineTuning,
     CaseTimeout,
     Design,
     PeriodSearch,
@@ -95,6 +98,7 @@ from .design import (
     largest_safe_period,
     sweep,
     tune,
+    tune_baseline,
 )
 from .paper import MonteCarloTable, Scenario, paper_example, paper_plant, paper_reference
 from .simulation import (
@@ -126,21 +130,23 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "actuator_effectiveness", "ActuatorEffectiveness", "BMPPCWarning", "CacheWarning",
-    "CaseTimeout", "check_conditions", "check_response", "closed_loop", "compare",
-    "ComparisonTable", "constraint_report", "ConstraintReport", "Design", "Disturbance",
-    "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0", "FunnelExit",
-    "FunnelExitError", "FunnelExitWarning", "FunnelLaw", "FunnelMarginWarning", "get_mapping",
-    "largest_safe_period", "lqi_controller", "lqr_controller", "Mapping", "MonteCarloTable",
-    "paper_example", "paper_plant", "paper_reference", "PerformanceFunction", "PeriodSearch",
-    "pid_controller", "PIDController", "plot_comparison", "plot_monte_carlo", "plot_response",
-    "ppc_law", "PPCLaw", "PPCSignals", "reference_derivatives", "reference_modification",
-    "reference_signal", "ReferenceModification", "ReferenceSignal", "refmod_ppc_law",
-    "RefModPPCLaw", "ResponseCheck", "sampled", "sampled_controller", "sampled_loop",
-    "SampledLoop", "SampledReferenceWarning", "SampledStats", "saturation", "Saturation",
-    "Scenario", "sensor_noise", "SensorNoise", "sigma_generator", "SigmaGenerator", "simulate",
-    "simulate_sampled", "SimulationResponse", "SolverStats", "SolverWarning",
+    "actuator_effectiveness", "ActuatorEffectiveness", "BaselineTuning", "BMPPCWarning",
+    "CacheWarning", "CaseTimeout", "check_conditions", "check_response", "closed_loop",
+    "compare", "ComparisonTable", "constraint_report", "ConstraintReport", "Design",
+    "Disturbance", "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0",
+    "FunnelExit", "FunnelExitError", "FunnelExitWarning", "FunnelLaw", "FunnelMarginWarning",
+    "get_mapping", "largest_safe_period", "lqi_controller", "lqr_controller", "Mapping",
+    "MonteCarloTable", "paper_example", "paper_plant", "paper_reference", "PerformanceFunction",
+    "PeriodSearch", "pid_controller", "PIDController", "plot_comparison", "plot_error_overlay",
+    "plot_monte_carlo", "plot_response", "ppc_law", "PPCLaw", "PPCSignals",
+    "reference_derivatives", "reference_modification", "reference_signal",
+    "ReferenceModification", "ReferenceSignal", "refmod_ppc_law", "RefModPPCLaw",
+    "ResponseCheck", "sampled", "sampled_controller", "sampled_loop", "SampledLoop",
+    "SampledReferenceWarning", "SampledStats", "saturation", "Saturation", "Scenario",
+    "sensor_noise", "SensorNoise", "sigma_generator", "SigmaGenerator", "simulate",
+    "simulate_sampled", "SimulationResponse", "SolverStats", "SolverWarning", "Specification",
     "standard_ppc_law", "StandardPPCLaw", "state_feedback", "step_change", "StepChange",
     "strict_feedback_plant", "StrictFeedbackPlant", "sweep", "SweepInterrupted", "SweepResult",
-    "theorem2_bounds", "Theorem2Bounds", "Trial", "tune", "TuneResult", "UserFunctionError",
+    "theorem2_bounds", "Theorem2Bounds", "Trial", "tune", "tune_baseline", "TuneResult",
+    "UserFunctionError",
 ]

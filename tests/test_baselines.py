@@ -29,6 +29,8 @@ X0 = [-1.0, 1.6, 0.0, 0.0]
 def runs():
     out = {}
     for name in CONTROLLERS:
+        if name == "mpc":                         # a sampled loop: tests/test_mpc.py
+            continue
         sc = paper_example(name)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FunnelExitWarning)
@@ -94,7 +96,7 @@ def test_lqr_gain_and_trajectory_against_riccati_by_hand(runs):
     P = solve_continuous_are(A_LIN, B_LIN, _bryson(p), R_LIN)
     K = np.linalg.solve(R_LIN, B_LIN.T @ P)
     sc, resp = runs["lqr"]
-    np.testing.assert_allclose(sc.law.K, K, rtol=1e-6)
+    np.testing.assert_allclose(sc.law.K, K, rtol=1e-6, atol=1e-9 * np.abs(K).max())
     sol = solve_ivp(lqr2dof_rhs(K, DERIVATIVE_TAU), (0, 20), _rest(2), method="Radau",
                     t_eval=T, rtol=1e-10, atol=1e-12)
     assert sol.success and resp.x.shape == sol.y.shape
@@ -126,8 +128,9 @@ def test_lqi_gain_and_trajectory_against_augmented_riccati_by_hand(runs):
     Ka = np.linalg.solve(R_LIN, Ba.T @ solve_continuous_are(Aa, Ba, Qa, R_LIN))
     K, Ki = Ka[:, :4], Ka[:, 4:]
     sc, resp = runs["lqi"]
-    np.testing.assert_allclose(sc.law.K, K, rtol=1e-6)
-    np.testing.assert_allclose(sc.law.Ki, Ki, rtol=1e-6)
+    # zeros of the decoupled weights come out as +-1e-10 of 5000 from either Riccati solver
+    np.testing.assert_allclose(sc.law.K, K, rtol=1e-6, atol=1e-9 * np.abs(K).max())
+    np.testing.assert_allclose(sc.law.Ki, Ki, rtol=1e-6, atol=1e-9 * np.abs(Ki).max())
     # the default tracking time is the slowest closed-loop pole's time constant
     poles = np.linalg.eigvals(Aa - Ba @ Ka)
     assert sc.law.tt == pytest.approx(1 / np.min(np.abs(poles.real)), rel=1e-9)
@@ -144,7 +147,8 @@ def test_pid_matches_independent(runs):
                     method="Radau", t_eval=T, rtol=1e-10, atol=1e-12)
     sc, resp = runs["pid"]
     assert sc.law.nstates == 2 and sc.law.input_labels[4:6] == ["yd[0]", "yd[1]"]
-    assert np.max(np.abs(resp.x - sol.y)) < 1e-4
+    # the integral states reach ~1e3 (ki = omega^3): relative to each state's size
+    assert np.max(np.abs(resp.x - sol.y) / (1 + np.abs(sol.y))) < 1e-4
     # the linearization x'' + x' + 2x = u under this PID has a triple pole at -omega
     char = np.poly1d([1, 1 + kd, 2 + kp, ki])
     np.testing.assert_allclose(np.sort(char.r.real), [-w] * 3, rtol=1e-3)

@@ -19,7 +19,7 @@ def runs():
         sc[name] = paper_example(name)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", FunnelExitWarning)
-            res[name] = simulate(sc[name].closed_loop, T, sc[name].X0)
+            res[name] = sc[name].simulate(T)
     return sc, res
 
 
@@ -63,8 +63,13 @@ def test_compare_figures(runs):
         assert row["int|u| commanded"] >= row["int|usat|"] - 1e-9
     states = {n: table[n]["controller states"] for n in CONTROLLERS}
     # the derivative filters count: 2 per order per channel
+    # the MPC keeps its input plan, m (N + 1) = 22 values
     assert states == {"bmppc": 1, "standard_ppc": 0, "refmod_ppc": 4, "lqr": 4, "lqi": 6,
-                      "pid": 4}
+                      "pid": 4, "mpc": 22}
+    # the MPC never commands beyond ubar = 5; the static-gain LQR commands far beyond it
+    assert table["mpc"]["peak|u| commanded"] <= 5.0 + 1e-9
+    assert table["mpc"]["saturated time [s]"] == 0.0
+    assert table["lqr"]["peak|u| commanded"] > 5.0
     assert table["standard_ppc"]["exit time"] == pytest.approx(0.3277, abs=1e-3)
     assert table["standard_ppc"]["own funnel held"] is False
     # a run that ended early fills no column that needs the horizon, and says so
@@ -82,7 +87,8 @@ def test_compare_figures(runs):
     assert all(n in text for n in CONTROLLERS) and all(c in text for c in COLUMNS)
     assert "<table>" in table._repr_html_()
     csv = table.to_csv()
-    assert csv.splitlines()[0].split(",")[0] == "controller" and len(csv.splitlines()) == 1 + len(CONTROLLERS)
+    assert csv.splitlines()[0].split(",")[0] == "controller"
+    assert len(csv.splitlines()) == 1 + len(CONTROLLERS)
 
 
 def test_compare_without_scenarios_and_from_a_list(runs):
@@ -108,13 +114,29 @@ def test_plot_comparison_any_set_including_an_exit(runs):
     assert len(fig.axes) == 6 * len(CONTROLLERS)  # 6 rows for n = 2
     assert "funnel exit at t = 0.328 s" in fig.axes[1].get_title()
     # each panel keeps its own range: in the steady-state row the two PPC bands sit
-    # inside the nominal funnel (+-1.15 rho_1 for both), the linear controllers' wider
+    # inside the nominal funnel (+-1.15 rho_1 for both); every panel shows its own data
     lims = {name: fig.axes[len(CONTROLLERS) + c].get_ylim() for c, name in
             enumerate(CONTROLLERS)}
     assert lims["bmppc"] == pytest.approx(lims["refmod_ppc"])
-    assert lims["bmppc"][1] < 0.02 < lims["lqr"][1] < lims["pid"][1]
+    assert lims["bmppc"][1] < 0.02
+    for name in ("lqr", "lqi", "pid", "mpc"):
+        resp = res[name]
+        e = np.abs(resp.outputs[[resp.output_labels.index(f"e[{j}]") for j in range(2)]])
+        steady = e[:, resp.t >= np.log(2 / (0.02 * 0.01))]
+        assert lims[name][1] >= steady.max() > 0
     fig2 = plot_comparison([res["lqr"]])
     assert len(fig2.axes) == 5
+    # the overlay: every run on one log axis (with the nominal funnel) and the zoom
+    fig3 = plot_comparison(res, sc, overlay=True)
+    assert len(fig3.axes) == 6 * len(CONTROLLERS) + 2
+    log_ax, zoom_ax = fig3.subfigs[0].axes
+    assert log_ax.get_yscale() == "log" and len(log_ax.lines) == len(CONTROLLERS) + 1
+    e_pid = np.abs(res["pid"].outputs[[res["pid"].output_labels.index(f"e[{j}]")
+                                       for j in range(2)]]).max(axis=0)
+    line = next(ln for ln in log_ax.lines if ln.get_label() == "pid")
+    np.testing.assert_allclose(line.get_ydata(), np.maximum(e_pid, 1e-12))
+    assert max(zoom_ax.lines[0].get_xdata()) <= 3.0
+    assert "exit at 0.328 s" in "".join(ln.get_label() for ln in log_ax.lines)
     matplotlib.pyplot.close("all")
 
 
@@ -155,13 +177,22 @@ def test_compare_counts_a_plain_run_past_its_exit_as_not_held(runs):
 
 
 def test_each_panel_is_scaled_to_its_own_data(runs):
-    """BM-PPC's steady-state band (< 0.005) and eta1*sigma stay readable beside LQR's 0.15."""
+    """BM-PPC's steady-state band (< 0.005) and eta1*sigma stay readable beside a
+    one-degree-of-freedom LQR's 0.15 (u = -K x + N yd, Bryson x1_max = 0.05)."""
     import matplotlib
+
+    from bmppc_control import closed_loop, lqr_controller, paper_plant, saturation
+    from bmppc_control.paper.example import paper_reference
 
     matplotlib.use("Agg")
     sc, res = runs
-    names = ("bmppc", "lqr", "standard_ppc")
-    fig = plot_comparison({k: res[k] for k in names}, sc)
+    plant = paper_plant()
+    dc = lqr_controller(plant, np.diag([400.0, 400.0, 1.0, 1.0]), np.eye(2) / 25,
+                        feedforward="dc")
+    loop = closed_loop(plant, dc, saturation(5.0, m=2), None, reference=paper_reference)
+    wide = {"bmppc": res["bmppc"], "lqr": simulate(loop, T, sc["bmppc"].X0),
+            "standard_ppc": res["standard_ppc"]}
+    fig = plot_comparison(wide, {k: sc[k] for k in ("bmppc", "standard_ppc")})
     axes = np.array(fig.axes).reshape(6, 3)
     lo, hi = axes[1, 0].get_ylim()                       # BM-PPC, steady-state errors
     assert hi - lo < 0.05 and lo < 0 < hi       # +-1.15 rho_1: the band fills the panel

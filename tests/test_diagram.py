@@ -25,7 +25,8 @@ def lag_loop():
                            outputs=outs)
 
 
-LOOPS = {name: (lambda name=name: paper_example(name).closed_loop) for name in CONTROLLERS}
+LOOPS = {name: (lambda name=name: paper_example(name).closed_loop) for name in CONTROLLERS
+         if name != "mpc"}                       # a sampled loop: tests/test_mpc.py
 LOOPS["actuator lag"] = lag_loop
 
 

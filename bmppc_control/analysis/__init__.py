@@ -3,6 +3,7 @@
 - :mod:`.reports`: :func:`check_response`, :func:`constraint_report`,
   Theorem 2's bounds;
 - :mod:`.comparison`: BM-PPC against other controllers on one plant;
+- :mod:`.specification`: the task every controller of a comparison is scored against;
 - :mod:`.plotting`: the paper's figures.
 
 The checks before a run moved to :mod:`bmppc_control.blocks.conditions`;
@@ -10,7 +11,7 @@ their old names here still work for one release, with a DeprecationWarning.
 """
 
 from .comparison import ComparisonTable, compare
-from .plotting import plot_comparison, plot_monte_carlo, plot_response
+from .plotting import plot_comparison, plot_error_overlay, plot_monte_carlo, plot_response
 from .reports import (
     STATUS,
     ConstraintReport,
@@ -22,6 +23,7 @@ from .reports import (
     theorem2_bounds,
     vector_signal,
 )
+from .specification import Specification
 
 _MOVED = ("check_conditions", "feasible_rho0", "initial_violations", "merge_params")
 
@@ -37,7 +39,8 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "STATUS", "ComparisonTable", "ConstraintReport", "ResponseCheck", "Theorem2Bounds",
-    "check_response", "compare", "constraint_report", "law_inputs", "plot_comparison",
-    "plot_monte_carlo", "plot_response", "theorem2_bounds", "vector_signal",
+    "check_response", "compare", "ComparisonTable", "constraint_report", "ConstraintReport",
+    "law_inputs", "plot_comparison", "plot_error_overlay", "plot_monte_carlo", "plot_response",
+    "ResponseCheck", "Specification", "STATUS", "theorem2_bounds", "Theorem2Bounds",
+    "vector_signal",
 ]

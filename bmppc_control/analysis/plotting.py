@@ -160,10 +160,71 @@ _ROW_LABELS = ["output errors", "steady state", "modification", "step-1 modifica
                "inputs"]
 
 
+def plot_error_overlay(
+    results: Mapping[str, TimeResponseData] | Sequence[TimeResponseData], *,
+    nominal_rho: PerformanceFunction | None = None, zoom: tuple[float, float] = (0.0, 3.0),
+    axes=None,
+):
+    """Every run's max_j |e_j(t)| on one log axis, and the transient on a linear zoom.
+
+    The two panels put all controllers on the same scale (the side-by-side
+    panels of :func:`plot_comparison` each keep their own): the log axis shows
+    the steady-state bands against each other and the nominal funnel rho_1
+    (dashed), the zoom over `zoom` who leaves the initial error fastest.
+
+    Parameters
+    ----------
+    results : mapping of name to TimeResponseData, or a sequence
+        Responses with outputs ``e[j]``.
+    nominal_rho : PerformanceFunction, optional
+        Drawn dashed when given.
+    zoom : (float, float), optional
+        Time window of the transient panel (default 0-3 s).
+    axes : pair of matplotlib Axes, optional
+        Where to draw (default a new figure with two).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    import matplotlib.pyplot as plt
+
+    named = named_results(results)
+    if axes is None:
+        fig, axes = plt.subplots(1, 2, figsize=(12, 3.6), layout="constrained")
+    ax_log, ax_zoom = axes
+    for name, resp in named.items():
+        m = sum(1 for s in resp.output_labels if s.startswith("e["))
+        if m == 0:
+            raise ValueError(f"results[{name!r}] has no outputs e[j]")
+        t = np.asarray(resp.time, dtype=float)
+        emax = np.max(np.abs(vector_signal(resp, "e", m)), axis=0)
+        ended = getattr(resp, "funnel_exit", None) is not None
+        label = name + (f" (exit at {t[-1]:.3g} s)" if ended else "")
+        line, = ax_log.semilogy(t, np.maximum(emax, 1e-12), lw=1.0, label=label)
+        keep = (t >= zoom[0]) & (t <= zoom[1])
+        ax_zoom.plot(t[keep], emax[keep], lw=1.2, color=line.get_color(), label=label)
+    if nominal_rho is not None:
+        t_all = np.concatenate([np.asarray(r.time, dtype=float) for r in named.values()])
+        tt = np.linspace(float(t_all.min()), float(t_all.max()), 2000)
+        rho = np.array([np.min(np.broadcast_to(nominal_rho(tk), (1,))) for tk in tt])
+        ax_log.semilogy(tt, rho, "k--", lw=0.9, label="nominal rho_1")
+        keep = (tt >= zoom[0]) & (tt <= zoom[1])
+        ax_zoom.plot(tt[keep], rho[keep], "k--", lw=0.9, label="nominal rho_1")
+    ax_log.set_title("max_j |e_j| (log)")
+    ax_zoom.set_title(f"transient, {zoom[0]:g}-{zoom[1]:g} s")
+    for ax in axes:
+        ax.set_xlabel("time (s)")
+        ax.grid(True, which="both", alpha=0.3)
+    ax_log.legend(fontsize="small", ncol=2)
+    return ax_log.figure
+
+
 def plot_comparison(
     results: Mapping[str, TimeResponseData] | Sequence[TimeResponseData],
     scenarios: Mapping[str, object] | None = None, *,
     nominal_rho: PerformanceFunction | None = None, fig=None, title: str | None = None,
+    overlay: bool = False,
 ):
     """Side-by-side panels of several runs, as in the paper's comparative figure.
 
@@ -191,6 +252,9 @@ def plot_comparison(
     fig : matplotlib.figure.Figure, optional
     title : str, optional
         Figure title.
+    overlay : bool, optional
+        Add, above the columns, :func:`plot_error_overlay`'s two panels: every
+        run's |e| on one log axis and the transient zoomed (default False).
 
     Returns
     -------
@@ -209,8 +273,13 @@ def plot_comparison(
     steps = max([0] + [c.xi.shape[0] - 1 for c in cols if c.xi is not None])
     rows = 5 + steps
     if fig is None:
-        fig = plt.figure(figsize=(5.5 * len(cols) + 1.5, 2.3 * rows), layout="constrained")
-    axes = fig.subplots(rows, len(cols), squeeze=False)
+        fig = plt.figure(figsize=(5.5 * len(cols) + 1.5, 2.3 * rows + (3.6 if overlay else 0)),
+                         layout="constrained")
+    grid_fig = fig
+    if overlay:
+        top, grid_fig = fig.subfigures(2, 1, height_ratios=[3.6, 2.3 * rows])
+        plot_error_overlay(named, nominal_rho=nominal_rho, axes=top.subplots(1, 2))
+    axes = grid_fig.subplots(rows, len(cols), squeeze=False)
     # every panel keeps the range of its own data: a shared row range would let a
     # baseline's large steady error, or a run that ended before the steady state,
     # flatten BM-PPC's 0.005-wide band and its eta1*sigma trace
@@ -353,5 +422,5 @@ def plot_monte_carlo(table, fig=None, title: str | None = None):
 
 __all__ = [
     "controller_blocks", "first_funnel_rho", "named_results", "plot_comparison",
-    "plot_monte_carlo", "plot_response",
+    "plot_error_overlay", "plot_monte_carlo", "plot_response",
 ]

@@ -64,27 +64,23 @@ def run_paper(out: Path, final_time: float, points: int) -> int:
 
 
 def run_compare(out: Path, final_time: float, points: int) -> int:
-    """Run the five controllers on Section V; write the table (text, CSV) and figures."""
-    import warnings
-
+    """Run every controller of the comparison on Section V (each tuned by the protocol;
+    BM-PPC also with the paper's design); write the table (text, CSV) and figures."""
     import matplotlib
 
     matplotlib.use("Agg")
     from ..analysis.comparison import compare
     from ..analysis.plotting import plot_comparison
-    from ..simulation import FunnelExitWarning, simulate
-    from .example import CONTROLLERS, paper_example
+    from .example import PAPER_SPEC, comparison_scenarios
 
     t = np.linspace(0.0, final_time, points)
-    scenarios, results = {}, {}
-    for name in CONTROLLERS:
-        sc = paper_example(name)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", FunnelExitWarning)
-            resp = simulate(sc.closed_loop, t, sc.X0)
-        scenarios[name], results[name] = sc, resp
-        status = "ok" if resp.success else resp.message
-        print(f"{name:>13}: {resp.solver_stats}; {status}")
+    scenarios, results = comparison_scenarios(), {}
+    for name, sc in scenarios.items():
+        resp = sc.simulate(t, on_exit="quiet")
+        results[name] = resp
+        status = PAPER_SPEC.miss(resp) if final_time >= PAPER_SPEC.T else (
+            "ok" if resp.success else resp.message)
+        print(f"{name:>16}: {resp.solver_stats}; {status}")
     table = compare(results, scenarios)
     print()
     print(table)
@@ -97,8 +93,8 @@ def run_compare(out: Path, final_time: float, points: int) -> int:
                "(b) BM-PPC (this work)": scenarios["bmppc"]}
     plot_comparison(pair, pair_sc, title="Section V comparison (the paper's Fig. of "
                     "comparative results)").savefig(out / "compare.png", dpi=100)
-    plot_comparison(results, scenarios, title="Section V: all controllers").savefig(
-        out / "compare_all.png", dpi=80)
+    plot_comparison(results, scenarios, title="Section V: all controllers",
+                    overlay=True).savefig(out / "compare_all.png", dpi=80)
     print(f"\nwrote {out / 'compare.txt'}, {out / 'compare.csv'}, {out / 'compare.png'} "
           f"and {out / 'compare_all.png'}")
     return 0

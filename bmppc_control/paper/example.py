@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -166,10 +166,10 @@ DERIVATIVE_TAU = 0.01
 #: and gamma as a fraction of its (c1) bound.
 TUNING_SPACE = {
     "bmppc": {"k": (0.5, 1.8), "gamma_fraction": (0.1, 0.98)},
-    "lqr": {"x1_max": (1e-3, 0.1), "x2_max": (3e-3, 3.0)},
+    "lqr": {"x1_max": (1e-4, 0.1), "x2_max": (3e-3, 30.0)},
     "lqi": {"x1_max": (1e-3, 0.1), "z_max": (1e-4, 1e-1)},
     "pid": {"omega": (3.0, 60.0), "tt_scale": (0.03, 3.0)},
-    "mpc": {"x1_max": (1e-3, 0.1), "x2_max": (3e-3, 3.0)},
+    "mpc": {"x1_max": (1e-4, 0.1), "x2_max": (3e-3, 30.0)},
 }
 
 #: The MPC baseline's sample period and horizon (s, steps): a 0.5 s horizon at 20 Hz,
@@ -179,15 +179,18 @@ MPC_DT, MPC_HORIZON = 0.05, 10
 
 #: The parameters the protocol keeps (measured by ``tests/test_tuning_protocol.py``,
 #: which runs the search again and fails if these are not its result or if a
-#: baseline stops meeting :data:`PAPER_SPEC`). BM-PPC's are the paper's: k = 1 and
-#: gamma = 0.02, 0.976 of its (c1) bound.
+#: controller stops meeting :data:`PAPER_SPEC`).
 TUNED = {
-    "bmppc": {"k": 1.0, "gamma_fraction": 0.02 * 20.0 / 4.1 / 0.1},
-    "lqr": {"x1_max": 0.01, "x2_max": 1.0},
-    "lqi": {"x1_max": 0.01, "z_max": 0.01},
-    "pid": {"omega": 10.0, "tt_scale": 1.0},
+    "bmppc": {"k": 1.8, "gamma_fraction": 0.98},
+    "lqr": {"x1_max": 0.004641588833612777, "x2_max": 0.023227910480434745},
+    "lqi": {"x1_max": 0.01291549665086715, "z_max": 0.001},
+    "pid": {"omega": 30.834255984066207, "tt_scale": 0.08347678206623246},
     "mpc": {"x1_max": 0.01, "x2_max": 1.0},
 }
+
+#: BM-PPC's Section V design in the protocol's parameters: k = 1 and gamma = 0.02,
+#: 0.976 of its (c1) bound gamma uhat / mu < beta rho_inf / c = 0.1.
+PAPER_DESIGN = {"k": 1.0, "gamma_fraction": 0.02 * 20.0 / 4.1 / 0.1}
 
 
 def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
@@ -221,9 +224,10 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
       x'' + x' + 2 x = u (kp = 3w^2 - 2, ki = w^3, kd = 3w - 1,
       tt = tt_scale sqrt(Ti Td)).
 
-    The linear baselines' parameters are those the tuning protocol keeps
+    The baselines' parameters are those the tuning protocol keeps
     (:data:`TUNED`, searched over :data:`TUNING_SPACE` against
-    :data:`PAPER_SPEC`); BM-PPC's are the paper's.
+    :data:`PAPER_SPEC`); BM-PPC's are the paper's (:data:`PAPER_DESIGN`;
+    ``tuning=TUNED["bmppc"]`` gives the protocol's).
 
     Parameters
     ----------
@@ -233,7 +237,7 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
         derivative filter starts at rest on y_d(0), so the scenario's
         ``X0`` then holds every state of the loop.
     tuning : dict, optional
-        Overrides of the controller's :data:`TUNED` parameters (the names of
+        Overrides of the controller's parameters (the names of
         :data:`TUNING_SPACE`).
 
     Returns
@@ -265,7 +269,7 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
 
     if controller not in CONTROLLERS:
         raise ValueError(f"unknown controller {controller!r}; available: {list(CONTROLLERS)}")
-    p = dict(TUNED.get(controller, {}))
+    p = dict(PAPER_DESIGN if controller == "bmppc" else TUNED.get(controller, {}))
     if tuning:
         unknown = set(tuning) - set(p)
         if unknown:
@@ -315,6 +319,41 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
     if blocks:
         x0 = loop_initial_state(loop, x0, paper_reference(0.0))
     return Scenario(plant, sat, mod, law, paper_reference, loop, x0, controller, blocks)
+
+
+def comparison_scenarios(names: Sequence[str] | None = None) -> dict[str, Scenario]:
+    """The comparison on Section V: every controller as the tuning protocol leaves it.
+
+    ``"bmppc"`` is the paper's design and ``"bmppc (protocol)"`` BM-PPC tuned by
+    the same protocol as the baselines; ``"standard_ppc"`` and
+    ``"refmod_ppc"`` keep the paper's settings (they are the paper's own
+    comparison); ``"lqr"``, ``"lqi"``, ``"pid"`` and ``"mpc"`` are tuned
+    (:data:`TUNED`).
+
+    Parameters
+    ----------
+    names : sequence of str, optional
+        Which of them (default all, in that order).
+
+    Returns
+    -------
+    dict
+        Name -> :class:`Scenario` (run each with :meth:`Scenario.simulate`).
+
+    Examples
+    --------
+    >>> from bmppc_control.paper.example import comparison_scenarios
+    >>> list(comparison_scenarios(["bmppc", "bmppc (protocol)"]))
+    ['bmppc', 'bmppc (protocol)']
+    """
+    build = {name: (lambda name=name: paper_example(name)) for name in CONTROLLERS}
+    build["bmppc (protocol)"] = lambda: paper_example("bmppc", tuning=TUNED["bmppc"])
+    order = ["bmppc", "bmppc (protocol)"] + [c for c in CONTROLLERS if c != "bmppc"]
+    names = order if names is None else list(names)
+    unknown = [n for n in names if n not in build]
+    if unknown:
+        raise ValueError(f"unknown controllers {unknown}; available: {order}")
+    return {n: build[n]() for n in names}
 
 
 def loop_initial_state(loop: InterconnectedSystem, plant_X0: ArrayLike,
@@ -389,8 +428,7 @@ def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
 
 
 __all__ = [
-    "CONTROLLERS", "DERIVATIVE_TAU", "loop_initial_state", "PAPER_SPEC", "paper_example",
-    "paper_fault_checks", "paper_plant", "paper_reference", "PAPER_X0", "MPC_DT", "MPC_HORIZON",
-    "Scenario", "TUNED",
-    "TUNING_SPACE",
+    "comparison_scenarios", "CONTROLLERS", "DERIVATIVE_TAU", "loop_initial_state", "MPC_DT",
+    "MPC_HORIZON", "PAPER_DESIGN", "paper_example", "paper_fault_checks", "paper_plant",
+    "paper_reference", "PAPER_SPEC", "PAPER_X0", "Scenario", "TUNED", "TUNING_SPACE",
 ]
