@@ -55,3 +55,23 @@ def test_ctrl_c_exits_with_one_line(tmp_path, capsys, monkeypatch):
     monkeypatch.setattr(cli, "run_paper", interrupted)
     assert main(["paper", "--out", str(tmp_path)]) == 130
     assert capsys.readouterr().err == "bmppc: interrupted\n"
+
+
+def test_compare_job_runs_every_controller_with_the_new_columns(tmp_path, capsys):
+    """``bmppc compare`` on a short horizon: every controller of the comparison (MPC
+    included) in the table, the unbiased columns written, the overlay figure drawn."""
+    import warnings
+
+    from bmppc_control.paper.example import comparison_scenarios
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)     # python-control's MPC solver notes
+        assert main(["compare", "--out", str(tmp_path), "--T", "0.5", "--points", "51"]) == 0
+    capsys.readouterr()
+    header, *rows = (tmp_path / "compare.csv").read_text().splitlines()
+    assert [r.split(",")[0] for r in rows] == list(comparison_scenarios())
+    for col in ("int|usat|", "TV(usat)", "saturated time [s]", "max|e| [1 s..t*)",
+                "peak|u| commanded"):
+        assert col in header.split(",")
+    assert "ended" in (tmp_path / "compare.txt").read_text()     # plain PPC's exit at 0.33 s
+    assert (tmp_path / "compare_all.png").stat().st_size > 50_000

@@ -53,7 +53,7 @@ def test_compare_figures(runs):
         emax = np.abs(e).max(axis=0)
         t_star = np.log(2.0 / (0.02 * 0.01))
         mid = (T >= 1.0) & (T < t_star)
-        assert row["max|e| [1 s, t*)"] == pytest.approx(emax[mid].max(), rel=1e-12)
+        assert row["max|e| [1 s..t*)"] == pytest.approx(emax[mid].max(), rel=1e-12)
         last_out = max(k for k in range(len(T)) if emax[k] >= 0.01)
         assert row["settling time"] == pytest.approx(T[last_out + 1], rel=1e-12)
         sat = [float(np.any(np.abs(u[:, k] - us[:, k]) > 1e-12)) for k in range(len(T))]

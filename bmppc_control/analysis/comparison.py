@@ -26,7 +26,7 @@ COLUMNS = {
     "IAE": "integral of sum_j |e_j| dt over the run",
     "IAE transient": "integral of sum_j |e_j| dt over [0, t*)",
     "ISE": "integral of sum_j e_j^2 dt over the run",
-    "max|e| [1 s, t*)": "max |e_j| after the initial error has been left, before t*",
+    "max|e| [1 s..t*)": "max |e_j| after the initial error has been left, before t*",
     "max|e| steady": "max |e_j| for t >= t* (nominal rho_1 within 2 % of rho_inf)",
     "settling time": "first time from which every |e_j| stays below the steady band",
     "nominal funnel held": "|e_j| < rho_{1,j} on the whole run",
@@ -45,7 +45,7 @@ COLUMNS = {
 }
 
 #: The columns a run that ended before the others' horizon cannot fill.
-_NEEDS_HORIZON = ("IAE", "IAE transient", "max|e| [1 s, t*)", "nominal funnel held", "ISE",
+_NEEDS_HORIZON = ("IAE", "IAE transient", "max|e| [1 s..t*)", "nominal funnel held", "ISE",
                   "int|usat|", "int usat^2", "TV(usat)", "saturated time [s]",
                   "int|u| commanded", "settling time", "max|e| steady")
 
@@ -172,7 +172,7 @@ def _figures(name: str, resp: TimeResponseData, nominal_rho, band: float,
     row["IAE transient"] = _integral(t[tr], np.sum(e[:, tr], axis=0)) \
         if t[-1] >= min(t_star, horizon) else None
     mid = (t >= 1.0) & tr
-    row["max|e| [1 s, t*)"] = float(np.max(emax[mid])) \
+    row["max|e| [1 s..t*)"] = float(np.max(emax[mid])) \
         if mid.any() and t[-1] >= min(t_star, horizon) else None
     ex = getattr(resp, "funnel_exit", None)
     row["exit time"] = None if ex is None else ex.time

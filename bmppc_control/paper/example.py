@@ -185,7 +185,7 @@ TUNED = {
     "lqr": {"x1_max": 0.004641588833612777, "x2_max": 0.023227910480434745},
     "lqi": {"x1_max": 0.01291549665086715, "z_max": 0.001},
     "pid": {"omega": 30.834255984066207, "tt_scale": 0.08347678206623246},
-    "mpc": {"x1_max": 0.01, "x2_max": 1.0},
+    "mpc": {"x1_max": 0.00046415888336127773, "x2_max": 30.0},
 }
 
 #: BM-PPC's Section V design in the protocol's parameters: k = 1 and gamma = 0.02,
