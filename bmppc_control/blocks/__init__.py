@@ -33,6 +33,7 @@ from .faults import (
     SensorNoise,
     StepChange,
     actuator_effectiveness,
+    actuator_lag,
     disturbance,
     sensor_noise,
     step_change,
@@ -48,7 +49,8 @@ from .saturation import Saturation, saturation
 from .wiring import closed_loop
 
 __all__ = [
-    "actuator_effectiveness", "ActuatorEffectiveness", "check_conditions", "closed_loop",
+    "actuator_effectiveness", "ActuatorEffectiveness", "actuator_lag", "check_conditions",
+    "closed_loop",
     "Disturbance", "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0",
     "FunnelExit", "FunnelLaw", "get_mapping", "initial_violations", "lqr_controller",
     "Mapping", "PerformanceFunction", "pid_controller", "PIDController", "ppc_law", "PPCLaw",

@@ -11,7 +11,9 @@ through its ``blocks=`` argument, or into `control.interconnect` directly:
 - bounded disturbances ``d{i}[j]`` added to the x_i equations of a plant
   built with ``disturbance=True``;
 - seeded, reproducible sensor noise, ``x{i}[j] = xp{i}[j] + noise``, between
-  a plant built with ``output="xp"`` and the law.
+  a plant built with ``output="xp"`` and the law;
+- a first-order actuator lag ``tau ua' = usat - ua`` (a linear `control.ss`
+  block) between the saturation and a plant built with ``input="ua"``.
 
 Plant parameter uncertainty is the plant factory's business: see
 :func:`~bmppc_control.paper.example.paper_plant`'s parameters.
@@ -22,8 +24,9 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 
+import control as ct
 import numpy as np
-from control import NonlinearIOSystem
+from control import NonlinearIOSystem, StateSpace
 from numpy.typing import ArrayLike
 
 from .._signals import state_names, vector
@@ -225,6 +228,62 @@ def actuator_effectiveness(
                                  outputs, name)
 
 
+def actuator_lag(tau: float | ArrayLike, m: int, *, inputs: str = "usat", outputs: str = "ua",
+                 name: str = "lag") -> StateSpace:
+    """Create a first-order actuator lag: ``ua[j]' = (usat[j] - ua[j]) / tau_j``.
+
+    A linear `control.StateSpace` block (A = -diag(1/tau), B = diag(1/tau),
+    C = I, D = 0), so the compiled path takes it as it is. Put it between
+    the saturation and a plant built with ``input="ua"``; the
+    sigma-generator keeps measuring ``usat``, the command that left the
+    saturation. It starts at rest (ua(0) = 0) unless its states are given.
+
+    Parameters
+    ----------
+    tau : float or array_like, shape (m,)
+        Time constants (s), > 0: one for all channels or one per channel.
+    m : int
+        Number of channels.
+    inputs, outputs : str, optional
+        Names of the input and output vectors (defaults ``"usat"``, ``"ua"``).
+    name : str, optional
+        Block name (its states are ``<name>.ua[j]`` in an interconnect).
+
+    Returns
+    -------
+    control.StateSpace
+        Inputs ``usat[j]``, outputs and states ``ua[j]``; attribute ``tau``
+        (shape (m,)) holds the time constants.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from bmppc_control.blocks.faults import actuator_lag
+    >>> lag = actuator_lag(0.02, 2)
+    >>> lag.input_labels, lag.output_labels, lag.tau.tolist()
+    (['usat[0]', 'usat[1]'], ['ua[0]', 'ua[1]'], [0.02, 0.02])
+    >>> np.diag(lag.A).tolist()
+    [-50.0, -50.0]
+    """
+    m = check_int(m, "m")
+    if callable(tau):
+        raise TypeError("tau must be a constant time constant (s), not a function of t: the "
+                        "lag is a linear time-invariant block")
+    t = np.broadcast_to(finite_array(tau, "tau"), (m,)).astype(float) \
+        if np.size(tau) in (1, m) else None
+    if t is None:
+        raise ValueError(f"tau must be a scalar or hold one time constant per channel "
+                         f"({m}), got shape {np.shape(tau)}")
+    if np.any(t <= 0):
+        raise ValueError(f"tau must be > 0 (s); for no lag leave the block out, got "
+                         f"{t.tolist()}")
+    rate = np.diag(1.0 / t)
+    sys = ct.ss(-rate, rate, np.eye(m), np.zeros((m, m)), inputs=vector(inputs, m),
+                outputs=vector(outputs, m), states=vector(outputs, m), name=name)
+    sys.tau = t.copy()
+    return sys
+
+
 class Disturbance(NonlinearIOSystem):
     """Static source ``d{i}[j] = d(t)[i-1, j]``; created by :func:`disturbance`."""
 
@@ -408,7 +467,7 @@ def sensor_noise(std: float | ArrayLike, n: int, m: int, *, dt: float, seed: int
 
 
 __all__ = [
-    "actuator_effectiveness", "ActuatorEffectiveness", "CheckedSchedule", "disturbance",
-    "Disturbance", "effective_input", "hold_index", "measured", "Schedule", "sensor_noise",
-    "SensorNoise", "step_change", "StepChange", "step_value",
+    "actuator_effectiveness", "ActuatorEffectiveness", "actuator_lag", "CheckedSchedule",
+    "disturbance", "Disturbance", "effective_input", "hold_index", "measured", "Schedule",
+    "sensor_noise", "SensorNoise", "step_change", "StepChange", "step_value",
 ]
