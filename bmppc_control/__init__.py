@@ -28,6 +28,7 @@ from .analysis import (
     ComparisonTable,
     ConstraintReport,
     ResponseCheck,
+    RobustnessTable,
     Theorem2Bounds,
     check_response,
     compare,
@@ -35,6 +36,7 @@ from .analysis import (
     plot_comparison,
     plot_monte_carlo,
     plot_response,
+    robustness,
     theorem2_bounds,
 )
 from .blocks import (
@@ -59,6 +61,7 @@ from .blocks import (
     StepChange,
     StrictFeedbackPlant,
     actuator_effectiveness,
+    actuator_lag,
     check_conditions,
     closed_loop,
     disturbance,
@@ -124,8 +127,8 @@ def __getattr__(name: str):
 
 
 __all__ = [
-    "actuator_effectiveness", "ActuatorEffectiveness", "BMPPCWarning", "CacheWarning",
-    "CaseTimeout", "check_conditions", "check_response", "closed_loop", "compare",
+    "actuator_effectiveness", "ActuatorEffectiveness", "actuator_lag", "BMPPCWarning",
+    "CacheWarning", "CaseTimeout", "check_conditions", "check_response", "closed_loop", "compare",
     "ComparisonTable", "constraint_report", "ConstraintReport", "Design", "Disturbance",
     "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0", "FunnelExit",
     "FunnelExitError", "FunnelExitWarning", "FunnelLaw", "FunnelMarginWarning", "get_mapping",
@@ -135,7 +138,8 @@ __all__ = [
     "PIDController", "plot_comparison", "plot_monte_carlo", "plot_response", "ppc_law",
     "PPCLaw", "PPCSignals", "reference_modification", "reference_signal",
     "ReferenceModification", "ReferenceSignal", "refmod_ppc_law", "RefModPPCLaw",
-    "ResponseCheck", "sampled", "sampled_controller", "sampled_loop", "SampledLoop",
+    "ResponseCheck", "robustness", "RobustnessTable", "sampled", "sampled_controller",
+    "sampled_loop", "SampledLoop",
     "SampledReferenceWarning", "SampledStats", "Saturation", "saturation", "Scenario",
     "sensor_noise", "SensorNoise", "sigma_generator", "SigmaGenerator", "simulate",
     "simulate_sampled", "SimulationResponse", "SolverStats", "SolverWarning",

@@ -3,6 +3,7 @@
 - :mod:`.reports`: :func:`check_response`, :func:`constraint_report`,
   Theorem 2's bounds;
 - :mod:`.comparison`: BM-PPC against other controllers on one plant;
+- :mod:`.robustness`: the perturbations each controller of a comparison survives;
 - :mod:`.plotting`: the paper's figures.
 
 The checks before a run moved to :mod:`bmppc_control.blocks.conditions`;
@@ -22,6 +23,7 @@ from .reports import (
     theorem2_bounds,
     vector_signal,
 )
+from .robustness import RobustnessTable, robustness
 
 _MOVED = ("check_conditions", "feasible_rho0", "initial_violations", "merge_params")
 
@@ -39,5 +41,6 @@ def __getattr__(name: str):
 __all__ = [
     "STATUS", "ComparisonTable", "ConstraintReport", "ResponseCheck", "Theorem2Bounds",
     "check_response", "compare", "constraint_report", "law_inputs", "plot_comparison",
-    "plot_monte_carlo", "plot_response", "theorem2_bounds", "vector_signal",
+    "plot_monte_carlo", "plot_response", "robustness", "RobustnessTable", "theorem2_bounds",
+    "vector_signal",
 ]

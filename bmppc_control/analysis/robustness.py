@@ -46,6 +46,7 @@ from ..blocks.faults import actuator_lag, sensor_noise
 from ..blocks.law import FunnelLaw
 from ..blocks.modification import SigmaGenerator
 from ..blocks.performance import ExponentialPerformance, PerformanceFunction
+from ..blocks.plants import StrictFeedbackPlant, strict_feedback_plant
 from ..blocks.sampled import sampled_loop
 from ..blocks.wiring import closed_loop
 
@@ -407,11 +408,6 @@ AXES = {
                    "1 +- p, worst over the corners"),
 }
 
-#: The coefficients of :func:`~bmppc_control.paper.example.paper_plant` and their values.
-PAPER_COEFFICIENTS = {"stiffness": 2.0, "coupling": 1.0, "cubic": 1.0, "damping": 1.0,
-                      "gain": 1.0}
-
-
 def spread_corners(k: int, count: int = 8, seed: int = 0) -> np.ndarray:
     """`count` sign vectors in {-1, +1}^k: all -1, all +1 and `count` - 2 seeded draws."""
     rng = np.random.default_rng(seed)
@@ -423,6 +419,21 @@ def spread_corners(k: int, count: int = 8, seed: int = 0) -> np.ndarray:
             seen.add(tuple(r))
             rows.append(r)
     return np.array(rows)
+
+
+def plant_factory_of(plant: NonlinearIOSystem) -> Callable[..., NonlinearIOSystem]:
+    """``factory(input=..., output=...)``: the same strict-feedback plant with other signal
+    names (for the lag and noise blocks), rebuilt from its own f_i and g_i."""
+    if not isinstance(plant, StrictFeedbackPlant):
+        raise TypeError(f"the scenario's plant {plant.name!r} is a {type(plant).__name__}, not "
+                        "a StrictFeedbackPlant: pass plant=, a factory plant(input=..., "
+                        "output=..., **coefficients) of it")
+
+    def factory(*, input: str = "usat", output: str = "x") -> NonlinearIOSystem:
+        return strict_feedback_plant(plant.f, plant.g, plant.m, name=plant.name, input=input,
+                                     output=output, disturbance=plant.disturbance)
+
+    return factory
 
 
 class _Runner:
@@ -710,8 +721,9 @@ def robustness(
         ``spec(resp) -> bool`` on a completed run (default :class:`FunnelSpec`
         with Section V's rho_1).
     axes : sequence of str or mapping of str to Axis, optional
-        Which axes to search (names of :data:`AXES`), or axes with other
-        brackets and budgets.
+        Which axes to search (names of :data:`AXES`; default all but
+        "spread", which needs `plant` and `coefficients`), or axes with
+        other brackets and budgets.
     noise_seeds : sequence of int, optional
         Seeds of the noise; a step passes only if every seed passes.
     noise_dt : float, optional
@@ -720,11 +732,14 @@ def robustness(
         Number of spread corners (:func:`spread_corners`: all -, all + and
         seeded draws).
     plant : callable, optional
-        The scenarios' plant factory, ``plant(input=..., output=..., **coefficients)``
-        (default :func:`~bmppc_control.paper_plant`).
+        The scenarios' plant factory, ``plant(input=..., output=..., **coefficients)``,
+        e.g. :func:`~bmppc_control.paper_plant` (default: each scenario's own
+        :class:`~bmppc_control.StrictFeedbackPlant`, rebuilt from its f_i and g_i;
+        the spread axis then needs `plant` and is skipped).
     coefficients : mapping, optional
-        The factory's nominal coefficients, spread by +-p (default
-        :data:`PAPER_COEFFICIENTS`).
+        The factory's nominal coefficients, each spread by +-p (required with
+        `plant` for the spread axis), e.g.
+        :data:`~bmppc_control.paper.studies.NOMINAL`.
     compiled : bool, optional
         Use the compiled path where the loop compiles (default True).
     max_wall_time : float, optional
@@ -746,8 +761,6 @@ def robustness(
     >>> table["pid"].nominal, round(table["pid"].margins.phase) > 0
     (True, True)
     """
-    from ..paper.example import paper_plant
-
     if not isinstance(scenarios, Mapping) or not scenarios:
         raise TypeError("scenarios must be a non-empty mapping of name to Scenario, e.g. "
                         "{name: paper_example(name) for name in CONTROLLERS}")
@@ -775,16 +788,23 @@ def robustness(
     seeds = [int(s) for s in noise_seeds]
     if not seeds:
         raise ValueError("noise_seeds must hold at least one seed")
-    plant = paper_plant if plant is None else plant
-    coefficients = dict(PAPER_COEFFICIENTS if coefficients is None else coefficients)
-    signs = spread_corners(len(coefficients), corners)
+    if plant is not None and not callable(plant):
+        raise TypeError(f"plant must be a factory plant(input=..., output=..., "
+                        f"**coefficients), got {type(plant).__name__}")
+    coefficients = dict(coefficients or {})
+    if "spread" in chosen and (plant is None or not coefficients):
+        raise ValueError("the spread axis needs plant= (a factory of the scenarios' plant) and "
+                         "coefficients= (its nominal coefficients, e.g. paper_plant and "
+                         "bmppc_control.paper.studies.NOMINAL); or leave 'spread' out of axes")
+    signs = spread_corners(len(coefficients), corners) if coefficients else np.zeros((0, 0))
     table = RobustnessTable(spec=str(spec), settings={
         "T": float(T), "axes": chosen, "noise_seeds": seeds, "noise_dt": noise_dt,
         "corners": signs, "coefficients": coefficients})
     start = time.perf_counter()
     for name, sc in scenarios.items():
         t0 = time.perf_counter()
-        run = _Runner(sc, spec, T, plant, coefficients, noise_dt, compiled, max_wall_time)
+        factory = plant if plant is not None else plant_factory_of(sc.plant)
+        run = _Runner(sc, spec, T, factory, coefficients, noise_dt, compiled, max_wall_time)
         ok, why = run.nominal()
         found = dict.fromkeys(chosen)
         if ok:
@@ -804,6 +824,6 @@ def robustness(
 
 __all__ = [
     "AXES", "Axis", "COLUMNS", "FunnelSpec", "log_bisect", "loop_margins", "Margins",
-    "PAPER_COEFFICIENTS", "robustness", "RobustnessRow", "RobustnessTable",
+    "plant_factory_of", "robustness", "RobustnessRow", "RobustnessTable",
     "SECTION_V_RHO", "spread_corners", "Threshold", "true_error",
 ]

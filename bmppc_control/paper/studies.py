@@ -244,8 +244,34 @@ def _sampled_design(design: str, dt: float):
     return sampled_loop(paper_plant(), law, saturation(5.0, m=2), gen, paper_reference, dt=dt)
 
 
+def robustness_study(controllers=("bmppc", "standard_ppc", "refmod_ppc", "lqr", "pid"),
+                     **options):
+    """:func:`~bmppc_control.analysis.robustness.robustness` of Section V's controllers.
+
+    Every axis, the plant spread over :data:`NOMINAL`'s coefficients of
+    :func:`~bmppc_control.paper.example.paper_plant` included.
+
+    Parameters
+    ----------
+    controllers : sequence of str or mapping of str to Scenario, optional
+        Names for :func:`~bmppc_control.paper_example`, or scenarios.
+    **options
+        Passed to :func:`~bmppc_control.analysis.robustness.robustness`.
+
+    Returns
+    -------
+    RobustnessTable
+    """
+    from ..analysis.robustness import AXES, robustness
+
+    scenarios = dict(controllers) if isinstance(controllers, dict) else {
+        name: paper_example(name) for name in controllers}
+    options = {"axes": tuple(AXES), "plant": paper_plant, "coefficients": NOMINAL, **options}
+    return robustness(scenarios, **options)
+
+
 __all__ = [
     "build_case", "COEFFICIENTS", "design_blocks", "DESIGNS", "fault_study", "GROUPS",
     "monte_carlo", "monte_carlo_cases", "MonteCarloTable", "NOISE", "NOMINAL",
-    "sampling_study", "TUNED_PAPER",
+    "robustness_study", "sampling_study", "TUNED_PAPER",
 ]
