@@ -198,6 +198,8 @@ def test_table_prints_renders_and_writes_csv(tmp_path):
     table.rows[0].axes["noise"] = Threshold(1e-4, 2e-4, [], 2.0, "seed 0: exit")
     text = str(table)
     assert "phase margin [deg]" in text and "0.0001 / 0.0002" in text
+    pid_line = next(line for line in text.splitlines() if line.startswith("pid "))
+    assert "inf" in pid_line.split()     # no phase crossover: an infinite gain margin
     assert "pid: noise std 0.0002: seed 0: exit" in text
     assert "bmppc: no margins" in text
     assert table._repr_html_().count("<tr>") == 3

@@ -546,6 +546,11 @@ _AXIS_COLUMN = {"noise": ("noise std", 1.0), "lag": ("lag tau [ms]", 1e3),
                 "sampling": ("sample period [ms]", 1e3), "spread": ("plant spread [%]", 100.0)}
 
 
+def _margin(v: float) -> str:
+    """A margin cell: "inf" for an infinite one (no crossover), else as :func:`cell`."""
+    return "inf" if np.isposinf(v) else cell(v)
+
+
 @dataclass
 class RobustnessRow:
     """The robustness of one controller.
@@ -620,7 +625,7 @@ class RobustnessTable:
                 c.append("-" if th is None else th.cell(scale))
             mg = r.margins
             c += ["-", "-", "-"] if mg is None else [
-                cell(mg.gain_db), cell(mg.phase), cell(1e3 * mg.delay)]
+                _margin(mg.gain_db), _margin(mg.phase), _margin(1e3 * mg.delay)]
             c += [cell(r.runs), f"{r.wall_time:.1f}"]
             out.append(c)
         return out
