@@ -112,12 +112,9 @@ def test_spread_corners_are_distinct_sign_vectors_with_both_extremes():
 
 # --- margins --------------------------------------------------------------------------------
 
-def test_lqr_margins_match_a_loop_built_by_hand():
-    sc = bm.paper_example("lqr")
-    mg, why = loop_margins(sc)
-    assert why == ""
+def hand_loop_margins(K, mg):
+    """Check `mg` against loops built here from the plant's linearization and u = -K x."""
     lin = ct.linearize(paper_plant(), np.zeros(4), np.zeros(2))
-    K = sc.law.K
     for k in range(2):
         o = 1 - k
         # channel k broken at the plant input, channel o closed: u_o = -K_o x
@@ -132,7 +129,35 @@ def test_lqr_margins_match_a_loop_built_by_hand():
         Ljw = complex(np.squeeze(L(1j * ch["wgc"])))
         assert abs(Ljw) == pytest.approx(1.0, rel=1e-6)
         assert 180 + np.degrees(np.angle(Ljw)) == pytest.approx(ch["pm"], abs=1e-4)
+
+
+def test_lqr_margins_match_a_loop_built_by_hand():
+    sc = bm.paper_example("lqr")
+    mg, why = loop_margins(sc)
+    assert why == ""
+    hand_loop_margins(sc.law.K, mg)
     assert mg.phase >= 60.0      # an LQR loop's guaranteed phase margin
+
+
+def test_margins_of_a_two_dof_scenario_leave_the_reference_filter_out():
+    """A user's Scenario with a yd-derivative filter among its blocks: the filter reads
+    only yd, so the loop at the plant input is u = -K x's."""
+    from bmppc_control.paper.example import Scenario
+
+    plant, sat = paper_plant(), bm.saturation(5.0, m=2)
+    lin = ct.linearize(plant, np.zeros(4), np.zeros(2))
+    K, _, _ = ct.lqr(lin.A, lin.B, np.diag([1e4, 1e4, 1.0, 1.0]), np.eye(2) / 25)
+    tf = 0.01
+    filt = ct.ss(-np.eye(2) / tf, np.eye(2) / tf, -np.eye(2) / tf, np.eye(2) / tf,
+                 inputs=["yd[0]", "yd[1]"], outputs=["vd[0]", "vd[1]"], name="ydfilter")
+    law = ct.ss([], [], [], np.hstack([-K, K[:, :2], K[:, 2:]]),
+                inputs=list(plant.state_labels) + ["yd[0]", "yd[1]", "vd[0]", "vd[1]"],
+                outputs=["u[0]", "u[1]"], name="lqr2")
+    loop = bm.closed_loop(plant, law, sat, None, reference=paper_reference, blocks=[filt])
+    sc = Scenario(plant, sat, None, law, paper_reference, loop, np.zeros(4), "lqr2", (filt,))
+    mg, why = loop_margins(sc)
+    assert why == ""
+    hand_loop_margins(K, mg)
 
 
 def test_margins_are_withheld_from_funnel_laws_with_the_reason():
