@@ -494,11 +494,13 @@ class _Runner:
         return True, ""
 
     def lag(self, tau: float):
-        # each time constant is a new compiled loop (its matrices are compiled in, ~10 s
-        # each): the numpy path is faster for a bisection
+        # each time constant is a new compiled loop (the LTI matrices are compiled in:
+        # ~10-15 s each the first time), but the bisection's midpoints are the same in
+        # every table, so numba's disk cache serves them from the second table on; the
+        # numpy path takes 5-60 s per run here, and as long every time
         plant = self.plant_factory(input="ua", **self.coefficients)
         lag = actuator_lag(tau, self.m, name="robustness_lag")
-        return self.judge(self.simulate(self.loop(plant, [lag]), False))
+        return self.judge(self.simulate(self.loop(plant, [lag]), self.compiled))
 
     def sampling(self, dt: float):
         from ..simulation.sampled import simulate_sampled
@@ -708,11 +710,12 @@ def robustness(
     against a specification it already misses). Otherwise each axis of
     :data:`AXES` is bisected in log value with its fixed budget of steps
     (:func:`log_bisect`): sensor noise (every seed of `noise_seeds` at each
-    step), actuator lag (numpy path: each time constant would be a new
-    compiled loop), sample-and-hold (:func:`~bmppc_control.simulate_sampled`) and
-    plant spread (every corner at each step). A run survives when it
-    reaches `T` with no funnel exit or solver failure and ``spec(resp)``
-    holds. Margins (:func:`loop_margins`) are given for linear controllers.
+    step), actuator lag (each time constant is a new compiled loop, compiled
+    once and then served from numba's disk cache), sample-and-hold
+    (:func:`~bmppc_control.simulate_sampled`) and plant spread (every corner
+    at each step). A run survives when it reaches `T` with no funnel exit or
+    solver failure and ``spec(resp)`` holds. Margins (:func:`loop_margins`)
+    are given for linear controllers.
 
     Parameters
     ----------
