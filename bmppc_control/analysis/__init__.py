@@ -4,6 +4,7 @@
   Theorem 2's bounds;
 - :mod:`.comparison`: BM-PPC against other controllers on one plant;
 - :mod:`.specification`: the task every controller of a comparison is scored against;
+- :mod:`.robustness`: the perturbations each controller of a comparison survives;
 - :mod:`.plotting`: the paper's figures.
 
 The checks before a run moved to :mod:`bmppc_control.blocks.conditions`;
@@ -23,6 +24,7 @@ from .reports import (
     theorem2_bounds,
     vector_signal,
 )
+from .robustness import RobustnessTable, robustness
 from .specification import Specification
 
 _MOVED = ("check_conditions", "feasible_rho0", "initial_violations", "merge_params")
@@ -41,6 +43,6 @@ def __getattr__(name: str):
 __all__ = [
     "check_response", "compare", "ComparisonTable", "constraint_report", "ConstraintReport",
     "law_inputs", "plot_comparison", "plot_error_overlay", "plot_monte_carlo", "plot_response",
-    "ResponseCheck", "Specification", "STATUS", "theorem2_bounds", "Theorem2Bounds",
-    "vector_signal",
+    "ResponseCheck", "robustness", "RobustnessTable", "Specification", "STATUS",
+    "theorem2_bounds", "Theorem2Bounds", "vector_signal",
 ]

@@ -36,6 +36,7 @@ from .faults import (
     SensorNoise,
     StepChange,
     actuator_effectiveness,
+    actuator_lag,
     disturbance,
     sensor_noise,
     step_change,
@@ -51,14 +52,14 @@ from .saturation import Saturation, saturation
 from .wiring import closed_loop
 
 __all__ = [
-    "actuator_effectiveness", "ActuatorEffectiveness", "check_conditions", "closed_loop",
-    "disturbance", "Disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0",
-    "FunnelExit", "FunnelLaw", "get_mapping", "initial_violations", "lqi_controller",
-    "lqr_controller", "Mapping", "PerformanceFunction", "pid_controller", "PIDController",
-    "ppc_law", "PPCLaw", "PPCSignals", "reference_derivatives", "reference_modification",
-    "reference_signal", "ReferenceModification", "ReferenceSignal", "refmod_ppc_law",
-    "RefModPPCLaw", "sampled", "sampled_controller", "sampled_loop", "SampledLoop",
-    "Saturation", "saturation", "sensor_noise", "SensorNoise", "sigma_generator",
+    "actuator_effectiveness", "actuator_lag", "ActuatorEffectiveness", "check_conditions",
+    "closed_loop", "Disturbance", "disturbance", "error_feedback", "ExponentialPerformance",
+    "feasible_rho0", "FunnelExit", "FunnelLaw", "get_mapping", "initial_violations",
+    "lqi_controller", "lqr_controller", "Mapping", "PerformanceFunction", "pid_controller",
+    "PIDController", "ppc_law", "PPCLaw", "PPCSignals", "reference_derivatives",
+    "reference_modification", "reference_signal", "ReferenceModification", "ReferenceSignal",
+    "refmod_ppc_law", "RefModPPCLaw", "sampled", "sampled_controller", "sampled_loop",
+    "SampledLoop", "saturation", "Saturation", "sensor_noise", "SensorNoise", "sigma_generator",
     "SigmaGenerator", "standard_ppc_law", "StandardPPCLaw", "state_feedback", "StaticPPCLaw",
     "step_change", "StepChange", "strict_feedback_plant", "StrictFeedbackPlant",
 ]
