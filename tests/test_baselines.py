@@ -147,8 +147,10 @@ def test_pid_matches_independent(runs):
                     method="Radau", t_eval=T, rtol=1e-10, atol=1e-12)
     sc, resp = runs["pid"]
     assert sc.law.nstates == 2 and sc.law.input_labels[4:6] == ["yd[0]", "yd[1]"]
-    # the integral states reach ~1e3 (ki = omega^3): relative to each state's size
-    assert np.max(np.abs(resp.x - sol.y) / (1 + np.abs(sol.y))) < 1e-4
+    # the integral states reach ~1e3 (ki = omega^3 ~ 3e4, a stiff loop): each state's
+    # error against its own size over the run, the scale simulate's rtol = 1e-6 works at
+    scale = 1 + np.max(np.abs(sol.y), axis=1, keepdims=True)
+    assert np.max(np.abs(resp.x - sol.y) / scale) < 1e-5
     # the linearization x'' + x' + 2x = u under this PID has a triple pole at -omega
     char = np.poly1d([1, 1 + kd, 2 + kp, ki])
     np.testing.assert_allclose(np.sort(char.r.real), [-w] * 3, rtol=1e-3)

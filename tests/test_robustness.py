@@ -8,16 +8,17 @@ import pytest
 import bmppc_control as bm
 from bmppc_control.analysis.robustness import (
     Axis,
-    FunnelSpec,
     Threshold,
     log_bisect,
     loop_margins,
     robustness,
     spread_corners,
-    true_error,
 )
+from bmppc_control.analysis.specification import Specification, true_error
 from bmppc_control.blocks.faults import actuator_lag, sensor_noise
-from bmppc_control.paper.example import paper_plant, paper_reference
+from bmppc_control.paper.example import PAPER_SPEC, paper_plant, paper_reference
+
+SHORT = Specification(PAPER_SPEC.rho, band=0.01, T=1.0)
 
 
 def signal(resp, name):
@@ -46,9 +47,10 @@ def test_actuator_lag_in_the_loop_is_the_first_order_filter_of_usat():
     sc = bm.paper_example("lqr")
     tau = 0.05
     loop = bm.closed_loop(paper_plant(input="ua"), sc.law, sc.saturation, None,
-                          reference=paper_reference, blocks=[actuator_lag(tau, 2)])
+                          reference=paper_reference, blocks=[*sc.blocks, actuator_lag(tau, 2)])
     t = np.linspace(0.0, 2.0, 4001)
-    resp = bm.simulate(loop, t, sc.X0, compiled=False, rtol=1e-9, atol=1e-11)
+    x0 = bm.blocks.linear.loop_initial_state(loop, paper_reference(0.0), sc.X0[:4])
+    resp = bm.simulate(loop, t, x0, compiled=False, rtol=1e-9, atol=1e-11)
     # exact first-order-hold solution of tau ua' = usat - ua on the recorded usat
     h = t[1] - t[0]
     a = np.exp(-h / tau)
@@ -177,9 +179,14 @@ def test_spec_judges_the_true_error_under_noise():
     yd = np.array([paper_reference(tk) for tk in resp.time]).T
     xp1 = np.array([signal(resp, f"xp1[{j}]") for j in range(2)])
     np.testing.assert_allclose(e, xp1 - yd, atol=1e-12)
-    spec = FunnelSpec(band=1e-6, t_band=0.1)
+    # the ratio to what the task allows, by hand, on the true error
+    spec = Specification(bm.ExponentialPerformance(2.01, 0.01, 20.0), band=0.05, T=0.2)
+    allowed = 2 * np.exp(-20.0 * resp.time) + 0.01
+    allowed = np.where(resp.time >= spec.t_star, np.minimum(allowed, 0.05), allowed)
+    hand = np.max(np.abs(xp1 - yd), axis=0) / allowed
     r, t1 = spec.ratio(resp)
-    assert not spec(resp) and r > 1 and t1 == pytest.approx(0.1)
+    assert r == pytest.approx(hand.max(), rel=1e-12)
+    assert t1 == pytest.approx(resp.time[np.argmax(hand >= 1)]) and not spec(resp)
 
 
 # --- one noise limit on the paper example ---------------------------------------------------
@@ -197,13 +204,14 @@ def direct_noise_run(std, seed):
         return False
     e = np.array([signal(resp, f"xp1[{j}]") for j in range(2)]) - \
         np.array([paper_reference(tk) for tk in t]).T
-    return bool(np.all(np.abs(e) < 2 * np.exp(-t) + 0.01))
+    allowed = np.where(t >= np.log(2 / (0.02 * 0.01)), 0.01, 2 * np.exp(-t) + 0.01)
+    return bool(np.all(np.abs(e) < allowed))
 
 
 def test_bmppc_noise_limit_just_below_passes_and_just_above_fails():
     axes = {"noise": Axis("noise", 1e-9, 1e-3, 5, "", "noise std")}
-    table = robustness({"bmppc": bm.paper_example()}, axes=axes, noise_seeds=(0,),
-                       margins=False)
+    table = robustness({"bmppc": bm.paper_example()}, spec=PAPER_SPEC, axes=axes,
+                       noise_seeds=(0,), margins=False)
     th = table["bmppc"].axes["noise"]
     assert th.survived is not None and th.breaks is not None
     assert th.breaks / th.survived <= th.resolution * (1 + 1e-9)
@@ -216,7 +224,7 @@ def test_bmppc_noise_limit_just_below_passes_and_just_above_fails():
 
 def test_table_prints_renders_and_writes_csv(tmp_path):
     table = robustness({"pid": bm.paper_example("pid"), "bmppc": bm.paper_example()},
-                       T=1.0, axes=())
+                       spec=SHORT, axes=())
     pid = table["pid"]
     assert pid.nominal and pid.margins is not None and pid.runs == 1
     assert table["bmppc"].margins is None
@@ -224,7 +232,9 @@ def test_table_prints_renders_and_writes_csv(tmp_path):
     text = str(table)
     assert "phase margin [deg]" in text and "0.0001 / 0.0002" in text
     pid_line = next(line for line in text.splitlines() if line.startswith("pid "))
-    assert "inf" in pid_line.split()     # no phase crossover: an infinite gain margin
+    # an infinite gain margin (no phase crossover) prints as inf, a finite one as its value
+    assert ("inf" in pid_line.split()) == bool(np.isposinf(pid.margins.gain))
+    assert np.isposinf(pid.margins.gain) or f"{pid.margins.gain:.4g}" in pid_line
     assert "pid: noise std 0.0002: seed 0: exit" in text
     assert "bmppc: no margins" in text
     assert table._repr_html_().count("<tr>") == 3
@@ -236,10 +246,12 @@ def test_table_prints_renders_and_writes_csv(tmp_path):
 
 def test_robustness_rejects_bad_arguments():
     with pytest.raises(TypeError, match="non-empty mapping"):
-        robustness([bm.paper_example()])
+        robustness([bm.paper_example()], spec=SHORT)
     with pytest.raises(TypeError, match="must be a Scenario"):
-        robustness({"x": object()})
+        robustness({"x": object()}, spec=SHORT)
     with pytest.raises(ValueError, match="unknown axes"):
-        robustness({"pid": bm.paper_example("pid")}, axes=("wind",))
+        robustness({"pid": bm.paper_example("pid")}, spec=SHORT, axes=("wind",))
+    with pytest.raises(ValueError, match="defaults to spec.T"):
+        robustness({"pid": bm.paper_example("pid")}, spec=lambda resp: True)
     with pytest.raises(TypeError, match="spec must be a callable"):
         robustness({"pid": bm.paper_example("pid")}, spec=3)

@@ -26,7 +26,7 @@ def _response(t, e, success=True):
 def test_grid_is_log_spaced_and_within_budget():
     pts = grid({"a": (1e-3, 1e-1), "b": (1.0, 8.0)}, budget=16)
     assert len(pts) == 16
-    assert sorted({p["a"] for p in pts}) == pytest.approx([1e-3, 10 ** (-5 / 3), 10 ** (-4 / 3),
+    assert sorted({p["a"] for p in pts}) == pytest.approx([1e-3, 10 ** (-7 / 3), 10 ** (-5 / 3),
                                                            1e-1])
     assert sorted({p["b"] for p in pts}) == pytest.approx([1.0, 2.0, 4.0, 8.0])
     assert len(grid({"a": (1.0, 2.0)}, budget=16)) == 16

@@ -16,8 +16,9 @@ and, for controllers that are linear, the gain, phase and delay margins of the l
 broken at the plant input (:func:`loop_margins`).
 
 "Survives" means the run reaches the final time with no funnel exit and no solver
-failure and the specification holds (:class:`FunnelSpec`: ``|e_j(t)| < rho_1(t)`` on
-the whole run, with e the *true* tracking error when the measurement is noisy).
+failure and the specification holds (a
+:class:`~bmppc_control.Specification`, judged on the *true* tracking error when the
+measurement is noisy).
 
 Each search is a bisection in the logarithm of the value (:func:`log_bisect`) with a
 fixed number of simulations per axis (:data:`AXES`), so the cost of the table is
@@ -40,95 +41,17 @@ import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
 
 from .._display import cell, html_table, text_table
+from .._errors import UserFunctionError
 from .._signals import vector
 from ..blocks.baselines import ReferenceModification
 from ..blocks.faults import actuator_lag, sensor_noise
 from ..blocks.law import FunnelLaw
+from ..blocks.linear import loop_initial_state
 from ..blocks.modification import SigmaGenerator
-from ..blocks.performance import ExponentialPerformance, PerformanceFunction
 from ..blocks.plants import StrictFeedbackPlant, strict_feedback_plant
-from ..blocks.sampled import sampled_loop
+from ..blocks.sampled import SampledLoop, sampled_loop
 from ..blocks.wiring import closed_loop
-
-#: The task specification of Section V: rho_1(t) = 2 e^{-t} + 0.01.
-SECTION_V_RHO = ExponentialPerformance(rho0=2.01, rho_inf=0.01, rate=1.0)
-
-
-# ---------------------------------------------------------------------------------------
-# specification
-# ---------------------------------------------------------------------------------------
-
-def true_error(resp) -> np.ndarray:
-    """The true tracking errors e_j = x_{1,j} - yd_j of a run, shape (m, len(t)).
-
-    With a sensor-noise block the loop's ``e[j]`` is built from the measured
-    ``x1[j]``; when the plant's own ``xp1[j]`` are outputs too, the true error
-    ``e[j] - x1[j] + xp1[j]`` is returned.
-    """
-    labels = list(resp.output_labels)
-    m = sum(1 for s in labels if s.startswith("e["))
-    if m == 0:
-        raise ValueError(f"the run has no outputs e[j] (tracking errors) among {labels}; build "
-                         "the loop with closed_loop, which adds them")
-    y = np.asarray(resp.outputs).reshape(len(labels), -1)
-
-    def row(s):
-        return y[labels.index(s)]
-
-    e = np.array([row(f"e[{j}]") for j in range(m)])
-    if all(f"xp1[{j}]" in labels and f"x1[{j}]" in labels for j in range(m)):
-        e = e - np.array([row(f"x1[{j}]") - row(f"xp1[{j}]") for j in range(m)])
-    return e
-
-
-@dataclass(frozen=True)
-class FunnelSpec:
-    """``|e_j(t)| < rho_1(t)`` on the whole run (and optionally a steady band).
-
-    A minimal specification (any callable ``spec(resp) -> bool`` does as well);
-    :func:`robustness` checks the run's completion itself.
-
-    Parameters
-    ----------
-    rho : PerformanceFunction
-        The nominal rho_1 of the task (default Section V's, :data:`SECTION_V_RHO`).
-    band : float, optional
-        A steady-state bound: also ``|e_j(t)| < band`` for ``t >= t_band``.
-    t_band : float, optional
-        Start of the steady window (default 0 when `band` is given).
-
-    Examples
-    --------
-    >>> from bmppc_control import paper_example, simulate
-    >>> from bmppc_control.analysis.robustness import FunnelSpec
-    >>> sc = paper_example()
-    >>> FunnelSpec()(simulate(sc.closed_loop, [0.0, 0.5, 1.0], sc.X0))
-    True
-    """
-
-    rho: PerformanceFunction = SECTION_V_RHO
-    band: float | None = None
-    t_band: float = 0.0
-
-    def ratio(self, resp) -> tuple[float, float]:
-        """``(max over t, j of |e_j| / bound, the first time it reaches 1 or nan)``."""
-        t = np.asarray(resp.time, dtype=float)
-        e = np.abs(true_error(resp))
-        bound = np.array([np.broadcast_to(self.rho(tk), (e.shape[0],)) for tk in t]).T
-        if self.band is not None:
-            bound = np.where(t >= self.t_band, np.minimum(bound, self.band), bound)
-        r = e / bound
-        worst = np.max(r, axis=0)
-        over = np.nonzero(worst >= 1.0)[0]
-        return float(np.max(worst)), float(t[over[0]]) if over.size else float("nan")
-
-    def __call__(self, resp) -> bool:
-        return self.ratio(resp)[0] < 1.0
-
-    def __str__(self) -> str:
-        extra = "" if self.band is None else f" and < {self.band:g} for t >= {self.t_band:g} s"
-        return f"|e_j(t)| < {self.rho!r}{extra}"
-
+from .specification import Specification
 
 # ---------------------------------------------------------------------------------------
 # bisection
@@ -399,7 +322,7 @@ class Axis:
 #: The axes and their budgets (bisection steps). Noise runs each step on every seed of
 #: `noise_seeds` and spread on every corner of `corners` (each stops at the first fail).
 AXES = {
-    "noise": Axis("noise", 1e-9, 1e-1, 8, "", "std of held N(0, std^2) noise on every "
+    "noise": Axis("noise", 1e-9, 1.0, 8, "", "std of held N(0, std^2) noise on every "
                   "measured state"),
     "lag": Axis("lag", 1e-5, 1.0, 6, "s", "time constant of a first-order actuator lag"),
     "sampling": Axis("sampling", 1e-4, 1e-1, 6, "s", "sample-and-hold period of the "
@@ -436,6 +359,21 @@ def plant_factory_of(plant: NonlinearIOSystem) -> Callable[..., NonlinearIOSyste
     return factory
 
 
+def _continuous(plant, blocks) -> NonlinearIOSystem:
+    """The plant with scenario blocks (noise, lag) wired to it by signal name, as one
+    continuous system for a sampled loop: its inputs are what no block writes, its
+    outputs every block's and the plant's."""
+    if not blocks:
+        return plant
+    parts = [plant, *blocks]
+    produced = {s for b in parts for s in b.output_labels}
+    inputs = list(dict.fromkeys(s for b in parts for s in b.input_labels if s not in produced))
+    outputs = list(dict.fromkeys(s for b in blocks for s in b.output_labels)) + [
+        s for s in plant.output_labels]
+    return ct.interconnect(parts, inplist=inputs, inputs=inputs, outlist=outputs,
+                           outputs=outputs, name=f"{plant.name}+scenario")
+
+
 class _Runner:
     """Runs one controller's loops and judges them against the specification."""
 
@@ -451,11 +389,17 @@ class _Runner:
 
     def loop(self, plant, blocks=()):
         sc = self.sc
+        if isinstance(sc.closed_loop, SampledLoop):
+            # a sampled controller (the MPC) keeps its discrete part; the scenario blocks
+            # join the plant on the continuous side
+            return SampledLoop(_continuous(plant, blocks), sc.closed_loop.controller)
         return closed_loop(plant, sc.law, sc.saturation, sc.sigma, reference=sc.reference,
                            blocks=[*sc.blocks, *blocks])
 
     def judge(self, resp) -> tuple[bool, str]:
         self.runs += 1
+        if isinstance(resp, UserFunctionError):
+            return False, f"diverged at {resp.time:.3g} s ({resp.function} not finite)"
         ex = getattr(resp, "funnel_exit", None)
         if ex is not None:
             return False, f"funnel exit (step {ex.step}) at {ex.time:.3g} s"
@@ -466,20 +410,44 @@ class _Runner:
             return True, ""
         if hasattr(self.spec, "ratio"):
             r, t1 = self.spec.ratio(resp)
-            return False, f"|e| > rho_1 at {t1:.3g} s (max |e|/rho_1 = {r:.3g})"
+            return False, f"|e| above what the task allows at {t1:.3g} s (ratio {r:.3g})"
         return False, "specification not held"
 
+    def x0(self, loop):
+        """The loop's initial state: the scenario's plant state, derivative filters at rest
+        on y_d(0) (a loop with other blocks has other states than the scenario's)."""
+        n = self.sc.plant.nstates
+        return loop_initial_state(loop, self.sc.reference(0.0), np.asarray(self.sc.X0)[:n])
+
     def simulate(self, loop, compiled):
+        try:
+            return self._simulate(loop, compiled)
+        except UserFunctionError as err:     # the plant blew up: a failed run, not an error
+            return err
+
+    def _simulate(self, loop, compiled):
         from ..simulation import simulate
 
         opts = {"on_exit": "quiet", "max_wall_time": self.max_wall_time}
+        if isinstance(loop, SampledLoop):
+            return self.simulate_sampled(loop)
         if compiled:
             try:
-                return simulate(loop, self.t, self.sc.X0, compiled=True, **opts)
+                return simulate(loop, self.t, self.x0(loop), compiled=True, **opts)
             except ValueError as exc:       # no compiled form: the numpy path
                 if "no compiled form" not in str(exc):
                     raise
-        return simulate(loop, self.t, self.sc.X0, compiled=False, **opts)
+        return simulate(loop, self.t, self.x0(loop), compiled=False, **opts)
+
+    def simulate_sampled(self, loop):
+        from ..simulation.sampled import simulate_sampled
+
+        n, yd0 = self.sc.plant.nstates, self.sc.reference(0.0)
+        return simulate_sampled(
+            loop, self.t, loop_initial_state(loop.plant, yd0, np.asarray(self.sc.X0)[:n]),
+            on_exit="quiet", method="Radau",
+            controller_X0=loop_initial_state(loop.controller, yd0),
+            max_wall_time=self.max_wall_time)
 
     def nominal(self):
         return self.judge(self.simulate(self.sc.closed_loop, self.compiled))
@@ -503,13 +471,10 @@ class _Runner:
         return self.judge(self.simulate(self.loop(plant, [lag]), self.compiled))
 
     def sampling(self, dt: float):
-        from ..simulation.sampled import simulate_sampled
-
         sc = self.sc
         loop = sampled_loop(self.plant_factory(**self.coefficients), sc.law, sc.saturation,
                             sc.sigma, sc.reference, dt=dt, blocks=sc.blocks)
-        return self.judge(simulate_sampled(loop, self.t, sc.X0, on_exit="quiet",
-                                           max_wall_time=self.max_wall_time))
+        return self.judge(self.simulate(loop, False))
 
     def spread(self, p: float, corners: np.ndarray):
         names = list(self.coefficients)
@@ -696,8 +661,8 @@ class RobustnessTable:
 
 
 def robustness(
-    scenarios: Mapping[str, object], *, T: float = 20.0,
-    spec: Callable[[object], bool] | None = None, axes: Sequence[str] | Mapping = tuple(AXES),
+    scenarios: Mapping[str, object], *, spec: Specification | Callable[[object], bool],
+    T: float | None = None, axes: Sequence[str] | Mapping = tuple(AXES),
     noise_seeds: Sequence[int] = (0, 1), noise_dt: float = 0.01, corners: int = 8,
     plant: Callable[..., NonlinearIOSystem] | None = None,
     coefficients: Mapping[str, float] | None = None, compiled: bool = True,
@@ -723,11 +688,11 @@ def robustness(
         The controllers, e.g. ``{n: paper_example(n) for n in CONTROLLERS}``.
         Each loop is rebuilt around perturbed plants with
         ``closed_loop(plant, law, saturation, sigma, reference=..., blocks=[*blocks, ...])``.
+    spec : Specification or callable
+        The task (a :class:`~bmppc_control.Specification`, for Section V
+        ``PAPER_SPEC``), or any ``spec(resp) -> bool`` on a completed run.
     T : float, optional
-        Horizon (s); outputs on a grid of 100 points per second.
-    spec : callable, optional
-        ``spec(resp) -> bool`` on a completed run (default :class:`FunnelSpec`
-        with Section V's rho_1).
+        Horizon (s; default ``spec.T``); outputs on a grid of 100 points per second.
     axes : sequence of str or mapping of str to Axis, optional
         Which axes to search (names of :data:`AXES`; default all but
         "spread", which needs `plant` and `coefficients`), or axes with
@@ -763,9 +728,10 @@ def robustness(
 
     Examples
     --------
-    >>> from bmppc_control import paper_example
+    >>> from bmppc_control import ExponentialPerformance, Specification, paper_example
     >>> from bmppc_control.analysis.robustness import robustness
-    >>> table = robustness({"pid": paper_example("pid")}, T=1.0, axes=())
+    >>> spec = Specification(ExponentialPerformance(2.01, 0.01, 1.0), band=0.01, T=1.0)
+    >>> table = robustness({"pid": paper_example("pid")}, spec=spec, axes=())
     >>> table["pid"].nominal, round(table["pid"].margins.phase) > 0
     (True, True)
     """
@@ -778,9 +744,10 @@ def robustness(
         if missing:
             raise TypeError(f"scenarios[{name!r}] must be a Scenario (paper_example(...) or "
                             f"one built alike); it has no {missing}")
-    if not (np.isscalar(T) and np.isfinite(T) and T > 0):
-        raise ValueError(f"T must be a horizon > 0 (s), got {T!r}")
-    spec = FunnelSpec() if spec is None else spec
+    if T is None:
+        T = getattr(spec, "T", None)
+    if T is None or not (np.isscalar(T) and np.isfinite(T) and T > 0):
+        raise ValueError(f"T must be a horizon > 0 (s), got {T!r} (it defaults to spec.T)")
     if not callable(spec):
         raise TypeError(f"spec must be a callable spec(resp) -> bool, got {type(spec).__name__}")
     if isinstance(axes, Mapping):
@@ -819,6 +786,8 @@ def robustness(
             tests = {"noise": partial(run.noise, seeds=seeds), "lag": run.lag,
                      "sampling": run.sampling, "spread": partial(run.spread, corners=signs)}
             for axis, ax in chosen.items():
+                if axis == "sampling" and isinstance(sc.closed_loop, SampledLoop):
+                    continue          # a sampled controller's period is part of its design
                 found[axis] = log_bisect(tests[axis], ax.lo, ax.hi, ax.runs)
                 if progress:
                     print(f"{name}: {axis} {found[axis].cell()} "
@@ -831,7 +800,6 @@ def robustness(
 
 
 __all__ = [
-    "AXES", "Axis", "COLUMNS", "FunnelSpec", "log_bisect", "loop_margins", "Margins",
-    "plant_factory_of", "robustness", "RobustnessRow", "RobustnessTable",
-    "SECTION_V_RHO", "spread_corners", "Threshold", "true_error",
+    "AXES", "Axis", "COLUMNS", "log_bisect", "loop_margins", "Margins", "plant_factory_of",
+    "robustness", "RobustnessRow", "RobustnessTable", "spread_corners", "Threshold",
 ]

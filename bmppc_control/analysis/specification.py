@@ -23,6 +23,25 @@ from ..blocks.performance import PerformanceFunction, steady_state_time
 from .reports import vector_signal
 
 
+def true_error(resp: TimeResponseData) -> np.ndarray:
+    """The true tracking errors e_j = x_{1,j} - y_{d,j} of a run, shape (m, len(t)).
+
+    With a sensor-noise block the loop's ``e[j]`` is built from the measured
+    ``x1[j]``; when the plant's own ``xp1[j]`` are outputs too, the true error
+    ``e[j] - x1[j] + xp1[j]`` is returned: a specification judges the plant, not
+    what the sensor says.
+    """
+    labels = list(resp.output_labels)
+    m = sum(1 for s in labels if s.startswith("e["))
+    if m == 0:
+        raise ValueError(f"the response has no outputs e[j] (the tracking errors) among "
+                         f"{labels}; build the loop with closed_loop, which adds them")
+    e = vector_signal(resp, "e", m)
+    if all(f"xp1[{j}]" in labels and f"x1[{j}]" in labels for j in range(m)):
+        e = e - (vector_signal(resp, "x1", m) - vector_signal(resp, "xp1", m))
+    return e
+
+
 @dataclass(frozen=True)
 class Specification:
     """A tracking task's requirement on the errors e_j = x_{1,j} - y_{d,j}.
@@ -71,11 +90,8 @@ class Specification:
         """(t, r): r(t) = max_j |e_j(t)| / allowed(t), the allowed error being rho_1(t),
         and min(rho_1(t), band) from t*."""
         t = np.asarray(resp.time, dtype=float)
-        m = sum(1 for s in resp.output_labels if s.startswith("e["))
-        if m == 0:
-            raise ValueError("the response has no outputs e[j] (build the loop with "
-                             "closed_loop, which adds them)")
-        e = np.abs(vector_signal(resp, "e", m))
+        e = np.abs(true_error(resp))
+        m = e.shape[0]
         allowed = np.array([np.min(np.broadcast_to(self.rho(tk), (m,))) for tk in t])
         allowed = np.where(t >= self.t_star, np.minimum(allowed, self.band), allowed)
         return t, np.max(e, axis=0) / allowed
@@ -95,13 +111,25 @@ class Specification:
         t = np.asarray(resp.time, dtype=float)
         if not np.isfinite(self.score(resp)):
             return float("inf")
-        m = sum(1 for s in resp.output_labels if s.startswith("e["))
-        e = np.max(np.abs(vector_signal(resp, "e", m)), axis=0)
+        e = np.max(np.abs(true_error(resp)), axis=0)
         return float(np.max(e[t >= self.t_star]) / self.band)
 
     def meets(self, resp: TimeResponseData) -> bool:
         """Whether the run meets the task (score < 1)."""
         return self.score(resp) < 1.0
+
+    __call__ = meets
+
+    def ratio(self, resp: TimeResponseData) -> tuple[float, float]:
+        """(the worst ratio over the run's own span, the first time it reaches 1, or nan):
+        how a run that does not meet the task breaks it."""
+        t, r = self.ratios(resp)
+        over = np.nonzero(r >= 1.0)[0]
+        return float(np.max(r)), float(t[over[0]]) if over.size else float("nan")
+
+    def __str__(self) -> str:
+        return (f"|e_j(t)| < {self.rho!r} for {self.T:g} s, and < {self.band:g} from "
+                f"t* = {self.t_star:.3g} s")
 
     def miss(self, resp: TimeResponseData) -> str:
         """In words: "meets it (score 0.62)" or "misses it by 43 %" or "ended at 0.33 s"."""
@@ -111,4 +139,4 @@ class Specification:
         return f"meets it (score {s:.2f})" if s < 1 else f"misses it by {100 * (s - 1):.0f} %"
 
 
-__all__ = ["Specification"]
+__all__ = ["Specification", "true_error"]

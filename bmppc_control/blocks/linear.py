@@ -117,6 +117,35 @@ def filter_rest_state(filt: StateSpace, yd0: ArrayLike) -> np.ndarray:
     return x
 
 
+def loop_initial_state(loop: NonlinearIOSystem, yd0: ArrayLike,
+                       plant_X0: ArrayLike | None = None) -> np.ndarray:
+    """An interconnection's initial state with every :func:`reference_derivatives` filter
+    at rest on y_d(0) = `yd0` (:func:`filter_rest_state`), the plant (the first states,
+    as :func:`~bmppc_control.closed_loop` orders them) at `plant_X0` when given, the rest
+    at zero.
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_example
+    >>> from bmppc_control.blocks.linear import loop_initial_state
+    >>> sc = paper_example("pid")
+    >>> loop_initial_state(sc.closed_loop, [0.0, 1.0], [-1, 1.6, 0, 0]).tolist()
+    [-1.0, 1.6, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0]
+    """
+    yd0 = finite_array(yd0, "yd0").reshape(-1)
+    x0 = np.zeros(loop.nstates)
+    if plant_X0 is not None:
+        plant_X0 = finite_array(plant_X0, "plant_X0").reshape(-1)
+        x0[:plant_X0.size] = plant_X0
+    names = vector("yd", yd0.size)
+    for sub, at in zip(getattr(loop, "syslist", ()), getattr(loop, "state_offset", ()),
+                       strict=True):
+        if isinstance(sub, StateSpace) and sub.nstates and list(sub.input_labels) == names \
+                and all(s.startswith("yd_d") for s in sub.output_labels):
+            x0[at:at + sub.nstates] = filter_rest_state(sub, yd0)
+    return x0
+
+
 # ----------------------------------------------------------------------------
 # the reference's state and input on a linearization (the feedforward)
 # ----------------------------------------------------------------------------
@@ -592,7 +621,7 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
 
 
 __all__ = [
-    "ANTI_WINDUP", "DERIVATIVE", "derivative_names", "filter_rest_state", "lqi_controller",
-    "lqr_controller", "pid_command", "pid_controller", "pid_inputs", "pid_rate",
-    "PIDController", "reference_derivatives", "reference_feedforward",
+    "ANTI_WINDUP", "DERIVATIVE", "derivative_names", "filter_rest_state", "loop_initial_state",
+    "lqi_controller", "lqr_controller", "pid_command", "pid_controller", "pid_inputs",
+    "pid_rate", "PIDController", "reference_derivatives", "reference_feedforward",
 ]

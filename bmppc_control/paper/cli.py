@@ -101,7 +101,7 @@ def run_compare(out: Path, final_time: float, points: int) -> int:
 
 
 #: Studies of ``bmppc study`` (docs/scenarios.md).
-STUDIES = ("faults", "tune", "sampling", "montecarlo")
+STUDIES = ("faults", "tune", "sampling", "montecarlo", "robustness")
 
 
 def run_study(which: str, out: Path, runs: int, jobs: int | None) -> int:
@@ -132,6 +132,14 @@ def run_study(which: str, out: Path, runs: int, jobs: int | None) -> int:
         text = str(res) + "\nchosen: " + str({k: v for k, v in res.params.items()})
     elif which == "sampling":
         text = "\n".join(f"design {d!r}: {studies.sampling_study(d)}" for d in studies.DESIGNS)
+    elif which == "robustness":
+        import warnings
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)   # python-control's MPC solver notes
+            table = studies.robustness_study(progress=True)
+        text = str(table)
+        table.to_csv(out / "robustness.csv")
     else:
         from ..analysis.plotting import plot_monte_carlo
 

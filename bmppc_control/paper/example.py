@@ -12,6 +12,7 @@ from numpy.typing import ArrayLike
 from .._display import text_html
 from ..analysis.specification import Specification
 from ..blocks.law import ppc_law
+from ..blocks.linear import loop_initial_state
 from ..blocks.modification import sigma_generator
 from ..blocks.performance import ExponentialPerformance
 from ..blocks.plants import strict_feedback_plant
@@ -58,7 +59,8 @@ class Scenario:
 
     def simulate(self, T: ArrayLike, **options):
         """Run the scenario's loop from its X0: :func:`~bmppc_control.simulate`, or
-        :func:`~bmppc_control.simulate_sampled` for a sampled loop (an MPC baseline).
+        :func:`~bmppc_control.simulate_sampled` for a sampled loop (an MPC baseline; its
+        plant by ``method="Radau"`` between the samples unless `options` say otherwise).
 
         Parameters
         ----------
@@ -74,8 +76,13 @@ class Scenario:
         from ..blocks.sampled import SampledLoop
         from ..simulation import simulate, simulate_sampled
 
-        run = simulate_sampled if isinstance(self.closed_loop, SampledLoop) else simulate
-        return run(self.closed_loop, T, self.X0, **options)
+        if isinstance(self.closed_loop, SampledLoop):
+            # the plant between samples by an adaptive stiff solver: one RK4 step per
+            # 50 ms sample (simulate_sampled's default) is not accurate, and not stable
+            # once a fast block (an actuator lag) joins the plant
+            return simulate_sampled(self.closed_loop, T, self.X0,
+                                    **{"method": "Radau", **options})
+        return simulate(self.closed_loop, T, self.X0, **options)
 
     def __str__(self) -> str:
         loop = self.closed_loop
@@ -317,7 +324,7 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
         blocks = (reference_derivatives(2, order=1, tau=DERIVATIVE_TAU),)
     loop = closed_loop(plant, law, sat, mod, reference=paper_reference, blocks=blocks)
     if blocks:
-        x0 = loop_initial_state(loop, x0, paper_reference(0.0))
+        x0 = loop_initial_state(loop, paper_reference(0.0), x0)
     return Scenario(plant, sat, mod, law, paper_reference, loop, x0, controller, blocks)
 
 
@@ -354,32 +361,6 @@ def comparison_scenarios(names: Sequence[str] | None = None) -> dict[str, Scenar
     if unknown:
         raise ValueError(f"unknown controllers {unknown}; available: {order}")
     return {n: build[n]() for n in names}
-
-
-def loop_initial_state(loop: InterconnectedSystem, plant_X0: ArrayLike,
-                       yd0: ArrayLike) -> np.ndarray:
-    """The whole loop's initial state: the plant at `plant_X0`, every
-    :func:`~bmppc_control.reference_derivatives` filter at rest on y_d(0) = `yd0`
-    (:func:`~bmppc_control.blocks.linear.filter_rest_state`), the rest at zero.
-
-    Examples
-    --------
-    >>> from bmppc_control import paper_example
-    >>> from bmppc_control.paper.example import loop_initial_state
-    >>> sc = paper_example("pid")
-    >>> loop_initial_state(sc.closed_loop, [-1, 1.6, 0, 0], [0.0, 1.0]).tolist()
-    [-1.0, 1.6, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0]
-    """
-    from ..blocks.linear import filter_rest_state
-
-    x0 = np.zeros(loop.nstates)
-    plant_X0 = np.asarray(plant_X0, dtype=float).reshape(-1)
-    x0[:plant_X0.size] = plant_X0                    # the plant comes first (closed_loop)
-    for sub, at in zip(loop.syslist, loop.state_offset, strict=True):
-        if sub.nstates and all(s.startswith("yd_d") for s in sub.output_labels) \
-                and list(sub.input_labels) == [f"yd[{j}]" for j in range(len(yd0))]:
-            x0[at:at + sub.nstates] = filter_rest_state(sub, yd0)
-    return x0
 
 
 def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
@@ -428,7 +409,7 @@ def paper_fault_checks(t_fault: float = 5.0, level_after: float = 3.0,
 
 
 __all__ = [
-    "comparison_scenarios", "CONTROLLERS", "DERIVATIVE_TAU", "loop_initial_state", "MPC_DT",
+    "comparison_scenarios", "CONTROLLERS", "DERIVATIVE_TAU", "MPC_DT",
     "MPC_HORIZON", "PAPER_DESIGN", "paper_example", "paper_fault_checks", "paper_plant",
     "paper_reference", "PAPER_SPEC", "PAPER_X0", "Scenario", "TUNED", "TUNING_SPACE",
 ]

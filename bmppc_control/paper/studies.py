@@ -244,17 +244,18 @@ def _sampled_design(design: str, dt: float):
     return sampled_loop(paper_plant(), law, saturation(5.0, m=2), gen, paper_reference, dt=dt)
 
 
-def robustness_study(controllers=("bmppc", "standard_ppc", "refmod_ppc", "lqr", "pid"),
-                     **options):
-    """:func:`~bmppc_control.analysis.robustness.robustness` of Section V's controllers.
+def robustness_study(controllers=None, **options):
+    """:func:`~bmppc_control.analysis.robustness.robustness` of Section V's comparison.
 
     Every axis, the plant spread over :data:`NOMINAL`'s coefficients of
-    :func:`~bmppc_control.paper.example.paper_plant` included.
+    :func:`~bmppc_control.paper.example.paper_plant` included, against
+    :data:`~bmppc_control.paper.example.PAPER_SPEC`.
 
     Parameters
     ----------
     controllers : sequence of str or mapping of str to Scenario, optional
-        Names for :func:`~bmppc_control.paper_example`, or scenarios.
+        Names of :func:`~bmppc_control.paper.example.comparison_scenarios`
+        (default all of them), or scenarios.
     **options
         Passed to :func:`~bmppc_control.analysis.robustness.robustness`.
 
@@ -263,10 +264,12 @@ def robustness_study(controllers=("bmppc", "standard_ppc", "refmod_ppc", "lqr", 
     RobustnessTable
     """
     from ..analysis.robustness import AXES, robustness
+    from .example import PAPER_SPEC, comparison_scenarios
 
-    scenarios = dict(controllers) if isinstance(controllers, dict) else {
-        name: paper_example(name) for name in controllers}
-    options = {"axes": tuple(AXES), "plant": paper_plant, "coefficients": NOMINAL, **options}
+    scenarios = dict(controllers) if isinstance(controllers, dict) else \
+        comparison_scenarios(controllers)
+    options = {"spec": PAPER_SPEC, "axes": tuple(AXES), "plant": paper_plant,
+               "coefficients": NOMINAL, **options}
     return robustness(scenarios, **options)
 
 
