@@ -102,13 +102,17 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits)
     fast = compiled.compile_loop(loop, horizon=horizon)
     assert_rhs_is_the_numpy_pass(loop, fast, seed=2, draws=10)
     t = np.linspace(0, horizon, int(100 * horizon) + 1)
+    # a baseline's derivative filter starts at rest on yd(0): the scenario's whole X0
+    x0 = bm.paper_example(name).X0 if name != "faults" else PAPER_X0
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        got = bm.simulate(loop, t, PAPER_X0)
-        want = bm.simulate(loop, t, PAPER_X0, compiled=False)
+        got = bm.simulate(loop, t, x0)
+        want = bm.simulate(loop, t, x0, compiled=False)
     assert got.solver_stats.path == "compiled" and want.solver_stats.path == "ordered"
     assert got.success == want.success and got.t.size == want.t.size
-    np.testing.assert_allclose(got.x, want.x, atol=1e-4)
+    # each state against its own size (the tuned PID's integral states reach ~1e3)
+    scale = 1 + np.max(np.abs(want.x), axis=1, keepdims=True)
+    assert np.max(np.abs(got.x - want.x) / scale) < 1e-4
     assert (want.funnel_exit is not None) == exits   # standard PPC at 0.3277 s, faults 7.445 s
     if exits:
         # the two Radau implementations differ by their own error: at the defaults the
