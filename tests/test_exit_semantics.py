@@ -299,3 +299,25 @@ def test_an_excursion_seen_only_at_an_output_time_is_located_on_every_method():
             resp = simulate(loop, np.linspace(0, 1, 11), [0.0], method=method, compiled=False)
         assert resp.funnel_exit.time == pytest.approx(t_cross, abs=1e-9), method
         assert resp.t[-1] == resp.funnel_exit.time
+
+
+def test_a_controller_that_diverges_at_its_samples_ends_the_run_as_a_failure():
+    """A sampled PID whose back-calculation is far faster than its period (tt = 1e-5 s at
+    dt = 0.05 s: the forward-Euler factor 1 - dt/tt = -4999 per sample) overflows at its
+    updates: the run stops with status "failed" and says so, instead of a traceback from
+    the solver's start."""
+    import warnings
+
+    import bmppc_control as bm
+    from bmppc_control.paper.example import paper_reference
+
+    pid = bm.pid_controller(25.0, 27.0, 8.0, m=2, tt=1e-5)
+    loop = bm.sampled_loop(bm.paper_plant(), pid, bm.saturation(5.0, m=2), None,
+                           paper_reference, dt=0.05)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bm.SolverWarning)
+        resp = bm.simulate_sampled(loop, np.linspace(0.0, 10.0, 1001), [-1.0, 1.6, 0.0, 0.0],
+                                   method="Radau", on_exit="quiet")
+    assert not resp.success and resp.status == "failed"
+    assert "not finite" in resp.message and resp.funnel_exit is None
+    assert np.all(np.isfinite(resp.x))

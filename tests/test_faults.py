@@ -137,16 +137,18 @@ def test_scenarios_compose_with_the_baselines():
     sc = bm.paper_example("lqr")
     act = actuator_effectiveness(step_change(2.0, 1.0, 0.6), 2)
     loop = bm.closed_loop(paper_plant(input="ua"), sc.law, sc.saturation, None,
-                          reference=paper_reference, blocks=[act])
-    resp = bm.simulate(loop, np.linspace(0, 4, 401), PAPER_X0)
+                          reference=paper_reference, blocks=[*sc.blocks, act])
+    x0 = bm.blocks.linear.loop_initial_state(loop, paper_reference(0.0), PAPER_X0)
+    resp = bm.simulate(loop, np.linspace(0, 4, 401), x0)
     late = resp.t >= 2.0
     np.testing.assert_allclose(signal(resp, "ua[1]")[late], 0.6 * signal(resp, "usat[1]")[late],
                                rtol=1e-12)
     sc = bm.paper_example("pid")
     loop = bm.closed_loop(paper_plant(disturbance=True), sc.law, sc.saturation, sc.sigma,
                           reference=paper_reference,
-                          blocks=[disturbance(np.array([[0, 0], [0.2, 0.2]]), 2, 2)])
-    resp = bm.simulate(loop, np.linspace(0, 4, 401), np.append(PAPER_X0, [0.0, 0.0]))
+                          blocks=[*sc.blocks, disturbance(np.array([[0, 0], [0.2, 0.2]]), 2, 2)])
+    x0 = bm.blocks.linear.loop_initial_state(loop, paper_reference(0.0), PAPER_X0)
+    resp = bm.simulate(loop, np.linspace(0, 4, 401), x0)
     assert resp.success and np.all(np.isfinite(resp.x))
 
 

@@ -234,7 +234,7 @@ def test_table_prints_renders_and_writes_csv(tmp_path):
     pid_line = next(line for line in text.splitlines() if line.startswith("pid "))
     # an infinite gain margin (no phase crossover) prints as inf, a finite one as its value
     assert ("inf" in pid_line.split()) == bool(np.isposinf(pid.margins.gain))
-    assert np.isposinf(pid.margins.gain) or f"{pid.margins.gain:.4g}" in pid_line
+    assert np.isposinf(pid.margins.gain) or f"{20 * np.log10(pid.margins.gain):.4g}" in pid_line
     assert "pid: noise std 0.0002: seed 0: exit" in text
     assert "bmppc: no margins" in text
     assert table._repr_html_().count("<tr>") == 3

@@ -125,8 +125,10 @@ def test_sampled_baselines_compose():
     """Sampled LQR and PID (static gain, Euler-discretized PID) on the paper plant."""
     for name in ("lqr", "pid"):
         sc = bm.paper_example(name)
-        ctrl = sampled_controller(sc.law, sc.saturation, None, sc.reference, dt=1e-3)
-        resp = simulate_sampled(SampledLoop(sc.plant, ctrl), T1, sc.X0)
+        ctrl = sampled_controller(sc.law, sc.saturation, None, sc.reference, dt=1e-3,
+                                  blocks=sc.blocks)
+        x0c = bm.blocks.linear.loop_initial_state(ctrl, sc.reference(0.0))  # filter at rest
+        resp = simulate_sampled(SampledLoop(sc.plant, ctrl), T1, sc.X0[:4], controller_X0=x0c)
         cont = bm.simulate(sc.closed_loop, T1, sc.X0)
         assert resp.success
         assert np.max(np.abs(resp.states[:4] - cont.states[:4])) < 0.05

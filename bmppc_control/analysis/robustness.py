@@ -744,12 +744,12 @@ def robustness(
         if missing:
             raise TypeError(f"scenarios[{name!r}] must be a Scenario (paper_example(...) or "
                             f"one built alike); it has no {missing}")
+    if not callable(spec):
+        raise TypeError(f"spec must be a callable spec(resp) -> bool, got {type(spec).__name__}")
     if T is None:
         T = getattr(spec, "T", None)
     if T is None or not (np.isscalar(T) and np.isfinite(T) and T > 0):
         raise ValueError(f"T must be a horizon > 0 (s), got {T!r} (it defaults to spec.T)")
-    if not callable(spec):
-        raise TypeError(f"spec must be a callable spec(resp) -> bool, got {type(spec).__name__}")
     if isinstance(axes, Mapping):
         chosen = dict(axes)
     else:

@@ -245,6 +245,13 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
         for a, b in zip(edges[:-1], edges[1:], strict=True):
             last = b == t_end
             x = problem.cut(a, x)
+            if not np.all(np.isfinite(x)):
+                # a block's update at the cut (a sampled controller unstable at its period)
+                # diverged: the run ends here, as a failure, not inside the stepper
+                status, message = -1, (f"the state is not finite at t = {a:.6g} s: a block "
+                                       "diverged at its update (a sampled controller "
+                                       "unstable at its period, for example)")
+                break
             seg = grid[(grid >= a) & ((grid < b) | (last & (grid <= b)))]
             y, u, mg = problem.observe(a, x)
             if problem.watched and a > t0 and not mg > 0:
