@@ -42,11 +42,13 @@ class Design:
 
     Attributes
     ----------
-    k, c, rho_inf, rho0 : tuple of float
-        Per step i: the gain k_i, c_{i,j} (equal over j), rho_{i,inf} and
-        rho_{i,j}(0) (equal over j).
-    rate : float
-        The decay rate of every rho_i(t).
+    k : tuple of float
+        Per step i: the gain k_i.
+    c, rho_inf, rho0 : tuple
+        Per step i: c_{i,j}, rho_{i,j,inf} and rho_{i,j}(0), each a float (equal over
+        j) or a tuple of m floats (one per channel, as :func:`ppc_design` gives them).
+    rate : float or tuple of float
+        The decay rate l_i of rho_i(t), eq. (19): one for every step, or one per step.
     beta, mu, gamma, uhat : float
         The sigma-generator's constants, eq. (8).
     m : int
@@ -67,32 +69,43 @@ class Design:
     @classmethod
     def from_params(cls, params: Mapping, m: int) -> Design:
         """The design of a ``params`` dict (as :attr:`params` gives it)."""
-        return cls(**{key: tuple(float(v) for v in params[key])
-                      for key in ("k", "c", "rho_inf", "rho0")},
-                   **{key: float(params[key]) for key in ("rate", "beta", "mu", "gamma", "uhat")},
+        rate = params["rate"]
+        return cls(k=tuple(float(v) for v in params["k"]),
+                   **{key: tuple(_entry(v) for v in params[key])
+                      for key in ("c", "rho_inf", "rho0")},
+                   rate=float(rate) if np.ndim(rate) == 0 else tuple(float(v) for v in rate),
+                   **{key: float(params[key]) for key in ("beta", "mu", "gamma", "uhat")},
                    m=int(m))
 
     @property
     def params(self) -> dict:
         """The parameters as a dict of lists and floats (``k``, ``c``, ``rho_inf``,
         ``rho0``, ``rate``, ``beta``, ``mu``, ``gamma``, ``uhat``)."""
-        return {"k": list(self.k), "c": list(self.c), "rho_inf": list(self.rho_inf),
-                "rho0": list(self.rho0), "rate": self.rate, "beta": self.beta, "mu": self.mu,
-                "gamma": self.gamma, "uhat": self.uhat}
+        def listed(v):
+            return list(v) if isinstance(v, tuple) else v
+
+        return {"k": list(self.k), "c": [listed(v) for v in self.c],
+                "rho_inf": [listed(v) for v in self.rho_inf],
+                "rho0": [listed(v) for v in self.rho0], "rate": listed(self.rate),
+                "beta": self.beta, "mu": self.mu, "gamma": self.gamma, "uhat": self.uhat}
 
     def replace(self, **changes) -> Design:
         """A copy with some fields changed."""
         return dataclasses.replace(self, **changes)
 
+    def rates(self) -> tuple:
+        """The decay rate l_i of each step's rho_i(t)."""
+        return self.rate if isinstance(self.rate, tuple) else (self.rate,) * len(self.k)
+
     def rho(self) -> list[ExponentialPerformance]:
         """The performance functions rho_i(t), eq. (19)."""
-        return [ExponentialPerformance(r0, ri, self.rate)
-                for r0, ri in zip(self.rho0, self.rho_inf, strict=True)]
+        return [ExponentialPerformance(r0, ri, li)
+                for r0, ri, li in zip(self.rho0, self.rho_inf, self.rates(), strict=True)]
 
     def law(self, name: str = "ppc") -> PPCLaw:
         """The PPC law with this k, c, mu and rho."""
-        return ppc_law(k=list(self.k), c=list(self.c), mu=self.mu, rho=self.rho(), m=self.m,
-                       name=name)
+        c = np.array([np.broadcast_to(ci, (self.m,)) for ci in self.c], dtype=float)
+        return ppc_law(k=list(self.k), c=c, mu=self.mu, rho=self.rho(), m=self.m, name=name)
 
     def sigma_generator(self, name: str = "sigma") -> SigmaGenerator:
         """The sigma-generator with this beta, mu, gamma, uhat."""
@@ -101,7 +114,8 @@ class Design:
 
     def enhancement_bound(self) -> float:
         """min_i beta rho_{i,inf} / c_i: gamma uhat / mu must stay below it, (c1)."""
-        return min(self.beta * ri / ci for ri, ci in zip(self.rho_inf, self.c, strict=True))
+        return float(min(np.min(self.beta * np.asarray(ri, float) / np.asarray(ci, float))
+                         for ri, ci in zip(self.rho_inf, self.c, strict=True)))
 
 
 @dataclass
@@ -193,6 +207,11 @@ class TuneResult:
                 f"rho_inf={_short(p['rho_inf'])} gamma={p['gamma']:.4g} -> "
                 f"{'PASS' if tr.passed else 'fail'} (band {band}; {outs})")
         return "\n".join(lines)
+
+
+def _entry(v):
+    """A per-step entry of :class:`Design`: a float, or a tuple of per-channel floats."""
+    return float(v) if np.ndim(v) == 0 else tuple(float(x) for x in np.ravel(v))
 
 
 def _short(v) -> str:
