@@ -15,7 +15,7 @@ The package is layered; each layer imports only from those before it:
   the compiled loops, :func:`simulate` and :func:`simulate_sampled`;
 - :mod:`bmppc_control.analysis`: checks and reports after a run,
   comparisons and plots;
-- :mod:`bmppc_control.design`: :func:`tune`, :func:`sweep` and
+- :mod:`bmppc_control.design`: :func:`ppc_design`, :func:`tune`, :func:`sweep` and
   :func:`largest_safe_period`;
 - :mod:`bmppc_control.paper`: the Section V example, the studies and the CLI.
 
@@ -85,12 +85,15 @@ from .blocks import (
 from .design import (
     CaseTimeout,
     Design,
+    DesignWarning,
     PeriodSearch,
+    PPCDesignResult,
     SweepInterrupted,
     SweepResult,
     Trial,
     TuneResult,
     largest_safe_period,
+    ppc_design,
     sweep,
     tune,
 )
@@ -126,14 +129,16 @@ def __getattr__(name: str):
 __all__ = [
     "actuator_effectiveness", "ActuatorEffectiveness", "BMPPCWarning", "CacheWarning",
     "CaseTimeout", "check_conditions", "check_response", "closed_loop", "compare",
-    "ComparisonTable", "constraint_report", "ConstraintReport", "Design", "Disturbance",
+    "ComparisonTable", "constraint_report", "ConstraintReport", "Design", "DesignWarning",
+    "Disturbance",
     "disturbance", "error_feedback", "ExponentialPerformance", "feasible_rho0", "FunnelExit",
     "FunnelExitError", "FunnelExitWarning", "FunnelLaw", "FunnelMarginWarning", "get_mapping",
     "largest_safe_period",
     "lqr_controller", "Mapping", "MonteCarloTable", "paper_example", "paper_plant",
     "paper_reference", "PerformanceFunction", "PeriodSearch", "pid_controller",
-    "PIDController", "plot_comparison", "plot_monte_carlo", "plot_response", "ppc_law",
-    "PPCLaw", "PPCSignals", "reference_modification", "reference_signal",
+    "PIDController", "plot_comparison", "plot_monte_carlo", "plot_response", "ppc_design",
+    "ppc_law",
+    "PPCDesignResult", "PPCLaw", "PPCSignals", "reference_modification", "reference_signal",
     "ReferenceModification", "ReferenceSignal", "refmod_ppc_law", "RefModPPCLaw",
     "ResponseCheck", "sampled", "sampled_controller", "sampled_loop", "SampledLoop",
     "SampledReferenceWarning", "SampledStats", "Saturation", "saturation", "Scenario",
