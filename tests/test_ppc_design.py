@@ -1,0 +1,166 @@
+"""ppc_design (issue 27): the ideal input, the floor, the infeasible requests, the
+flexible joint's Done-when figures and the noise tolerance, each against a derivation
+of its own (analytic derivatives, the linearization's frequency response, reruns)."""
+
+import numpy as np
+import pytest
+
+import bmppc_control as bm
+from bmppc_control.design.ppc_design import (
+    DesignWarning,
+    K_from_gains,
+    gains_from_K,
+    ideal_input,
+    log_boost,
+)
+from bmppc_control.design.tune import Design
+
+A_REF = 0.5
+
+
+def ref(t):
+    return np.array([A_REF * np.sin(t)])
+
+
+def flexible_joint():
+    """Spong (1987) single-link flexible-joint arm, as issue 27 gives it: x1' = x2,
+    x2' = -5 sin x1 - 40 (x1 - x3), x3' = x4, x4' = 40 (x1 - x3) + sat(u)."""
+    f = [lambda t, x: np.zeros(1), lambda t, x: np.array([-5.0 * np.sin(x[0]) - 40.0 * x[0]]),
+         lambda t, x: np.zeros(1), lambda t, x: np.array([40.0 * (x[0] - x[2])])]
+    g = [lambda t, x: np.eye(1), lambda t, x: 40.0 * np.eye(1), lambda t, x: np.eye(1),
+         lambda t, x: np.eye(1)]
+    return bm.strict_feedback_plant(f, g, 1)
+
+
+def msd():
+    """A mass-spring-damper, x1' = x2, x2' = -x1 - x2 + sat(u) (BIBS, Assumption 1)."""
+    return bm.strict_feedback_plant(
+        [lambda t, x: np.zeros(1), lambda t, x: np.array([-x[0] - x[1]])],
+        [lambda t, x: np.eye(1), lambda t, x: np.eye(1)], 1)
+
+
+FJ_X0 = np.array([0.3, 0.0, 0.3, 0.0])
+
+
+def fj_ideal_input(t):
+    """u_d of the flexible joint by hand: x3d = (x1'' + 5 sin x1 + 40 x1) / 40,
+    u_d = x3d'' - 40 (x1 - x3d), with the derivatives of A sin t written out."""
+    x1, d1, d2, d4 = (A_REF * np.sin(t), A_REF * np.cos(t), -A_REF * np.sin(t),
+                      A_REF * np.sin(t))
+    x3 = (d2 + 5 * np.sin(x1) + 40 * x1) / 40
+    sin_dd = -np.sin(x1) * d1 ** 2 + np.cos(x1) * d2
+    x3_dd = (d4 + 5 * sin_dd + 40 * d2) / 40
+    return x3_dd - 40 * (x1 - x3)
+
+
+def test_ideal_input_matches_the_hand_inversion():
+    t = np.arange(0.0, 20.0, 0.01)
+    _, ud = ideal_input(flexible_joint(), ref, t)
+    exact = fj_ideal_input(t)
+    # local degree-5 fits over 0.1 s: the error is that of the fits, far below 1e-4 of u_d
+    assert np.max(np.abs(ud[0] - exact)) < 1e-4 * np.max(np.abs(exact))
+
+
+def test_gains_and_K_are_inverse_and_the_boost_is_one_at_small_signal():
+    K = np.array([[30.0, 3.0], [0.5, 0.2], [1.2, 2.0]])
+    assert np.allclose(K_from_gains(gains_from_K(K)), K)
+    assert log_boost(1e-9) == pytest.approx(1.0)
+    # the describing function of T(x) = 2 atanh(x): 1 + x^2 / 4 + ... for small x
+    assert log_boost(0.1) == pytest.approx(1 + 0.1 ** 2 / 4, rel=1e-4)
+
+
+def test_design_record_takes_per_channel_entries_and_per_step_rates():
+    d = Design((1.0, 2.0), ((0.5, 0.6), (1.0, 1.1)), ((0.1, 0.2), (3.0, 4.0)),
+               ((0.5, 0.6), (3.1, 4.1)), (0.5, 1.0), 10.0, 4.1, 0.01, 5.0, 2)
+    assert Design.from_params(d.params, 2) == d
+    assert d.rates() == (0.5, 1.0)
+    assert d.enhancement_bound() == pytest.approx(min(10 * 0.1 / 0.5, 10 * 0.2 / 0.6,
+                                                      10 * 3 / 1.0, 10 * 4 / 1.1))
+    law = d.law()
+    assert np.allclose(law.rho_inf(), [[0.1, 0.2], [3.0, 4.0]])
+
+
+def test_a_saturation_below_the_ideal_peak_is_refused_with_the_numbers():
+    t = np.arange(0.0, 20.0, 0.01)
+    peak = float(np.max(np.abs(fj_ideal_input(t))))
+    with pytest.raises(ValueError, match="below the peak input exact tracking needs") as exc:
+        bm.ppc_design(flexible_joint(), FJ_X0, ref, bm.saturation(0.8 * peak, m=1),
+                      on_infeasible="raise", progress=False)
+    assert f"{peak:.4g}" in str(exc.value) and f"{0.8 * peak:.4g}" in str(exc.value)
+
+
+def test_a_request_below_the_floor_is_refused_with_the_numbers():
+    with pytest.raises(ValueError, match="below the tracking floor") as exc:
+        bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=10.0,
+                      rho1_inf=1e-5, on_infeasible="raise", progress=False)
+    assert "1e-05" in str(exc.value)
+
+
+@pytest.mark.parametrize("kwargs, error, match", [
+    ({"plant": "not a plant"}, TypeError, "strict_feedback_plant"),
+    ({"X0": [0.0]}, ValueError, "n\\*m = 2"),
+    ({"horizon": 5.0}, ValueError, "horizon must be >= T"),
+    ({"xi_outer": 1.0}, ValueError, "xi_outer"),
+    ({"on_infeasible": "ignore"}, ValueError, "on_infeasible"),
+])
+def test_bad_arguments_name_what_to_change(kwargs, error, match):
+    args = {"plant": msd(), "X0": [0.2, 0.0], "reference": ref,
+            "sat": bm.saturation(1.5, m=1), "T": 10.0, "progress": False}
+    args.update(kwargs)
+    with pytest.raises(error, match=match):
+        bm.ppc_design(args.pop("plant"), args.pop("X0"), args.pop("reference"),
+                      args.pop("sat"), **args)
+
+
+@pytest.fixture(scope="module")
+def fj_design():
+    return bm.ppc_design(flexible_joint(), FJ_X0, ref, bm.saturation(2.5, m=1), T=20.0,
+                         progress=False)
+
+
+def test_flexible_joint_holds_three_horizons_at_its_floor(fj_design):
+    res = fj_design
+    assert res.feasible and res.holds and res.verification.time[-1] == pytest.approx(60.0)
+    # the issue's Done-when: late band over [15, 20] s at most 0.05, within 0.5-1.5 floor
+    assert res.band_window == (15.0, 20.0)
+    assert res.band[0] <= 0.05
+    assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
+    assert res.ideal_peak[0] == pytest.approx(np.max(np.abs(fj_ideal_input(
+        np.arange(0, 20, 0.01)))), rel=1e-4)
+    text = str(res)
+    assert "holds every funnel for 60 s" in text and "floor" in text
+    assert "<table>" in res._repr_html_()
+
+
+def test_the_floor_is_the_linearized_loops_steady_amplitude(fj_design):
+    """The floor (the small-signal law on the plant's model, its last window) against
+    the frequency response of the linearization with the same K at the reference's
+    frequency: they differ by the plant's nonlinearity, 5 (x - sin x) against 45 x at
+    x = 0.5, about 1 %, and by the transient left in the last window."""
+    res = fj_design
+    A = np.array([[0, 1, 0, 0], [-45, 0, 40, 0], [0, 0, 0, 1], [40, 0, -40, 0]], float)
+    B = np.array([[0], [0], [0], [1.0]])
+    Kf = res.K[:, 0][None, :]
+    H = np.linalg.solve(1j * np.eye(4) - (A - B @ Kf), B * Kf[0, 0])[0, 0] - 1.0
+    assert res.floor[0] == pytest.approx(A_REF * abs(H), rel=0.05)
+
+
+def test_noise_tolerance_brackets_hold_and_exit():
+    res = bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=4.0,
+                        progress=False)
+    lo, hi = res.find_noise_tolerance(low=1e-4, high=1.0, ratio=1.5)
+    assert 1e-4 <= lo < hi <= 1.0 and hi / lo <= 1.5
+    assert res.holds_with_noise(lo / 1.5) and not res.holds_with_noise(hi * 1.5)
+
+
+def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
+    t = np.arange(0.0, 10.0, 0.01)
+    peak = float(np.max(np.abs(A_REF * (np.cos(t) - np.sin(t) + np.sin(t)))))  # x1''+x1'+x1
+    with pytest.warns(DesignWarning, match="below the peak input"):
+        try:
+            res = bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(0.8 * peak, m=1),
+                                T=10.0, progress=False)
+        except ValueError as exc:           # no design holds: said with the numbers
+            assert "below the peak input" in str(exc)
+            return
+    assert not res.feasible and any("below the peak input" in s for s in res.notes)
