@@ -161,17 +161,24 @@ def K_from_gains(G: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _Linear:
-    """The design-time linear model: x' = A x + B u + d(t) on the grid `t`."""
+    """The design-time linear model of the error x~ = x - x_d around the ideal
+    trajectory (x_d, u_d) of step 1: x~' = A x~ + B (u - u_d), on the grid `t`.
+
+    A, B are the Jacobians' mean along the trajectory (they predict the band);
+    As, Bs the Jacobians at sample points of it (the decay margin must hold on each).
+    """
 
     A: np.ndarray
     B: np.ndarray
+    As: np.ndarray          # (S, nm, nm)
+    Bs: np.ndarray          # (S, nm, m)
     n: int
     m: int
     t: np.ndarray
-    yd: np.ndarray          # (m, N)
-    d: np.ndarray           # (nm, N), the drift at the operating point
+    xd: np.ndarray          # (nm, N), x_{1,d} = y_d
+    ud: np.ndarray          # (m, N)
     window: np.ndarray      # bool (N,)
-    x0: np.ndarray
+    x0: np.ndarray          # x~(0) = X0 - x_d(0)
 
     def feedback(self, K: np.ndarray) -> np.ndarray:
         """The (m, nm) matrix of u = -sum_i K_i x_i (per channel)."""
@@ -181,61 +188,102 @@ class _Linear:
             Kf[np.arange(m), i * m + np.arange(m)] = K[i]
         return Kf
 
-    def decay(self, K: np.ndarray) -> float:
-        """max Re of the eigenvalues of A - B K."""
-        return float(np.max(np.linalg.eigvals(self.A - self.B @ self.feedback(K)).real))
+    def decay(self, K: np.ndarray, samples: bool = False) -> float:
+        """max Re of the eigenvalues of A - B K (with `samples`: the largest over the
+        sample points A_s - B_s K)."""
+        Kf = self.feedback(K)
+        pairs = zip(self.As, self.Bs, strict=True) if samples else [(self.A, self.B)]
+        return float(max(np.max(np.linalg.eigvals(A - B @ Kf).real) for A, B in pairs))
 
-    def band(self, K: np.ndarray) -> np.ndarray:
-        """max ``|e_j|`` over the window of the linear loop u = -K (x - e_1 y_d) from x0,
-        exact per mode for inputs linear between the grid points (trapezoidal hold)."""
+    def run(self, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(e (m, N), u (m, N))`` of the linear loop u = -K (x - e_1 y_d) from X0.
+
+        With x = x_d + x~ the law reads u - u_d = -K x~ - (u_d + sum_{i>=2} K_i x_{i,d}):
+        the bracket, the law's missing feed-forward, drives the error (the floor).
+        Exact per mode for inputs linear between the grid points (trapezoidal hold)."""
         nm, m, h = self.n * self.m, self.m, float(self.t[1] - self.t[0])
         Kf = self.feedback(K)
         Acl = self.A - self.B @ Kf
-        w = self.B @ Kf[:, :m] @ self.yd + self.d
+        v = -(self.ud + Kf[:, m:] @ self.xd[m:])          # u - u_d at x~ = 0
+        w = self.B @ v
         lam, V = np.linalg.eig(Acl)
         try:
             Vi = np.linalg.inv(V)
         except np.linalg.LinAlgError:
-            return np.full(m, np.inf)
+            inf = np.full((m, self.t.size), np.inf)
+            return inf, inf
         q0, bw = Vi @ self.x0, Vi @ w
         p = np.exp(lam * h)
         small = np.abs(lam) < 1e-12
         gain = np.where(small, h, (p - 1) / np.where(small, 1.0, lam))
         q = np.empty((nm, self.t.size), complex)
-        for k in range(nm):
-            drive = gain[k] * 0.5 * (bw[k, 1:] + bw[k, :-1])
-            q[k, 0] = q0[k]
-            q[k, 1:] = lfilter([1.0], [1.0, -p[k]], drive, zi=[p[k] * q0[k]])[0]
-        e = (V[:m] @ q).real - self.yd
+        with np.errstate(all="ignore"):         # an unstable K diverges: inf, then refused
+            for k in range(nm):
+                drive = gain[k] * 0.5 * (bw[k, 1:] + bw[k, :-1])
+                q[k, 0] = q0[k]
+                q[k, 1:] = lfilter([1.0], [1.0, -p[k]], drive, zi=[p[k] * q0[k]])[0]
+            xt = (V @ q).real
+            return xt[:m], self.ud + v - Kf @ xt
+
+    def band(self, K: np.ndarray) -> np.ndarray:
+        """max ``|e_j|`` over the window of the linear loop (:meth:`run`)."""
+        e, _ = self.run(K)
         return np.max(np.abs(e[:, self.window]), axis=1)
 
 
 @dataclass(frozen=True)
 class _Robustness:
-    """The gain changes the law makes, which the decay margin must survive (step 2)."""
+    """The gain changes the law makes, which the decay margin must survive (step 2),
+    and the actuator's reach, which the small-signal input must respect."""
 
     delta: float
     boost: np.ndarray       # (n,): the largest factor on G_i (log map x sigma)
     low_start: float        # the smallest factor on K_1 (the wide early funnel)
+    ubar: np.ndarray        # (m,)
+    scales: tuple = (0.01, 0.03, 0.1, 0.3, 0.6, 1.0)     # the saturation as a loop gain
+    reach: float = 100.0    # the linear loop's input may reach reach * ubar
 
     def cases(self, K):
-        """(scale, K') pairs: each must have max Re <= -delta * scale."""
-        out = [(lam, lam * K) for lam in (0.05, 0.15, 0.3, 0.5, 0.75, 1.0)]   # saturation
+        """(scale, K', on every sample point) triples: each must have max Re <=
+        -delta * scale. The law's own gain changes (the log map's boost, sigma) are
+        checked on the Jacobians at every sample point of the trajectory, the
+        saturation and the wide early funnel (which act while the state is far from
+        the trajectory) on their mean."""
+        out = [(lam, lam * K, False) for lam in self.scales]
+        if K.shape[1] > 1:              # (2) clips each channel alone: one saturated at a time
+            for j in range(K.shape[1]):
+                for lam in self.scales[:-1]:
+                    Kj = K.copy()
+                    Kj[:, j] *= lam
+                    out.append((lam, Kj, False))
         G = gains_from_K(K)
+        out.append((1.0, K, True))
         for i in range(K.shape[0]):
             Gb = G.copy()
             Gb[i] *= self.boost[i]
-            out.append((1.0, K_from_gains(Gb)))
-        out.append((1.0, K_from_gains(G * self.boost[:, None])))
+            out.append((1.0, K_from_gains(Gb), True))
+        out.append((1.0, K_from_gains(G * self.boost[:, None]), True))
         for a in np.geomspace(self.low_start, 1.0, 4)[:-1]:
             Ka = K.copy()
             Ka[0] *= a
-            out.append((float(a), Ka))
+            out.append((float(a), Ka, False))
         return out
 
     def violation(self, lin: _Linear, K: np.ndarray) -> float:
-        return float(sum(max(0.0, lin.decay(Ks) + self.delta * sc)
-                         for sc, Ks in self.cases(K)))
+        """0 when K is admissible: every case keeps its decay margin; the linear loop's
+        input stays below ubar over the band window (the steady state is unsaturated,
+        so the floor is the linear loop's) and below reach * ubar throughout (with
+        reach <= 1 / scales[0], the saturation's describing-function gain, ~ubar / |u|,
+        stays among the cases)."""
+        v = sum(max(0.0, lin.decay(Ks, every) + self.delta * sc)
+                for sc, Ks, every in self.cases(K))
+        _, u = lin.run(K)
+        if not np.all(np.isfinite(u)):
+            return v + 1e3
+        late = np.max(np.abs(u[:, lin.window]), axis=1) / self.ubar
+        peak = np.max(np.abs(u), axis=1) / (self.reach * self.ubar)
+        return float(v + np.sum(np.maximum(0.0, late - 0.95))
+                     + np.sum(np.maximum(0.0, np.log(np.maximum(peak, 1e-300)))))
 
 
 def _chain_gains(plant: StrictFeedbackPlant, xeq: np.ndarray) -> np.ndarray:
@@ -246,17 +294,45 @@ def _chain_gains(plant: StrictFeedbackPlant, xeq: np.ndarray) -> np.ndarray:
     return np.maximum(out, 1e-9)
 
 
+def _linear_model(plant: StrictFeedbackPlant, xd: np.ndarray, ud: np.ndarray, t: np.ndarray,
+                  window, x0: np.ndarray, operating_point, samples: int = 8) -> _Linear:
+    """The error model of :class:`_Linear`: Jacobians of (1) at `samples` points of the
+    ideal trajectory over the band window (or at `operating_point`, u = 0, t = 0),
+    the grid every 0.05 s."""
+    n, m = plant.n, plant.m
+    xdf = xd.reshape(n * m, -1)
+    if operating_point is None:
+        idx = np.flatnonzero((t >= window[0]) & (t <= window[1]))
+        idx = idx[np.linspace(0, idx.size - 1, samples).round().astype(int)]
+        pts = [(xdf[:, k], ud[:, k], float(t[k])) for k in idx]
+    else:
+        pts = [(finite_array(operating_point, "operating_point").reshape(n * m),
+                np.zeros(m), 0.0)]
+    lins = [ct.linearize(plant, x, u, t=tk) for x, u, tk in pts]
+    As = np.array([np.asarray(s.A, float) for s in lins])
+    Bs = np.array([np.asarray(s.B, float) for s in lins])
+    sub = slice(None, None, 5)
+    ts = t[sub]
+    return _Linear(As.mean(axis=0), Bs.mean(axis=0), As, Bs, n, m, ts, xdf[:, sub], ud[:, sub],
+                   (ts >= window[0]) & (ts <= window[1]), x0 - xdf[:, 0])
+
+
 def small_signal_gains(lin: _Linear, rob: _Robustness, scale: np.ndarray,
+                       bandwidth: tuple[float, float] = (0.1, 300.0),
                        seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Positive K minimizing the predicted late band under the robust decay margin.
 
-    K_{i,j} = kappa_{i,j} / prod_{l >= i} |g_{l,jj}|; a scan of binomial
-    (all poles at -omega on the chain) kappa gives the start, a differential
-    evolution over one kappa per step (shared by the channels) the optimum,
-    polished per channel when m > 1. Returns ``(K, predicted band (m,))``.
+    The search is over each step's local bandwidth omega_{i,j} = |g_{i,jj}| G_{i,j}
+    (the pole of x_i' = g_i x_{i+1}, x_{i+1} = -G_i x_i alone), kept inside
+    `bandwidth`: that floor on each G_i keeps every step a feedback (a G_i near 0
+    leaves its step open and its funnel must grow without bound), the ceiling keeps
+    the law's gains realizable. A scan of binomial chains (all poles at -omega)
+    gives the start, a differential evolution over one omega per step (shared by
+    the channels) the optimum, polished per channel when m > 1.
+    Returns ``(K, predicted band (m,))``.
     """
     n, m = lin.n, lin.m
-    norm = np.cumprod(scale[::-1], axis=0)[::-1]           # prod_{l >= i} |g_l|
+    lo, hi = np.log(bandwidth[0]), np.log(bandwidth[1])
 
     def cost_K(K):
         v = rob.violation(lin, K)
@@ -264,31 +340,32 @@ def small_signal_gains(lin: _Linear, rob: _Robustness, scale: np.ndarray,
             return 1e3 * (1.0 + v)
         return float(np.max(lin.band(K)))
 
-    def K_of(lk):
-        lk = np.asarray(lk, dtype=float)
-        kap = np.exp(lk.reshape(n, -1)) * np.ones((n, m))
-        return kap / norm
+    def K_of(lw):
+        lw = np.clip(np.asarray(lw, dtype=float), lo, hi)
+        om = np.exp(lw.reshape(n, -1)) * np.ones((n, m))
+        return K_from_gains(om / scale)
 
     best = None
     for om in np.geomspace(0.03, 300.0, 60):
-        lk = np.array([np.log(comb(n, i) * om ** (n - i)) for i in range(n)])
-        c = cost_K(K_of(lk))
+        kap = np.array([comb(n, i) * om ** (n - i) for i in range(n)])   # prod_{l>=i} omega_l
+        lw = np.log(np.append(kap[:-1] / kap[1:], kap[-1]))
+        c = cost_K(K_of(lw))
         if best is None or c < best[0]:
-            best = (c, lk)
-    lk0 = best[1]
-    bounds = [(v - 10.0, v + 5.0) for v in lk0]
-    res = differential_evolution(lambda lk: cost_K(K_of(lk)), bounds, x0=lk0, seed=seed,
-                                 popsize=8, maxiter=60 + 10 * n, tol=1e-7, polish=False)
-    lk = res.x if res.fun <= best[0] else lk0
-    pol = minimize(lambda v: cost_K(K_of(v)), lk, method="Nelder-Mead",
+            best = (c, np.clip(lw, lo, hi))
+    lw0 = best[1]
+    res = differential_evolution(lambda lw: cost_K(K_of(lw)), [(lo, hi)] * n, x0=lw0,
+                                 seed=seed, popsize=8, maxiter=60 + 10 * n, tol=1e-7,
+                                 polish=False)
+    lw = res.x if res.fun <= best[0] else lw0
+    pol = minimize(lambda v: cost_K(K_of(v)), lw, method="Nelder-Mead",
                    options={"maxfev": 200 * n, "xatol": 1e-4, "fatol": 1e-8})
-    lk = pol.x if pol.fun <= cost_K(K_of(lk)) else lk
+    lw = np.clip(pol.x, lo, hi) if pol.fun <= cost_K(K_of(lw)) else lw
     if m > 1:
-        full = np.repeat(lk[:, None], m, axis=1).ravel()
+        full = np.repeat(lw[:, None], m, axis=1).ravel()
         pol = minimize(lambda v: cost_K(K_of(v)), full, method="Nelder-Mead",
                        options={"maxfev": 150 * n * m, "xatol": 1e-3, "fatol": 1e-7})
-        lk = pol.x if pol.fun <= cost_K(K_of(full)) else full
-    K = K_of(lk)
+        lw = np.clip(pol.x, lo, hi) if pol.fun <= cost_K(K_of(full)) else full
+    K = K_of(lw)
     return K, lin.band(K)
 
 
@@ -573,7 +650,8 @@ def ppc_design(
     plant: StrictFeedbackPlant, X0: ArrayLike, reference: Callable[[float], np.ndarray],
     sat: Saturation, *, T: float = 20.0, rho1_inf: float | ArrayLike | None = None,
     band_window: tuple[float, float] | None = None, horizon: float | None = None,
-    decay_margin: float = 0.2, xi_inner: float = 0.3, xi_outer: float = 0.6,
+    decay_margin: float = 0.2, bandwidth: tuple[float, float] | None = None,
+    xi_inner: float = 0.3, xi_outer: float = 0.6,
     enhancement: float = 0.02, beta: float = 10.0, mu: float = 4.1, kappa: float = 1.0,
     operating_point: ArrayLike | None = None, on_infeasible: str = "warn",
     compiled: bool | None = True, seed: int = 0, progress: bool | Callable = True,
@@ -610,6 +688,12 @@ def ppc_design(
     decay_margin : float, optional
         delta: every gain change of step 2 must keep max Re(eig) <= -delta (times
         the change's scale).
+    bandwidth : (float, float), optional
+        The range (rad/s) of each step's small-signal bandwidth |g_{i,jj}| G_{i,j}
+        searched in step 2: a floor on every G_i, so that no step is left open
+        (its funnel and k_i would grow without bound), and a ceiling, so that the
+        gains stay realizable. Default (1 / T, 1000): no step slower than the
+        design horizon, none faster than a 1 ms sampled implementation can realize.
     xi_inner, xi_outer : float, optional
         The design's ``|xi|`` on the inner funnels (their peak) and on the outer one
         (late).
@@ -650,6 +734,11 @@ def ppc_design(
         plant, X0, reference, sat, T, band_window, horizon, rho1_inf,
         [("xi_inner", xi_inner, 0, 1), ("xi_outer", xi_outer, 0, 1),
          ("enhancement", enhancement, -1e-300, 1), ("decay_margin", decay_margin, 0, np.inf)])
+    bandwidth = (1.0 / float(T), 1e3) if bandwidth is None else bandwidth
+    bw = tuple(float(v) for v in np.ravel(bandwidth)) if np.size(bandwidth) == 2 else ()
+    if len(bw) != 2 or not 0 < bw[0] < bw[1] < np.inf:
+        raise ValueError(f"bandwidth must be (low, high) with 0 < low < high (rad/s), "
+                         f"got {bandwidth!r}")
     beta, mu, kappa = (positive_scalar(v, name) for v, name in
                        ((beta, "beta"), (mu, "mu"), (kappa, "kappa")))
     say = _reporter(progress)
@@ -659,7 +748,7 @@ def ppc_design(
 
     # 1. the ideal input and the actuator's reach
     t = np.arange(0.0, T + 1e-9, 0.01)
-    _, ud = ideal_input(plant, reference, t)
+    xd, ud = ideal_input(plant, reference, t)
     peak = np.max(np.abs(ud), axis=1)
     ubar = np.min([sat.level(tk) for tk in t[:: max(1, t.size // 200)]], axis=0)
     say(f"ppc_design: ideal input peak {_fmt(peak)} against ubar {_fmt(ubar)}")
@@ -671,15 +760,8 @@ def ppc_design(
     if infeasible and on_infeasible == "raise":
         raise ValueError("ppc_design: infeasible request; " + "; ".join(infeasible))
 
-    # 2. small-signal gains on the linearization
-    xeq = np.zeros(n * m) if operating_point is None else \
-        finite_array(operating_point, "operating_point").reshape(n * m)
-    lin_sys = ct.linearize(plant, xeq, np.zeros(m))
-    A, B = np.asarray(lin_sys.A, float), np.asarray(lin_sys.B, float)
-    tl = np.arange(0.0, T + 1e-9, 0.05)
-    d = np.array([plant.dynamics(tk, xeq, np.zeros(m)) - A @ xeq for tk in tl]).T
-    yd_l = np.array([np.asarray(reference(tk), float) for tk in tl]).T
-    lin = _Linear(A, B, n, m, tl, yd_l, d, (tl >= window[0]) & (tl <= window[1]), x0)
+    # 2. small-signal gains on the linearization about the ideal trajectory
+    lin = _linear_model(plant, xd, ud, t, window, x0, operating_point)
     uhat = 2.0 * float(np.sum(ubar))
     late = (t >= window[0]) & (t <= window[1])
     unorm = np.sum(np.abs(ud[:, late]), axis=0)
@@ -690,18 +772,31 @@ def ppc_design(
     r_ss = float(r_of(np.mean(unorm)))
     s_var = r_ss / float(r_of(np.min(unorm)))
     boost = np.array([log_boost(xi_outer)] + [log_boost(xi_inner)] * (n - 1)) * s_var
-    rob = _Robustness(float(decay_margin), boost, 0.1)
-    say(f"ppc_design: small-signal gains (n = {n}, m = {m}, decay margin {decay_margin:g})")
-    K, lin_floor = small_signal_gains(lin, rob, _chain_gains(plant, xeq), seed)
-    if rob.violation(lin, K) > 0:
-        notes.append("no positive small-signal gains meet the decay margin on the "
-                     "linearization; the best found is used")
-
-    # 3. the small-signal law on the model: floor, inner errors
+    # 2-3. the gains, then the small-signal law on the model (the floor, the inner errors).
+    # Its steady state must be unsaturated, as the linear loop's is; where the actuator
+    # saturates there (its linear region, ubar / K, too small for the transient it met),
+    # the allowance on the linear loop's transient input is cut and the search repeated.
     th = np.arange(0.0, horizon + 1e-9, 0.01)
-    xs, us, zh = small_signal_run(plant, K, sat, reference, x0, th)
-    eh = xs[0] - np.array([np.asarray(reference(tk), float) for tk in th]).T
     last = th >= horizon - (window[1] - window[0])         # the steady state: the last window
+    for reach in (100.0, 30.0, 10.0, 3.0):
+        rob = _Robustness(float(decay_margin), boost, 0.1, ubar, reach=reach)
+        say(f"ppc_design: small-signal gains (n = {n}, m = {m}, decay margin "
+            f"{decay_margin:g}, transient input up to {reach:g} ubar)")
+        K, lin_floor = small_signal_gains(lin, rob, _chain_gains(plant, xd[:, :, 0].ravel()),
+                                          bw, seed)
+        xs, us, zh = small_signal_run(plant, K, sat, reference, x0, th)
+        if np.all(np.max(np.abs(us[:, last]), axis=1) < ubar):
+            break
+        say("ppc_design: the small-signal loop is still saturated in its steady state")
+    else:
+        notes.append("the small-signal loop stays saturated in its steady state even with "
+                     "its transient input within 3 ubar: the floor is that of a saturated loop")
+    if rob.violation(lin, K) > 0:
+        notes.append("no small-signal gains with step bandwidths in "
+                     f"[{bw[0]:g}, {bw[1]:g}] rad/s meet the decay margin and keep the "
+                     "linear loop's input below ubar; the best found is used (a looser "
+                     "bandwidth range or a smaller decay_margin may do better)")
+    eh = xs[0] - np.array([np.asarray(reference(tk), float) for tk in th]).T
     floor = np.max(np.abs(eh[:, last]), axis=1)
     z, e = zh[..., : t.size], eh[:, : t.size]
     say(f"ppc_design: predicted floor {_fmt(floor)} (linearization {_fmt(lin_floor)})")
