@@ -164,3 +164,40 @@ def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
             assert "below the peak input" in str(exc)
             return
     assert not res.feasible and any("below the peak input" in s for s in res.notes)
+
+
+def test_flexible_joint_noise_tolerance_holds_below_and_exits_above(fj_design):
+    """The reported tolerance is a bracket found by bisection on seed 0; the design is
+    run again just below and just above it on another seed, so the figure is the
+    design's, not the seed's (a factor 2 each side covers the seed-to-seed spread)."""
+    lo, hi = fj_design.find_noise_tolerance(low=1e-4, high=3e-2, ratio=2.0)
+    assert 1e-4 <= lo < hi <= 3e-2 and hi / lo <= 2.0
+    assert fj_design.holds_with_noise(lo / 2.0, seed=1)
+    assert not fj_design.holds_with_noise(hi * 2.0, seed=1)
+
+
+def motor_arm():
+    """Single-link arm driven by a brushed DC motor (Dawson, Carroll & Schneider 1994,
+    n = 3): q' = w, M w' = -N sin q - B w + I, L I' = -K_B w - R I + u."""
+    J, m0, L0, M0, R0, B0, Kt = 1.625e-3, 0.506, 0.305, 0.434, 0.023, 16.25e-3, 0.9
+    Lm, Rm, KB, gr = 25e-3, 5.0, 0.9, 9.81
+    M = J / Kt + m0 * L0 ** 2 / (3 * Kt) + M0 * L0 ** 2 / Kt + 2 * M0 * R0 ** 2 / (5 * Kt)
+    N = m0 * L0 * gr / (2 * Kt) + M0 * L0 * gr / Kt
+    B = B0 / Kt
+    return bm.strict_feedback_plant(
+        [lambda t, x: np.zeros(1), lambda t, x: np.array([(-N * np.sin(x[0]) - B * x[1]) / M]),
+         lambda t, x: np.array([(-KB * x[1] - Rm * x[2]) / Lm])],
+        [lambda t, x: np.eye(1), lambda t, x: np.eye(1) / M, lambda t, x: np.eye(1) / Lm], 1)
+
+
+def test_motor_arm_holds_three_horizons_at_its_floor():
+    """Order 3, the actuator at 1.5x the ideal peak: the band is within 0.5-1.5 of the
+    predicted floor, and the floor is a small fraction of the reference's amplitude."""
+    plant = motor_arm()
+    t = np.arange(0.0, 20.0, 0.01)
+    _, ud = ideal_input(plant, ref, t)
+    res = bm.ppc_design(plant, [0.2, 0.0, 0.0], ref, bm.saturation(1.5 * np.max(np.abs(ud)), m=1),
+                        progress=False)
+    assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
+    assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
+    assert res.floor[0] < 0.05 * A_REF
