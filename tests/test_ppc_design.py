@@ -2,6 +2,8 @@
 flexible joint's Done-when figures and the noise tolerance, each against a derivation
 of its own (analytic derivatives, the linearization's frequency response, reruns)."""
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -201,3 +203,46 @@ def test_motor_arm_holds_three_horizons_at_its_floor():
     assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
     assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
     assert res.floor[0] < 0.05 * A_REF
+
+
+def two_link_arm():
+    """Slotine & Li (1991, Sec. 9.1) two-link planar arm, m = 2, viscous friction 1.0:
+    q'' = M(q2)^-1 (sat(u) - C(q, q') q' - q'); g_2 = M(q2)^-1 couples the channels."""
+    a1, a2, a3, a4 = 3.34, 0.97, 1.04, 0.6
+
+    def Minv(q2):
+        M11 = a1 + 2 * a3 * np.cos(q2) + 2 * a4 * np.sin(q2)
+        M12 = a2 + a3 * np.cos(q2) + a4 * np.sin(q2)
+        return np.linalg.inv(np.array([[M11, M12], [M12, a2]]))
+
+    def f2(t, x):
+        q, dq = x[:2], x[2:4]
+        h = a3 * np.sin(q[1]) - a4 * np.cos(q[1])
+        C = np.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
+        return -Minv(q[1]) @ (C @ dq + dq)
+
+    return bm.strict_feedback_plant([lambda t, x: np.zeros(2), f2],
+                                    [lambda t, x: np.eye(2), lambda t, x: Minv(x[1])], 2)
+
+
+@pytest.mark.slow
+def test_two_link_arm_each_channels_band_is_at_its_floor():
+    """m = 2 with coupled g: k_1 is shared by the channels, so each channel's outer
+    funnel is 2 k_1 / (G_{1,j} r); none may be below its own floor / xi_outer (one was,
+    at 0.06 of it, and the band came out 3x the floor). Then each channel's band is
+    within 0.5-1.5 of its floor."""
+    plant = two_link_arm()
+
+    def ref2(t):
+        return np.array([0.5 * np.sin(t), 0.4 * np.cos(t)])
+
+    _, ud = ideal_input(plant, ref2, np.arange(0.0, 20.0, 0.01))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", bm.FunnelExitWarning)
+        res = bm.ppc_design(plant, [0.3, -0.2, 0.0, 0.0], ref2,
+                            bm.saturation(1.5 * np.max(np.abs(ud), axis=1), m=2),
+                            compiled=None, progress=False)
+    assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
+    assert np.all(np.asarray(res.design.rho_inf[0]) >= res.floor / 0.6 * (1 - 1e-9))
+    assert np.all((0.5 * res.floor <= res.band) & (res.band <= 1.5 * res.floor))
+

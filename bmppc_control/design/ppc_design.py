@@ -885,8 +885,13 @@ class _Shape:
         n, m, G, r = self.n, self.m, gains_from_K(self.K), self.r_ss
         k = np.empty(n)
         rho_inf = np.empty((n, m))
-        # step 1: k_1 = G_1 rho_1 r / 2, the tightest channel at its rho1 (13)
-        k[0] = float(np.min(G[0] * rho1 * r / 2.0))
+        # step 1: k_1 = G_1 rho_1 r / 2 (13). k_1 is one number for all channels, so each
+        # channel's funnel is 2 k_1 / (G_{1,j} r): k_1 from the channel that needs the
+        # largest, so that no funnel is below its rho1 (floor / xi_outer, or the request);
+        # with the smallest, a channel of large G_{1,j} got a funnel below its own floor
+        # (the two-link arm: 0.010 against 0.167), left it, and the widening rounds then
+        # slowed rho_1(t) until it no longer bounded e (band 3x the floor)
+        k[0] = float(np.max(G[0] * rho1 * r / 2.0))
         rho_inf[0] = 2.0 * k[0] / (G[0] * r)
         # steps 2..n: constant funnels, |xi| ~ xi_inner at the inner errors' peak (15)
         for i in range(1, n):
