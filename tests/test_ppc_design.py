@@ -246,3 +246,24 @@ def test_two_link_arm_each_channels_band_is_at_its_floor():
     assert np.all(np.asarray(res.design.rho_inf[0]) >= res.floor / 0.6 * (1 - 1e-9))
     assert np.all((0.5 * res.floor <= res.band) & (res.band <= 1.5 * res.floor))
 
+
+@pytest.mark.slow
+def test_a_shared_k1_gives_no_channel_less_than_it_asked_and_says_when_more():
+    """Two uncoupled mass-spring-dampers with input gains 1 and 3: their G_1 differ, and
+    k_1 of (13) is one number, so the channels' funnels 2 k_1 / (G_{1,j} r) cannot both
+    be the 0.3 requested. None is below it, and the wider one is named in the notes."""
+    G2 = np.array([[1.0, 0.0], [0.0, 3.0]])
+    plant = bm.strict_feedback_plant(
+        [lambda t, x: np.zeros(2), lambda t, x: -x[:2] - x[2:4]],
+        [lambda t, x: np.eye(2), lambda t, x: G2 * 1.0], 2)
+
+    def ref2(t):
+        return np.array([A_REF * np.sin(t), A_REF * np.cos(t)])
+
+    res = bm.ppc_design(plant, [0.2, 0.3, 0.0, 0.0], ref2, bm.saturation([1.5, 1.5], m=2),
+                        T=10.0, rho1_inf=0.3, progress=False)
+    rho1 = np.asarray(res.design.rho_inf[0])
+    assert res.holds and np.all(rho1 >= 0.3 * (1 - 1e-9))
+    wider = set(np.flatnonzero(rho1 > 1.01 * 0.3).tolist())
+    noted = {int(s.split()[1].rstrip(":")) for s in res.notes if "rho1_inf is" in s}
+    assert len(wider) >= 1 and noted == wider

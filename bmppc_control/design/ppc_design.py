@@ -816,6 +816,12 @@ def ppc_design(
     # 4. the funnels, then the actual law simulated and its funnels adjusted
     shape = _Shape(n, m, K, ubar, uhat, r_ss, beta, mu, kappa, enhancement, xi_inner, xi_outer)
     design = shape.design(rho1, z, e, t, x0, yd0, window[0])
+    if req is not None:                 # k_1 is shared: a channel may get more than it asked
+        got = np.asarray(design.rho_inf[0], dtype=float)
+        for j in np.flatnonzero(got > 1.01 * rho1):
+            notes.append(f"channel {j}: rho1_inf is {got[j]:.4g}, above the {rho1[j]:.4g} "
+                         "asked for: k_1 is one number for all channels (13) and another "
+                         "channel's funnel sets it")
     grid = np.linspace(0.0, horizon, int(100 * horizon) + 1)
     for rnd in range(6):
         resp = _run(plant, design, sat, reference, x0, grid, compiled)
