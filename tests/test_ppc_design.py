@@ -247,6 +247,51 @@ def test_two_link_arm_each_channels_band_is_at_its_floor():
     assert np.all((0.5 * res.floor <= res.band) & (res.band <= 1.5 * res.floor))
 
 
+LAG_RATE = 20.0
+
+
+def lag_chain(n, m=1):
+    """A generic chain whose stages are fast enough to track: x_1' = g_1 x_2 (an
+    integrator), then n - 1 first-order lags x_i' = a (-x_i + g~_i x_{i+1}) +
+    0.2 sin(x_1 + ... + x_i), a = LAG_RATE = 20 rad/s against the reference's 1 rad/s,
+    with the benchmark's coupled input gains (identity plus 0.27 tanh couplings)."""
+    rng = np.random.default_rng(10 * n + m)
+    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
+
+    def f(i):
+        if i == 0:
+            return lambda t, xb: np.zeros(m)
+        return lambda t, xb: -LAG_RATE * xb[-m:] + 0.2 * np.sin(np.sum(xb)) * np.ones(m)
+
+    def g(Wi, s):
+        def gi(t, xb):
+            cpl = np.tanh(Wi * (1.0 + xb[:m].sum()))
+            return s * (np.eye(m) + 0.27 * (cpl - np.diag(np.diag(cpl))))
+        return gi
+
+    return bm.strict_feedback_plant(
+        [f(i) for i in range(n)], [g(W[i], 1.5 if i == 0 else LAG_RATE) for i in range(n)], m)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("n", [4, 6, 8])
+def test_lag_chain_holds_three_horizons_at_a_small_floor(n):
+    """Generic chains of order 4, 6, 8, the actuator at 1.5x the ideal peak, X0 on the
+    ideal trajectory but for 0.05 on x_1: each design holds for 3T, its band within
+    0.5-1.5 of the floor, the floor under 0.15 of the reference's amplitude (stage 1
+    an integrator, so the floor is about the reference's rate over step 1's bandwidth,
+    which the lags' rate bounds; it grows with n: 0.027, 0.059, 0.10 of it measured)."""
+    plant = lag_chain(n)
+    xd, ud = ideal_input(plant, ref, np.arange(0.0, 20.0, 0.01))
+    x0 = xd[:, :, 0].ravel().copy()
+    x0[0] += 0.05
+    res = bm.ppc_design(plant, x0, ref, bm.saturation(1.5 * np.max(np.abs(ud)), m=1),
+                        progress=False)
+    assert res.feasible and res.holds and res.verification.time[-1] == pytest.approx(60.0)
+    assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
+    assert res.floor[0] < 0.15 * A_REF
+
+
 @pytest.mark.slow
 def test_a_shared_k1_gives_no_channel_less_than_it_asked_and_says_when_more():
     """Two uncoupled mass-spring-dampers with input gains 1 and 3: their G_1 differ, and
