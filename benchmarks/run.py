@@ -19,8 +19,11 @@ median over repeats with its min and max.
 4. ``fault``: a 20 s paper run with the 40% actuator-effectiveness fault at
    5 s and seeded sensor noise (std 1e-6, held 0.01 s), against the paper
    example's hand-fused run.
-5. ``scaling`` (not run by default): wall time per simulated second for n, m
-   in {1, 2, 4, 8} on a generic coupled plant, compiled.
+5. ``scaling`` (not run by default): wall time per simulated second for n in
+   {1, 2, 4, 8} and m in {1, 2, 4} on a generic coupled chain whose stages are
+   fast enough to track (``lag_chain``), each with a ``ppc_design`` design
+   (actuator at 1.5x the ideal peak), compiled, over 20 s; each row also gives
+   the design's time, its 3T verification and its band against the floor.
 
 Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault scaling]``;
 results go to benchmarks/results.json.
@@ -191,45 +194,71 @@ def _compilable(loop) -> bool:
     return True
 
 
-def generic_loop(n: int, m: int):
+def lag_chain(n: int, m: int, rate: float = 20.0):
+    """A generic coupled chain whose stages are fast enough to track (issue 27; the same
+    plant as tests/test_ppc_design.py's lag_chain): x_1' = g_1 x_2, an integrator, then
+    n - 1 first-order lags x_i' = rate (-x_i + g~_i x_{i+1}) + 0.2 sin(x_1 + ... + x_i),
+    the input gains identity plus 0.27 tanh couplings; y_d = 0.5 sin(t + j)."""
     rng = np.random.default_rng(10 * n + m)
     W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
 
     def f(i):
-        return lambda t, xb: -0.5 * xb[-m:] + 0.2 * np.sin(t + np.sum(xb)) * np.ones(m)
+        if i == 0:
+            return lambda t, xb: np.zeros(m)
+        return lambda t, xb: -rate * xb[-m:] + 0.2 * np.sin(np.sum(xb)) * np.ones(m)
 
-    def g(Wi):  # closes over one array (numba compiles it), not the list W
+    def g(Wi, s):  # closes over one array (numba compiles it), not the list W
         def gi(t, xb):
             cpl = np.tanh(Wi * (1.0 + xb[:m].sum()))
-            return 1.5 * np.eye(m) + 0.4 * (cpl - np.diag(np.diag(cpl)))
+            return s * (np.eye(m) + 0.27 * (cpl - np.diag(np.diag(cpl))))
         return gi
 
-    plant = bm.strict_feedback_plant([f(i) for i in range(n)], [g(W[i]) for i in range(n)], m)
-    rho = [bm.ExponentialPerformance(3.0, 0.05, 1.0)] * n
-    law = bm.ppc_law(1.0, 0.5, 2.0, rho, m=m)
-    gen = bm.sigma_generator(m, 5.0, 2.0, 0.05, 10.0)
-    loop = bm.closed_loop(plant, law, bm.saturation(0.3 * m, m=m), gen,
-                          reference=lambda t: 0.5 * np.sin(t + np.arange(m)))
-    x0 = np.zeros(n * m)
-    x0[:m] = 0.5 * np.sin(np.arange(m)) + 0.3 * (-1.0) ** np.arange(m)
-    return loop, x0
+    plant = bm.strict_feedback_plant([f(i) for i in range(n)],
+                                     [g(W[i], 1.5 if i == 0 else rate) for i in range(n)], m)
+    return plant, (lambda t: 0.5 * np.sin(t + np.arange(m)))
 
 
-def scaling(sizes, horizon: float, budget: float) -> list:
+def designed_loop(n: int, m: int, T: float = 20.0):
+    """The lag chain with a ppc_design design: the actuator at 1.5x the ideal peak of
+    each channel (feasible), X0 on the ideal trajectory but for 0.05 on each x_1j.
+    Returns (the design's result, X0)."""
+    from bmppc_control.design.ppc_design import ideal_input
+
+    plant, ref = lag_chain(n, m)
+    xd, ud = ideal_input(plant, ref, np.arange(0.0, T, 0.01))
+    x0 = xd[:, :, 0].ravel().copy()
+    x0[:m] += 0.05
+    res = bm.ppc_design(plant, x0, ref, bm.saturation(1.5 * np.max(np.abs(ud), axis=1), m=m),
+                        T=T, progress=False)
+    return res, x0
+
+
+def scaling(ns, ms, horizon: float, budget: float) -> list:
+    """Wall time per simulated second of ppc_design's loops on the lag chains, with
+    each design's verification (3T) and band against its floor."""
     rows = []
-    for n in sizes:
-        for m in sizes:
-            loop, x0 = generic_loop(n, m)
-            t = np.linspace(0, horizon, int(100 * horizon) + 1)
+    for n in ns:
+        for m in ms:
+            start = time.perf_counter()
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
+                try:
+                    res, x0 = designed_loop(n, m)
+                except ValueError as exc:          # no design held: reported as such
+                    rows.append({"n": n, "m": m, "design_error": str(exc),
+                                 "design_s": time.perf_counter() - start})
+                    print(rows[-1], flush=True)
+                    continue
+                design_s = time.perf_counter() - start
+                loop = res.closed_loop()
+                t = np.linspace(0, horizon, int(100 * horizon) + 1)
                 start = time.perf_counter()
                 bm.simulate(loop, [0.0, 1e-3], x0, compiled=True)  # builds it (or loads it)
                 compile_s = time.perf_counter() - start
                 resp, tm = timed(lambda loop=loop, x0=x0, t=t: bm.simulate(
-                    loop, t, x0, max_wall_time=budget), 1)
+                    loop, t, x0, max_wall_time=budget, on_exit="quiet"), 1)
             ex = resp.funnel_exit
-            outcome = ("held" if resp.success else
+            outcome = ("held" if resp.success and ex is None else
                        f"exit at {ex.time:.3f} s (step {ex.step})" if ex is not None else
                        f"stopped at {resp.t[-1]:.3f} s (budget)")
             rows.append({"n": n, "m": m, "states": loop.nstates, "horizon_s": horizon,
@@ -237,9 +266,11 @@ def scaling(sizes, horizon: float, budget: float) -> list:
                          "wall_per_sim_second": tm["median"] / max(resp.t[-1], 1e-9),
                          "compile_or_load_s": compile_s, "path": resp.solver_stats.path,
                          "success": bool(resp.success), "outcome": outcome,
-                         "rhs_calls": resp.solver_stats.nfev})
+                         "rhs_calls": resp.solver_stats.nfev, "design_s": design_s,
+                         "design_holds_3T": res.holds, "floor": res.floor.tolist(),
+                         "band": res.band.tolist(), "ideal_peak": res.ideal_peak.tolist()})
+            print(rows[-1], flush=True)
     return rows
-
 
 
 def main(argv=None) -> int:
@@ -261,7 +292,7 @@ def main(argv=None) -> int:
     if "fault" in a.only:
         res["fault"] = fault(a.repeats)
     if "scaling" in a.only:
-        res["scaling"] = scaling((1, 2, 4, 8), 2.0, 60.0)
+        res["scaling"] = scaling((1, 2, 4, 8), (1, 2, 4), 20.0, 600.0)
     old = json.loads(a.json.read_text()) if a.json.exists() else {}
     old = old if "warm" in old or "fresh" in old else {}
     a.json.write_text(json.dumps({**old, **res}, indent=2))
