@@ -28,6 +28,7 @@ import numpy as np
 
 from .._display import cell, html_table, text_table
 from ..analysis.specification import Specification
+from ..blocks.sampled import SampledLoop
 from ..simulation import BMPPCWarning
 
 #: Simulations per controller in :func:`tune_baseline` (the same for every controller):
@@ -158,7 +159,9 @@ def tune_baseline(name: str, build: Callable[..., object], space: Mapping[str, t
         Simulations in all (default :data:`TUNING_BUDGET`, the same for every
         controller of a comparison).
     simulate_options : mapping, optional
-        Options of :func:`~bmppc_control.simulate` (``on_exit="quiet"`` is set).
+        Options of :func:`~bmppc_control.simulate` (``on_exit="quiet"`` is set, and
+        ``compiled=False``: every run takes the numpy path, so that the search's near
+        ties do not fall with what the compile cache holds).
 
     Returns
     -------
@@ -173,9 +176,13 @@ def tune_baseline(name: str, build: Callable[..., object], space: Mapping[str, t
                                                budget - len(coarse)), trials):
         try:
             sc = build(**params)
+            # one path for every run (the numpy one), so that a near tie does not fall
+            # differently with the loops the disk cache happens to hold
+            opts = options if isinstance(sc.closed_loop, SampledLoop) else \
+                {"compiled": False, **options}
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", BMPPCWarning)
-                resp = sc.simulate(t, **options)
+                resp = sc.simulate(t, **opts)
         except ValueError:            # refused by the blocks' own checks: (c1), X0 outside
             trials.append((params, float("inf"), float("inf")))
             continue
