@@ -22,7 +22,6 @@ SLOW = (
     "tests/test_ppc_design.py::test_noise_tolerance",
     "tests/test_ppc_design.py::test_an_actuator_below",
     "tests/test_ppc_design.py::test_motor_arm",
-    "notebooks/06_high_order_design.ipynb",
 )
 
 
