@@ -165,7 +165,7 @@ def plot_error_overlay(
     nominal_rho: PerformanceFunction | None = None, zoom: tuple[float, float] = (0.0, 3.0),
     axes=None,
 ):
-    """Every run's max_j |e_j(t)| on one log axis, and the transient on a linear zoom.
+    """Every run's max_j ``|e_j(t)|`` on one log axis, and the transient on a linear zoom.
 
     The two panels put all controllers on the same scale (the side-by-side
     panels of :func:`plot_comparison` each keep their own): the log axis shows
@@ -254,7 +254,7 @@ def plot_comparison(
         Figure title.
     overlay : bool, optional
         Add, above the columns, :func:`plot_error_overlay`'s two panels: every
-        run's |e| on one log axis and the transient zoomed (default False).
+        run's ``|e|`` on one log axis and the transient zoomed (default False).
 
     Returns
     -------

@@ -2,8 +2,8 @@
 
 A comparison is fair when every controller is asked for the same thing. A
 :class:`Specification` says what that is for a tracking task: keep every
-error inside the nominal funnel, |e_j(t)| < rho_1(t), and inside the
-steady band |e_j| < band once the funnel has settled (t >= t*). Its
+error inside the nominal funnel, ``|e_j(t)|`` < rho_1(t), and inside the
+steady band ``|e_j|`` < band once the funnel has settled (t >= t*). Its
 :meth:`~Specification.score` is one number per run, the worst ratio of the
 error to what is allowed: below 1 the run meets the task, and 1.3 says it
 misses by 30 %. The tuning protocol (:func:`~bmppc_control.design.tune_baseline`)
@@ -49,9 +49,9 @@ class Specification:
     Attributes
     ----------
     rho : PerformanceFunction
-        The nominal funnel rho_1(t): |e_j(t)| < rho_1(t) on the whole run.
+        The nominal funnel rho_1(t): ``|e_j(t)|`` < rho_1(t) on the whole run.
     band : float
-        The steady band: |e_j(t)| < band for t >= t*.
+        The steady band: ``|e_j(t)|`` < band for t >= t*.
     T : float
         Final time: a run that ends earlier does not meet the task.
     settle : float, optional
@@ -87,7 +87,7 @@ class Specification:
         return float(np.min(steady_state_time(self.rho, t, self.settle)))
 
     def ratios(self, resp: TimeResponseData) -> tuple[np.ndarray, np.ndarray]:
-        """(t, r): r(t) = max_j |e_j(t)| / allowed(t), the allowed error being rho_1(t),
+        """(t, r): r(t) = max_j ``|e_j(t)|`` / allowed(t), the allowed error being rho_1(t),
         and min(rho_1(t), band) from t*."""
         t = np.asarray(resp.time, dtype=float)
         e = np.abs(true_error(resp))
@@ -97,7 +97,7 @@ class Specification:
         return t, np.max(e, axis=0) / allowed
 
     def score(self, resp: TimeResponseData) -> float:
-        """The worst ratio of |e| to what the task allows (< 1: the run meets it); inf for
+        """The worst ratio of ``|e|`` to what the task allows (< 1: the run meets it); inf for
         a run that stopped before T (an exit, a stall, a budget) or has no time points."""
         t, r = self.ratios(resp)
         if t.size == 0 or t[-1] < self.T * (1 - 1e-9) or not getattr(resp, "success", True):
@@ -105,7 +105,7 @@ class Specification:
         return float(np.max(r))
 
     def steady(self, resp: TimeResponseData) -> float:
-        """max |e_j| / band over t >= t*: how much of the steady band a run uses (inf for a
+        """max ``|e_j|`` / band over t >= t*: how much of the steady band a run uses (inf for a
         run that stopped before T). Among runs that meet the task, the tuning protocol
         keeps the one with the least."""
         t = np.asarray(resp.time, dtype=float)

@@ -370,8 +370,9 @@ def lqi_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, Qi: Arr
     Qi : array_like, shape (m, m)
         Weight of the integral states (positive semidefinite).
     tt : float, optional
-        Tracking time constant (s), > 0 (default: 1 / |the slowest closed-loop
-        pole of the linearization|, the loop's own time scale).
+        Tracking time constant (s), > 0 (default: the reciprocal of the magnitude
+        of the slowest closed-loop pole of the linearization, the loop's own time
+        scale).
     feedforward : {"reference", "dc"}, optional
         As for :func:`lqr_controller`.
     xeq, ueq, t : optional

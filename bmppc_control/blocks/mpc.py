@@ -1,7 +1,7 @@
 """A constrained MPC baseline through python-control's optimal-control module.
 
 :func:`mpc_controller` builds a discrete-time model predictive controller
-with the hard input constraint |u_j| <= ubar_j, on the problem that
+with the hard input constraint ``|u_j|`` <= ubar_j, on the problem that
 `control.optimal` solves (:class:`control.optimal.OptimalControlProblem`,
 the problem :func:`control.optimal.create_mpc_iosystem` wraps):
 
@@ -15,7 +15,7 @@ the problem :func:`control.optimal.create_mpc_iosystem` wraps):
 - cost: sum_{k<N} e_k' Q e_k + (u_k - ueq)' R (u_k - ueq) + e_N' P e_N
   with e = x - [r; v; 0; ...] (`control.optimal.quadratic_cost` on the
   augmented state) and P the discrete LQR Riccati solution by default;
-- constraint: |u_k| <= ubar at every step of the horizon, as bounds on the
+- constraint: ``|u_k|`` <= ubar at every step of the horizon, as bounds on the
   decision variables (the inputs of the shooting problem) or as
   `control.optimal.input_range_constraint`.
 
@@ -256,7 +256,7 @@ def mpc_controller(
     scipy's SLSQP),
 
         min sum_{k=0}^{N-1} [e_k' Q e_k + (u_k - ueq)' R (u_k - ueq)] + e_N' P e_N
-        s.t. |u_{k,j}| <= ubar_j,  e_k = x_k - [r_k; v_k; 0; ...]
+        s.t. ``|u_{k,j}|`` <= ubar_j,  e_k = x_k - [r_k; v_k; 0; ...]
 
     and applies u_0. Both quadratic terms are
     `control.optimal.quadratic_cost` on z. This is the problem
@@ -288,7 +288,7 @@ def mpc_controller(
     t : float, optional
         Linearization time.
     constraint : {"bounds", "trajectory"}, optional
-        ``"bounds"`` (default): |u| <= ubar as bounds on the decision
+        ``"bounds"`` (default): ``|u|`` <= ubar as bounds on the decision
         variables (passed to `scipy.optimize.minimize` through the problem's
         ``minimize_kwargs``; for shooting without a basis the variables are
         the inputs). ``"trajectory"``: `control.optimal.input_range_constraint`

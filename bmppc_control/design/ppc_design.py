@@ -16,7 +16,7 @@ the *floor*. The steps:
    smallest predicted late tracking error under a decay margin that must
    survive what the law does to its gains: the saturation (a loop gain in
    (0, 1]), a wide early funnel (a low K_1 at the start), the log map's boost
-   at the funnels' design |xi| and the variation of sigma around its
+   at the funnels' design ``|xi|`` and the variation of sigma around its
    steady state;
 3. the small-signal law simulated on the plant's model with the saturation
    in the loop: its late band is the floor, its inner errors size the funnels;
@@ -273,7 +273,7 @@ class _Robustness:
         """0 when K is admissible: every case keeps its decay margin; the linear loop's
         input stays below ubar over the band window (the steady state is unsaturated,
         so the floor is the linear loop's) and below reach * ubar throughout (with
-        reach <= 1 / scales[0], the saturation's describing-function gain, ~ubar / |u|,
+        reach <= 1 / scales[0], the saturation's describing-function gain, ~ubar / ``|u|``,
         stays among the cases)."""
         v = sum(max(0.0, lin.decay(Ks, every) + self.delta * sc)
                 for sc, Ks, every in self.cases(K))
@@ -287,7 +287,7 @@ class _Robustness:
 
 
 def _chain_gains(plant: StrictFeedbackPlant, xeq: np.ndarray) -> np.ndarray:
-    """|diag g_i| at the operating point, (n, m): the scale of each step's drive."""
+    """``|diag g_i|`` at the operating point, (n, m): the scale of each step's drive."""
     m = plant.m
     out = np.array([np.abs(np.diag(np.asarray(plant.g[i](0.0, xeq[: m * (i + 1)]), float)))
                     for i in range(plant.n)])
@@ -322,7 +322,7 @@ def small_signal_gains(lin: _Linear, rob: _Robustness, scale: np.ndarray,
                        seed: int = 0) -> tuple[np.ndarray, np.ndarray]:
     """Positive K minimizing the predicted late band under the robust decay margin.
 
-    The search is over each step's local bandwidth omega_{i,j} = |g_{i,jj}| G_{i,j}
+    The search is over each step's local bandwidth omega_{i,j} = ``|g_{i,jj}|`` G_{i,j}
     (the pole of x_i' = g_i x_{i+1}, x_{i+1} = -G_i x_i alone), kept inside
     `bandwidth`: that floor on each G_i keeps every step a feedback (a G_i near 0
     leaves its step open and its funnel must grow without bound), the ceiling keeps
@@ -689,7 +689,7 @@ def ppc_design(
         delta: every gain change of step 2 must keep max Re(eig) <= -delta (times
         the change's scale).
     bandwidth : (float, float), optional
-        The range (rad/s) of each step's small-signal bandwidth |g_{i,jj}| G_{i,j}
+        The range (rad/s) of each step's small-signal bandwidth ``|g_{i,jj}|`` G_{i,j}
         searched in step 2: a floor on every G_i, so that no step is left open
         (its funnel and k_i would grow without bound), and a ceiling, so that the
         gains stay realizable. Default (1 / T, 1000): no step slower than the
@@ -925,7 +925,7 @@ class _Shape:
     def _record(self, k, rho_inf, rho0, rates, x0, yd0) -> Design:
         """The Design, c_{i,j} = kappa beta rho_{i,j,inf} / sum(ubar), gamma at its
         fraction of the (c1) bound; inner rho_i(0) widened (k_i with them, so G_i stays)
-        until |xi_i(0)| <= 0.5."""
+        until ``|xi_i(0)|`` <= 0.5."""
         ut = float(np.sum(self.ubar))
         gamma = self.enhancement * self.mu * ut / (self.kappa * self.uhat)   # (c1) margin
         k, rho_inf, rho0 = k.copy(), rho_inf.copy(), rho0.copy()

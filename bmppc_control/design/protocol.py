@@ -64,7 +64,7 @@ class BaselineTuning:
     score : float
         Its score (< 1: meets the specification).
     steady : float
-        Its max |e| / band over t >= t*.
+        Its max ``|e|`` / band over t >= t*.
     """
 
     name: str

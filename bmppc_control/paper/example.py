@@ -223,7 +223,7 @@ def paper_example(controller: str = "bmppc", X0: ArrayLike | None = None, *,
       Qi = I / z_max^2.
     - ``"mpc"``: constrained linear MPC (:func:`~bmppc_control.blocks.mpc.mpc_controller`,
       python-control's optimal-control problem) at dt = 0.05 s over 10 steps,
-      |u| <= 5, Bryson's weights as for the LQR, y_d extrapolated from its
+      ``|u|`` <= 5, Bryson's weights as for the LQR, y_d extrapolated from its
       sample and a filtered difference; a sampled loop.
     - ``"pid"``: decentralized PID per channel, derivative on the error
       (kd (yd_d1 - x2), yd_d1 filtered as above), back-calculation; gains
