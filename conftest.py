@@ -19,7 +19,6 @@ SLOW = (
     "tests/test_simulation_paths.py::test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path",
     "tests/test_ppc_design.py::test_flexible_joint",
     "tests/test_ppc_design.py::test_the_floor_is",
-    "tests/test_ppc_design.py::test_noise_tolerance",
     "tests/test_ppc_design.py::test_an_actuator_below",
     "tests/test_ppc_design.py::test_motor_arm",
 )

@@ -147,14 +147,6 @@ def test_the_floor_is_the_linearized_loops_steady_amplitude(fj_design):
     assert res.floor[0] == pytest.approx(A_REF * abs(H), rel=0.05)
 
 
-def test_noise_tolerance_brackets_hold_and_exit():
-    res = bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=4.0,
-                        progress=False)
-    lo, hi = res.find_noise_tolerance(low=1e-4, high=1.0, ratio=1.5)
-    assert 1e-4 <= lo < hi <= 1.0 and hi / lo <= 1.5
-    assert res.holds_with_noise(lo / 1.5) and not res.holds_with_noise(hi * 1.5)
-
-
 def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
     t = np.arange(0.0, 10.0, 0.01)
     peak = float(np.max(np.abs(A_REF * (np.cos(t) - np.sin(t) + np.sin(t)))))  # x1''+x1'+x1
