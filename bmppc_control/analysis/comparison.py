@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import csv
-import io
 import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
@@ -11,7 +9,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from control import NonlinearIOSystem, TimeResponseData
 
-from .._display import cell, html_table, text_table
+from .._display import cell, csv_text, html_table, text_table
 from ..blocks.law import FunnelLaw
 from ..blocks.modification import SigmaGenerator
 from ..blocks.performance import PerformanceFunction, steady_state_time
@@ -97,16 +95,7 @@ class ComparisonTable:
 
     def to_csv(self, path=None) -> str:
         """Write the table as CSV (raw numbers) to `path` and return the text."""
-        buf = io.StringIO()
-        writer = csv.DictWriter(buf, fieldnames=self.columns, lineterminator="\n")
-        writer.writeheader()
-        for r in self.rows:
-            writer.writerow({k: ("" if v is None else v) for k, v in r.items()})
-        text = buf.getvalue()
-        if path is not None:
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(text)
-        return text
+        return csv_text(self.columns, self.rows, path)
 
     def to_pandas(self):
         """The table as a pandas DataFrame indexed by controller (needs pandas)."""

@@ -29,8 +29,6 @@ pass or a fail.
 
 from __future__ import annotations
 
-import csv
-import io
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -40,7 +38,7 @@ import control as ct
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
 
-from .._display import cell, html_table, text_table
+from .._display import cell, csv_text, html_table, text_table
 from .._errors import UserFunctionError
 from .._signals import vector
 from ..blocks.baselines import ReferenceModification
@@ -647,17 +645,7 @@ class RobustnessTable:
     def to_csv(self, path=None) -> str:
         """Write the table as CSV (raw numbers, SI units) to `path` and return the text."""
         recs = self.records()
-        buf = io.StringIO()
-        fields = list(recs[0]) if recs else ["controller"]
-        writer = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
-        writer.writeheader()
-        for d in recs:
-            writer.writerow({k: ("" if v is None else v) for k, v in d.items()})
-        text = buf.getvalue()
-        if path is not None:
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(text)
-        return text
+        return csv_text(list(recs[0]) if recs else ["controller"], recs, path)
 
 
 def robustness(
