@@ -181,7 +181,7 @@ TUNING_SPACE = {
 
 #: The MPC baseline's sample period and horizon (s, steps): a 0.5 s horizon at 20 Hz,
 #: where a longer horizon or a shorter period stopped paying for its solve time
-#: (docs/baselines.md has the study).
+#: (the study: benchmarks/mpc_section_v.py).
 MPC_DT, MPC_HORIZON = 0.05, 10
 
 #: The parameters the protocol keeps (measured by ``tests/test_tuning_protocol.py``,
