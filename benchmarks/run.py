@@ -25,7 +25,8 @@ median over repeats with its min and max.
    (actuator at 1.5x the ideal peak), compiled, over 20 s; each row also gives
    the design's time, its 3T verification and its band against the floor.
 
-Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault scaling]``;
+Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault scaling]
+[--rows 8x4]``;
 results go to benchmarks/results.json.
 """
 
@@ -268,7 +269,8 @@ def scaling(ns, ms, horizon: float, budget: float) -> list:
                          "success": bool(resp.success), "outcome": outcome,
                          "rhs_calls": resp.solver_stats.nfev, "design_s": design_s,
                          "design_holds_3T": res.holds, "floor": res.floor.tolist(),
-                         "band": res.band.tolist(), "ideal_peak": res.ideal_peak.tolist()})
+                         "band": res.band.tolist(), "ideal_peak": res.ideal_peak.tolist(),
+                         "date": time.strftime("%F")})
             print(rows[-1], flush=True)
     return rows
 
@@ -278,6 +280,9 @@ def main(argv=None) -> int:
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", type=Path, default=HERE / "results.json")
     p.add_argument("--only", nargs="*", default=["warm", "fresh", "sweep", "fault"])
+    p.add_argument("--rows", nargs="*", default=None, metavar="NxM",
+                   help="scaling: only these (n, m) rows, e.g. 8x4, merged into the "
+                        "results' table (default: every row)")
     a = p.parse_args(argv)
     res = {"machine": {"python": platform.python_version(), "machine": platform.machine(),
                        "cpus": os.cpu_count(), "numpy": np.__version__,
@@ -291,10 +296,15 @@ def main(argv=None) -> int:
         res["sweep"] = sweep(64, 2)
     if "fault" in a.only:
         res["fault"] = fault(a.repeats)
-    if "scaling" in a.only:
-        res["scaling"] = scaling((1, 2, 4, 8), (1, 2, 4), 20.0, 600.0)
     old = json.loads(a.json.read_text()) if a.json.exists() else {}
     old = old if "warm" in old or "fresh" in old else {}
+    if "scaling" in a.only and a.rows is None:
+        res["scaling"] = scaling((1, 2, 4, 8), (1, 2, 4), 20.0, 600.0)
+    elif "scaling" in a.only:
+        pairs = [tuple(int(v) for v in r.lower().split("x")) for r in a.rows]
+        new = [row for n, m in pairs for row in scaling((n,), (m,), 20.0, 600.0)]
+        keep = [r for r in old.get("scaling", []) if (r["n"], r["m"]) not in pairs]
+        res["scaling"] = sorted(keep + new, key=lambda r: (r["n"], r["m"]))
     a.json.write_text(json.dumps({**old, **res}, indent=2))
     print(json.dumps(res, indent=2))
     return 0

@@ -188,12 +188,23 @@ class _Linear:
             Kf[np.arange(m), i * m + np.arange(m)] = K[i]
         return Kf
 
-    def decay(self, K: np.ndarray, samples: bool = False) -> float:
-        """max Re of the eigenvalues of A - B K (with `samples`: the largest over the
-        sample points A_s - B_s K)."""
-        Kf = self.feedback(K)
-        pairs = zip(self.As, self.Bs, strict=True) if samples else [(self.A, self.B)]
-        return float(max(np.max(np.linalg.eigvals(A - B @ Kf).real) for A, B in pairs))
+    def decay(self, cases: Sequence[tuple[np.ndarray, bool]]) -> np.ndarray:
+        """max Re of the eigenvalues of A - B K for each ``(K, samples)`` of `cases` (with
+        `samples`: the largest over the sample points A_s - B_s K). All the closed-loop
+        matrices go to one batched eigenvalue call: the gain search makes thousands."""
+        mats, owner = [], []
+        for c, (K, samples) in enumerate(cases):
+            Kf = self.feedback(K)
+            if samples:
+                mats.append(self.As - self.Bs @ Kf)
+                owner += [c] * self.As.shape[0]
+            else:
+                mats.append((self.A - self.B @ Kf)[None])
+                owner.append(c)
+        re = np.max(np.linalg.eigvals(np.concatenate(mats)).real, axis=1)
+        out = np.full(len(cases), -np.inf)
+        np.maximum.at(out, np.asarray(owner), re)
+        return out
 
     def run(self, K: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(e (m, N), u (m, N))`` of the linear loop u = -K (x - e_1 y_d) from X0.
@@ -275,8 +286,10 @@ class _Robustness:
         so the floor is the linear loop's) and below reach * ubar throughout (with
         reach <= 1 / scales[0], the saturation's describing-function gain, ~ubar / ``|u|``,
         stays among the cases)."""
-        v = sum(max(0.0, lin.decay(Ks, every) + self.delta * sc)
-                for sc, Ks, every in self.cases(K))
+        cases = self.cases(K)
+        decay = lin.decay([(Ks, every) for _, Ks, every in cases])
+        v = sum(max(0.0, float(d) + self.delta * sc)
+                for d, (sc, _, _) in zip(decay, cases, strict=True))
         _, u = lin.run(K)
         if not np.all(np.isfinite(u)):
             return v + 1e3
