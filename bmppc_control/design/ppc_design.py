@@ -481,9 +481,9 @@ class PPCDesignResult:
 
     @property
     def holds(self) -> bool:
-        """Whether the verification held every funnel to its horizon."""
-        v = self.verification
-        return bool(v.success and v.funnel_exit is None)
+        """Whether the verification held every funnel to its horizon with room (every
+        ``|xi|`` below :data:`XI_HOLD`)."""
+        return _held(self.verification, _peaks(self.verification, self.design)[0])
 
     def law(self, name: str = "ppc") -> PPCLaw:
         """The law (13)-(18) with the design's k, c, mu and rho (needs no model)."""
@@ -517,7 +517,7 @@ class PPCDesignResult:
         T = self.horizon if horizon is None else float(horizon)
         resp = simulate(self.noisy_loop(std, seed), np.linspace(0, T, int(100 * T) + 1),
                         self.X0, on_exit="quiet", compiled=True, max_wall_time=600.0)
-        return bool(resp.success and resp.funnel_exit is None)
+        return _held(resp, _peaks(resp, self.design)[0])
 
     def find_noise_tolerance(self, *, low: float = 1e-6, high: float = 1e-1,
                              ratio: float = 1.3, horizon: float | None = None,
@@ -838,11 +838,14 @@ def ppc_design(
     grid = np.linspace(0.0, horizon, int(100 * horizon) + 1)
     for rnd in range(6):
         resp = _run(plant, design, sat, reference, x0, grid, compiled)
-        held = resp.success and resp.funnel_exit is None
-        xi_max = _max_xi(resp, design)
-        say(f"ppc_design: round {rnd + 1}: {'holds' if held else resp.funnel_exit}; "
+        xi_max, t_peak = _peaks(resp, design)
+        held = _held(resp, xi_max)
+        verdict = ("holds" if held else resp.funnel_exit or
+                   (resp.message if not resp.success else f"rides its boundary (max |xi| "
+                    f"{np.max(xi_max):.6g} >= {XI_HOLD:g})"))
+        say(f"ppc_design: round {rnd + 1}: {verdict}; "
             f"max |xi_i| {_fmt(np.max(xi_max, axis=1))}")
-        new = shape.adjusted(design, resp, xi_max, held)
+        new = shape.adjusted(design, resp, xi_max, t_peak, held)
         if new is None:
             break
         design = new
@@ -851,12 +854,21 @@ def ppc_design(
     say(f"ppc_design: verifying over {horizon:g} s")
     vgrid = np.linspace(0.0, horizon, int(100 * horizon) + 1)
     ver = _run(plant, design, sat, reference, x0, vgrid, compiled)
-    if not (ver.success and ver.funnel_exit is None):
-        raise ValueError(f"ppc_design: no design found holds its funnels over {horizon:g} s "
-                         f"(the last one: {ver.funnel_exit or ver.message}). "
+    ver_xi, _ = _peaks(ver, design)
+    if not _held(ver, ver_xi):
+        last = ver.funnel_exit or (ver.message if not ver.success else
+                                   f"max |xi| {np.max(ver_xi):.6g}, at or above {XI_HOLD:g}")
+        raise ValueError(f"ppc_design: no design found holds its funnels with room over "
+                         f"{horizon:g} s (the last one: {last}). "
                          + ("; ".join(infeasible) if infeasible else
                             "Try a larger decay_margin or smaller xi_inner / xi_outer"))
     band = _band(ver, m, window)
+    t_star = float(np.max(design.rho()[0].t_star()))               # Remark 2's t*
+    if t_star > window[0]:
+        notes.append(f"rho_1 settles (within 2 % of rho_1_inf, Remark 2) only at t* = "
+                     f"{t_star:.3g} s, after the band window starts at {window[0]:g} s: the "
+                     "band there is still the funnel's transient, not the floor (a longer "
+                     "T lets it settle)")
     wall = _time.perf_counter() - start
     say(f"ppc_design: done in {wall:.1f} s; late band {_fmt(band)}")
     return PPCDesignResult(design, floor, lin_floor, peak, ubar, not infeasible, notes, ver,
@@ -877,10 +889,24 @@ def _run(plant, design, sat, reference, x0, grid, compiled):
     return simulate(loop, grid, x0, on_exit="quiet", compiled=compiled, max_wall_time=300.0)
 
 
-def _max_xi(resp, design) -> np.ndarray:
-    """max_t ``|xi_{i,j}|`` of a run (up to its end or exit), (n, m)."""
+#: A run holds with room only while every ``|xi_{i,j}|`` stays below this: a run that
+#: ends without an exit but rides its boundary (|xi| within 1e-8 of 1, as the
+#: mass-spring-damper's first design did) exits under the slightest noise.
+XI_HOLD = 0.95
+
+
+def _peaks(resp, design) -> tuple[np.ndarray, np.ndarray]:
+    """``(max_t |xi_{i,j}| (n, m), the time of each step's largest (n,))`` of a run, up
+    to its end or exit."""
     rep = constraint_report(resp, design.law(), final_time=float(resp.time[-1]))
-    return np.nan_to_num(rep.max_abs_xi, nan=1.0)
+    xi = np.nan_to_num(np.abs(rep.xi), nan=1.0)
+    t_peak = np.asarray(rep.time)[np.argmax(np.max(xi, axis=1), axis=1)]
+    return np.nan_to_num(rep.max_abs_xi, nan=1.0), t_peak
+
+
+def _held(resp, xi_max) -> bool:
+    """No exit, and room left: every ``|xi|`` below :data:`XI_HOLD`."""
+    return bool(resp.success and resp.funnel_exit is None and np.max(xi_max) < XI_HOLD)
 
 
 @dataclass(frozen=True)
@@ -964,11 +990,13 @@ class _Shape:
                       tuple(tuple(map(float, row)) for row in rho0), tuple(map(float, rates)),
                       self.beta, self.mu, float(gamma), self.uhat, self.m)
 
-    def adjusted(self, d: Design, resp, xi_max, held: bool) -> Design | None:
+    def adjusted(self, d: Design, resp, xi_max, t_peak, held: bool) -> Design | None:
         """The next candidate after a run of `d`, or None when `d` is as designed: an exit
-        at step i widens that funnel (an outer exit in the transient slows rho_1(t)); a
-        held run whose inner peaks exceed twice xi_inner widens those funnels. k_i moves
-        with rho_i, so the small-signal gains stay."""
+        at step i widens that funnel (an outer exit in the transient slows rho_1(t)), and
+        so does a run that ends without an exit but with a ``|xi_i|`` at or above
+        :data:`XI_HOLD` (a ride along the boundary, at the time of its peak); a held run
+        whose inner peaks exceed twice xi_inner widens those funnels. k_i moves with
+        rho_i, so the small-signal gains stay."""
         n = self.n
         k = np.array(d.k)
         rho_inf = np.array(d.rho_inf, dtype=float)
@@ -976,10 +1004,15 @@ class _Shape:
         rates = list(d.rates())
         changed = False
         ex = resp.funnel_exit
-        if not held and ex is not None:
-            i = ex.step - 1
+        if not held and ex is None and resp.success:            # a ride: its worst step
+            i = int(np.argmax(np.max(xi_max, axis=1)))
+            hit = (i, float(t_peak[i]))
+        else:
+            hit = None if ex is None else (ex.step - 1, float(ex.time))
+        if not held and hit is not None:
+            i = hit[0]
             if i == 0:
-                if ex.time < 3.0 / rates[0]:
+                if hit[1] < 3.0 / rates[0]:
                     rates[0] *= 0.5
                     rho0[0] *= 1.3
                 else:
