@@ -50,6 +50,7 @@ import scipy
 from scipy.integrate import solve_ivp
 
 import bmppc_control as bm
+from bmppc_control.paper.plants import lag_chain
 
 HERE = Path(__file__).parent
 sys.path.insert(0, str(HERE))
@@ -195,28 +196,9 @@ def _compilable(loop) -> bool:
     return True
 
 
-def lag_chain(n: int, m: int, rate: float = 20.0):
-    """A generic coupled chain whose stages are fast enough to track (issue 27; the same
-    plant as tests/test_ppc_design.py's lag_chain): x_1' = g_1 x_2, an integrator, then
-    n - 1 first-order lags x_i' = rate (-x_i + g~_i x_{i+1}) + 0.2 sin(x_1 + ... + x_i),
-    the input gains identity plus 0.27 tanh couplings; y_d = 0.5 sin(t + j)."""
-    rng = np.random.default_rng(10 * n + m)
-    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
-
-    def f(i):
-        if i == 0:
-            return lambda t, xb: np.zeros(m)
-        return lambda t, xb: -rate * xb[-m:] + 0.2 * np.sin(np.sum(xb)) * np.ones(m)
-
-    def g(Wi, s):  # closes over one array (numba compiles it), not the list W
-        def gi(t, xb):
-            cpl = np.tanh(Wi * (1.0 + xb[:m].sum()))
-            return s * (np.eye(m) + 0.27 * (cpl - np.diag(np.diag(cpl))))
-        return gi
-
-    plant = bm.strict_feedback_plant([f(i) for i in range(n)],
-                                     [g(W[i], 1.5 if i == 0 else rate) for i in range(n)], m)
-    return plant, (lambda t: 0.5 * np.sin(t + np.arange(m)))
+def chain_reference(m: int):
+    """y_d = 0.5 sin(t + j) on channel j, the growth table's reference."""
+    return lambda t: 0.5 * np.sin(t + np.arange(m))
 
 
 def designed_loop(n: int, m: int, T: float = 20.0):
@@ -225,7 +207,8 @@ def designed_loop(n: int, m: int, T: float = 20.0):
     Returns (the design's result, X0)."""
     from bmppc_control.design.ppc_design import ideal_input
 
-    plant, ref = lag_chain(n, m)
+    plant = lag_chain(n, m)
+    ref = chain_reference(m)
     xd, ud = ideal_input(plant, ref, np.arange(0.0, T, 0.01))
     x0 = xd[:, :, 0].ravel().copy()
     x0[:m] += 0.05

@@ -9,6 +9,7 @@ import pytest
 
 import bmppc_control as bm
 from bmppc_control.design.ppc_design import (
+    XI_HOLD,
     DesignWarning,
     K_from_gains,
     gains_from_K,
@@ -16,29 +17,19 @@ from bmppc_control.design.ppc_design import (
     log_boost,
 )
 from bmppc_control.design.tune import Design
+from bmppc_control.paper.plants import (
+    flexible_joint,
+    lag_chain,
+    motor_arm,
+    two_link_arm,
+)
+from bmppc_control.paper.plants import mass_spring_damper as msd
 
 A_REF = 0.5
 
 
 def ref(t):
     return np.array([A_REF * np.sin(t)])
-
-
-def flexible_joint():
-    """Spong (1987) single-link flexible-joint arm, as issue 27 gives it: x1' = x2,
-    x2' = -5 sin x1 - 40 (x1 - x3), x3' = x4, x4' = 40 (x1 - x3) + sat(u)."""
-    f = [lambda t, x: np.zeros(1), lambda t, x: np.array([-5.0 * np.sin(x[0]) - 40.0 * x[0]]),
-         lambda t, x: np.zeros(1), lambda t, x: np.array([40.0 * (x[0] - x[2])])]
-    g = [lambda t, x: np.eye(1), lambda t, x: 40.0 * np.eye(1), lambda t, x: np.eye(1),
-         lambda t, x: np.eye(1)]
-    return bm.strict_feedback_plant(f, g, 1)
-
-
-def msd():
-    """A mass-spring-damper, x1' = x2, x2' = -x1 - x2 + sat(u) (BIBS, Assumption 1)."""
-    return bm.strict_feedback_plant(
-        [lambda t, x: np.zeros(1), lambda t, x: np.array([-x[0] - x[1]])],
-        [lambda t, x: np.eye(1), lambda t, x: np.eye(1)], 1)
 
 
 FJ_X0 = np.array([0.3, 0.0, 0.3, 0.0])
@@ -160,6 +151,34 @@ def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
     assert not res.feasible and any("below the peak input" in s for s in res.notes)
 
 
+@pytest.fixture(scope="module")
+def msd_design():
+    return bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=4.0,
+                         progress=False)
+
+
+def test_a_run_that_rides_its_boundary_is_not_taken_for_a_hold(msd_design):
+    """The mass-spring-damper over T = 4 s: its second candidate ran to the end without
+    an exit, but with |xi_1| within 1e-8 of 1 at 0.97 s, and was accepted; at sensor
+    noise of std 1e-9 it exited. A hold now needs room, every |xi| below XI_HOLD, on
+    the response's own xi (constraint_report), and survives negligible noise."""
+    res = msd_design
+    rep = bm.constraint_report(res.verification, res.law(), final_time=res.horizon)
+    assert rep.held and res.holds and np.max(rep.max_abs_xi) < XI_HOLD
+    assert res.holds_with_noise(1e-9)
+    # its rho_1 settles after the band window starts (T = 4 is short): said, not hidden
+    t_star = float(np.max(res.design.rho()[0].t_star()))
+    assert (t_star > res.band_window[0]) == any("settles" in s for s in res.notes)
+
+
+@pytest.mark.slow
+def test_noise_tolerance_brackets_hold_and_exit(msd_design):
+    lo, hi = msd_design.find_noise_tolerance(low=1e-4, high=1.0, ratio=1.5)
+    assert 1e-4 <= lo < hi <= 1.0 and hi / lo <= 1.5
+    assert msd_design.holds_with_noise(lo / 2.0, seed=1)
+    assert not msd_design.holds_with_noise(hi * 2.0, seed=1)
+
+
 def test_flexible_joint_noise_tolerance_holds_below_and_exits_above(fj_design):
     """The reported tolerance is a bracket found by bisection on seed 0; the design is
     run again just below and just above it on another seed, so the figure is the
@@ -168,20 +187,6 @@ def test_flexible_joint_noise_tolerance_holds_below_and_exits_above(fj_design):
     assert 1e-4 <= lo < hi <= 3e-2 and hi / lo <= 2.0
     assert fj_design.holds_with_noise(lo / 2.0, seed=1)
     assert not fj_design.holds_with_noise(hi * 2.0, seed=1)
-
-
-def motor_arm():
-    """Single-link arm driven by a brushed DC motor (Dawson, Carroll & Schneider 1994,
-    n = 3): q' = w, M w' = -N sin q - B w + I, L I' = -K_B w - R I + u."""
-    J, m0, L0, M0, R0, B0, Kt = 1.625e-3, 0.506, 0.305, 0.434, 0.023, 16.25e-3, 0.9
-    Lm, Rm, KB, gr = 25e-3, 5.0, 0.9, 9.81
-    M = J / Kt + m0 * L0 ** 2 / (3 * Kt) + M0 * L0 ** 2 / Kt + 2 * M0 * R0 ** 2 / (5 * Kt)
-    N = m0 * L0 * gr / (2 * Kt) + M0 * L0 * gr / Kt
-    B = B0 / Kt
-    return bm.strict_feedback_plant(
-        [lambda t, x: np.zeros(1), lambda t, x: np.array([(-N * np.sin(x[0]) - B * x[1]) / M]),
-         lambda t, x: np.array([(-KB * x[1] - Rm * x[2]) / Lm])],
-        [lambda t, x: np.eye(1), lambda t, x: np.eye(1) / M, lambda t, x: np.eye(1) / Lm], 1)
 
 
 def test_motor_arm_holds_three_horizons_at_its_floor():
@@ -195,26 +200,6 @@ def test_motor_arm_holds_three_horizons_at_its_floor():
     assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
     assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
     assert res.floor[0] < 0.05 * A_REF
-
-
-def two_link_arm():
-    """Slotine & Li (1991, Sec. 9.1) two-link planar arm, m = 2, viscous friction 1.0:
-    q'' = M(q2)^-1 (sat(u) - C(q, q') q' - q'); g_2 = M(q2)^-1 couples the channels."""
-    a1, a2, a3, a4 = 3.34, 0.97, 1.04, 0.6
-
-    def Minv(q2):
-        M11 = a1 + 2 * a3 * np.cos(q2) + 2 * a4 * np.sin(q2)
-        M12 = a2 + a3 * np.cos(q2) + a4 * np.sin(q2)
-        return np.linalg.inv(np.array([[M11, M12], [M12, a2]]))
-
-    def f2(t, x):
-        q, dq = x[:2], x[2:4]
-        h = a3 * np.sin(q[1]) - a4 * np.cos(q[1])
-        C = np.array([[-h * dq[1], -h * (dq[0] + dq[1])], [h * dq[0], 0.0]])
-        return -Minv(q[1]) @ (C @ dq + dq)
-
-    return bm.strict_feedback_plant([lambda t, x: np.zeros(2), f2],
-                                    [lambda t, x: np.eye(2), lambda t, x: Minv(x[1])], 2)
 
 
 @pytest.mark.slow
@@ -237,32 +222,6 @@ def test_two_link_arm_each_channels_band_is_at_its_floor():
     assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
     assert np.all(np.asarray(res.design.rho_inf[0]) >= res.floor / 0.6 * (1 - 1e-9))
     assert np.all((0.5 * res.floor <= res.band) & (res.band <= 1.5 * res.floor))
-
-
-LAG_RATE = 20.0
-
-
-def lag_chain(n, m=1):
-    """A generic chain whose stages are fast enough to track: x_1' = g_1 x_2 (an
-    integrator), then n - 1 first-order lags x_i' = a (-x_i + g~_i x_{i+1}) +
-    0.2 sin(x_1 + ... + x_i), a = LAG_RATE = 20 rad/s against the reference's 1 rad/s,
-    with the benchmark's coupled input gains (identity plus 0.27 tanh couplings)."""
-    rng = np.random.default_rng(10 * n + m)
-    W = [rng.uniform(-1, 1, (m, m)) for _ in range(n)]
-
-    def f(i):
-        if i == 0:
-            return lambda t, xb: np.zeros(m)
-        return lambda t, xb: -LAG_RATE * xb[-m:] + 0.2 * np.sin(np.sum(xb)) * np.ones(m)
-
-    def g(Wi, s):
-        def gi(t, xb):
-            cpl = np.tanh(Wi * (1.0 + xb[:m].sum()))
-            return s * (np.eye(m) + 0.27 * (cpl - np.diag(np.diag(cpl))))
-        return gi
-
-    return bm.strict_feedback_plant(
-        [f(i) for i in range(n)], [g(W[i], 1.5 if i == 0 else LAG_RATE) for i in range(n)], m)
 
 
 @pytest.mark.slow
