@@ -761,17 +761,7 @@ def ppc_design(
 
     # 1. the ideal input and the actuator's reach
     t = np.arange(0.0, T + 1e-9, 0.01)
-    xd, ud = ideal_input(plant, reference, t)
-    peak = np.max(np.abs(ud), axis=1)
-    ubar = np.min([sat.level(tk) for tk in t[:: max(1, t.size // 200)]], axis=0)
-    say(f"ppc_design: ideal input peak {_fmt(peak)} against ubar {_fmt(ubar)}")
-    infeasible = []
-    for j in np.flatnonzero(peak >= ubar):
-        infeasible.append(f"channel {j}: the saturation ubar = {ubar[j]:.4g} is below the peak "
-                          f"input exact tracking needs, {peak[j]:.4g} (raise ubar above it, or "
-                          "slow the reference)")
-    if infeasible and on_infeasible == "raise":
-        raise ValueError("ppc_design: infeasible request; " + "; ".join(infeasible))
+    xd, ud, peak, ubar, infeasible = _reach(plant, reference, sat, t, on_infeasible, say)
 
     # 2. small-signal gains on the linearization about the ideal trajectory
     lin = _linear_model(plant, xd, ud, t, window, x0, operating_point)
@@ -852,6 +842,36 @@ def ppc_design(
 
     # 5. the verification over the longer horizon
     say(f"ppc_design: verifying over {horizon:g} s")
+    ver, band = _verify(plant, design, sat, reference, x0, horizon, window, compiled,
+                        infeasible, notes)
+    wall = _time.perf_counter() - start
+    say(f"ppc_design: done in {wall:.1f} s; late band {_fmt(band)}")
+    return PPCDesignResult(design, floor, lin_floor, peak, ubar, not infeasible, notes, ver,
+                           band, K, float(decay_margin), window, horizon, wall, req, plant,
+                           reference, sat, x0)
+
+
+def _reach(plant, reference, sat, t, on_infeasible, say):
+    """Step 1: ``(x_d, u_d, peak |u_d| (m,), ubar (m,), what is infeasible)``; raises for
+    an actuator below the ideal peak with ``on_infeasible="raise"``."""
+    xd, ud = ideal_input(plant, reference, t)
+    peak = np.max(np.abs(ud), axis=1)
+    ubar = np.min([sat.level(tk) for tk in t[:: max(1, t.size // 200)]], axis=0)
+    say(f"ppc_design: ideal input peak {_fmt(peak)} against ubar {_fmt(ubar)}")
+    infeasible = []
+    for j in np.flatnonzero(peak >= ubar):
+        infeasible.append(f"channel {j}: the saturation ubar = {ubar[j]:.4g} is below the peak "
+                          f"input exact tracking needs, {peak[j]:.4g} (raise ubar above it, or "
+                          "slow the reference)")
+    if infeasible and on_infeasible == "raise":
+        raise ValueError("ppc_design: infeasible request; " + "; ".join(infeasible))
+    return xd, ud, peak, ubar, infeasible
+
+
+def _verify(plant, design, sat, reference, x0, horizon, window, compiled, infeasible,
+            notes):
+    """Step 5: the run over `horizon` and its late band; ValueError when it does not hold
+    with room (:func:`_held`). Appends to `notes` when rho_1 settles late."""
     vgrid = np.linspace(0.0, horizon, int(100 * horizon) + 1)
     ver = _run(plant, design, sat, reference, x0, vgrid, compiled)
     ver_xi, _ = _peaks(ver, design)
@@ -862,18 +882,13 @@ def ppc_design(
                          f"{horizon:g} s (the last one: {last}). "
                          + ("; ".join(infeasible) if infeasible else
                             "Try a larger decay_margin or smaller xi_inner / xi_outer"))
-    band = _band(ver, m, window)
     t_star = float(np.max(design.rho()[0].t_star()))               # Remark 2's t*
     if t_star > window[0]:
         notes.append(f"rho_1 settles (within 2 % of rho_1_inf, Remark 2) only at t* = "
                      f"{t_star:.3g} s, after the band window starts at {window[0]:g} s: the "
                      "band there is still the funnel's transient, not the floor (a longer "
                      "T lets it settle)")
-    wall = _time.perf_counter() - start
-    say(f"ppc_design: done in {wall:.1f} s; late band {_fmt(band)}")
-    return PPCDesignResult(design, floor, lin_floor, peak, ubar, not infeasible, notes, ver,
-                           band, K, float(decay_margin), window, horizon, wall, req, plant,
-                           reference, sat, x0)
+    return ver, _band(ver, plant.m, window)
 
 
 def _band(resp, m: int, window) -> np.ndarray:
