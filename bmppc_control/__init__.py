@@ -22,7 +22,6 @@ The package is layered; each layer imports only from those before it:
 Here are the names a user calls, and the types they return.
 """
 
-from . import _moved
 from ._errors import UserFunctionError
 from .analysis import (
     ComparisonTable,
@@ -123,17 +122,6 @@ from .simulation import (
 )
 
 __version__ = "0.1.0"
-
-_moved.install()
-
-
-def __getattr__(name: str):
-    # a module of release 0.1's flat layout, read as an attribute (bmppc_control.examples)
-    if name in _moved.MOVED:
-        _moved.warn_moved(name, _moved.MOVED[name])
-        return _moved.resolve(name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 __all__ = [
     "actuator_effectiveness", "actuator_lag", "ActuatorEffectiveness", "BaselineTuning",

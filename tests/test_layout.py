@@ -1,8 +1,9 @@
 """The package's layers, read from its source: imports run down the layers, never up, and
-form no cycle; the paths of the flat layout of release 0.1 still import, with a warning."""
+form no cycle; every module declares its public names."""
 
 import ast
 import importlib
+import sys
 import warnings
 from pathlib import Path
 
@@ -83,27 +84,6 @@ def test_the_modules_import_no_cycle():
     assert cycles == []
 
 
-@pytest.mark.parametrize("old", sorted(importlib.import_module("bmppc_control._moved").MOVED))
-def test_an_old_path_imports_its_new_module_with_a_warning(old):
-    from bmppc_control._moved import MOVED
-
-    with pytest.warns(DeprecationWarning, match=f"bmppc_control.{old} moved to"):
-        mod = importlib.import_module(f"bmppc_control.{old}")
-    for new in MOVED[old]:
-        real = importlib.import_module(f"bmppc_control.{new}")
-        for name in real.__all__:
-            assert getattr(mod, name) is getattr(real, name)
-
-
-def test_an_old_path_read_as_an_attribute_warns_too(monkeypatch):
-    # (an import of bmppc_control.examples, as above, leaves the attribute set)
-    monkeypatch.delattr(bmppc_control, "examples", raising=False)
-    with pytest.warns(DeprecationWarning, match="bmppc_control.examples moved to "
-                                                "bmppc_control.paper.example"):
-        x0 = bmppc_control.examples.PAPER_X0
-    assert x0 is bmppc_control.paper.example.PAPER_X0
-
-
 def test_every_module_declares_its_public_names():
     missing = []
     for path in PKG.rglob("*.py"):
@@ -121,21 +101,8 @@ def test_every_module_declares_its_public_names():
             assert getattr(bmppc_control, name) is not None
 
 
-def test_importing_old_paths_leaves_the_top_level_functions_in_place():
-    for old in importlib.import_module("bmppc_control._moved").MOVED:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", DeprecationWarning)
-            importlib.import_module(f"bmppc_control.{old}")
-    for name in bmppc_control.__all__:
-        assert not isinstance(getattr(bmppc_control, name), type(importlib)), name
-
-
-def test_the_checks_read_from_analysis_warn_at_the_callers_line():
-    import bmppc_control.analysis as analysis
-    from bmppc_control.blocks import conditions
-
-    with pytest.warns(DeprecationWarning, match="analysis.check_conditions moved to "
-                                                "bmppc_control.blocks.conditions") as rec:
-        fn = analysis.check_conditions
-    assert fn is conditions.check_conditions
-    assert rec[0].filename == __file__
+def test_importing_the_package_installs_no_import_hook():
+    ours = [f for f in sys.meta_path if type(f).__module__.startswith("bmppc_control")]
+    assert ours == []
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("bmppc_control.law")   # a path of the unreleased flat layout

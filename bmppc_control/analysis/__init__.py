@@ -7,8 +7,7 @@
 - :mod:`.robustness`: the perturbations each controller of a comparison survives;
 - :mod:`.plotting`: the paper's figures.
 
-The checks before a run moved to :mod:`bmppc_control.blocks.conditions`;
-their old names here still work for one release, with a DeprecationWarning.
+The checks before a run are in :mod:`bmppc_control.blocks.conditions`.
 """
 
 from .comparison import ComparisonTable, compare
@@ -26,19 +25,6 @@ from .reports import (
 )
 from .robustness import RobustnessTable, robustness
 from .specification import Specification
-
-_MOVED = ("check_conditions", "feasible_rho0", "initial_violations", "merge_params")
-
-
-def __getattr__(name: str):
-    if name in _MOVED:       # bmppc_control.analysis was one module in release 0.1
-        from .._moved import warn_moved
-        from ..blocks import conditions
-
-        warn_moved(f"analysis.{name}", ("blocks.conditions",))
-        return getattr(conditions, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-
 
 __all__ = [
     "check_response", "compare", "ComparisonTable", "constraint_report", "ConstraintReport",
