@@ -24,6 +24,8 @@ from bmppc_control.simulation.compiled import _cache as disk_cache
 from bmppc_control.simulation.compiled._user import stable
 
 pytest.importorskip("numba")
+# the module compiles loops, many in fresh interpreters
+pytestmark = pytest.mark.slow
 
 ROOT = Path(__file__).resolve().parents[1]
 T = np.linspace(0.0, 1.0, 11)

@@ -120,6 +120,7 @@ def fj_design():
                          progress=False)
 
 
+@pytest.mark.slow
 def test_flexible_joint_holds_three_horizons_at_its_floor(fj_design):
     res = fj_design
     assert res.feasible and res.holds and res.verification.time[-1] == pytest.approx(60.0)
@@ -134,6 +135,7 @@ def test_flexible_joint_holds_three_horizons_at_its_floor(fj_design):
     assert "<table>" in res._repr_html_()
 
 
+@pytest.mark.slow
 def test_the_floor_is_the_linearized_loops_steady_amplitude(fj_design):
     """The floor (the small-signal law on the plant's model, its last window) against
     the frequency response of the linearization with the same K at the reference's
@@ -147,6 +149,7 @@ def test_the_floor_is_the_linearized_loops_steady_amplitude(fj_design):
     assert res.floor[0] == pytest.approx(A_REF * abs(H), rel=0.05)
 
 
+@pytest.mark.slow
 def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
     t = np.arange(0.0, 10.0, 0.01)
     peak = float(np.max(np.abs(A_REF * (np.cos(t) - np.sin(t) + np.sin(t)))))  # x1''+x1'+x1
@@ -160,6 +163,7 @@ def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
     assert not res.feasible and any("below the peak input" in s for s in res.notes)
 
 
+@pytest.mark.slow
 def test_flexible_joint_noise_tolerance_holds_below_and_exits_above(fj_design):
     """The reported tolerance is a bracket found by bisection on seed 0; the design is
     run again just below and just above it on another seed, so the figure is the
@@ -184,6 +188,7 @@ def motor_arm():
         [lambda t, x: np.eye(1), lambda t, x: np.eye(1) / M, lambda t, x: np.eye(1) / Lm], 1)
 
 
+@pytest.mark.slow
 def test_motor_arm_holds_three_horizons_at_its_floor():
     """Order 3, the actuator at 1.5x the ideal peak: the band is within 0.5-1.5 of the
     predicted floor, and the floor is a small fraction of the reference's amplitude."""

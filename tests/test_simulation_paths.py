@@ -61,6 +61,7 @@ def test_an_exit_is_found_at_the_same_instant_on_every_path():
     assert times[False] == pytest.approx(t_exit, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_fault_and_noise_blocks_run_compiled_as_on_the_numpy_path():
     from bmppc_control.blocks.faults import actuator_effectiveness, sensor_noise, step_change
     from bmppc_control.paper.example import paper_plant, paper_reference

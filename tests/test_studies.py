@@ -66,6 +66,7 @@ def test_plot_monte_carlo():
         plot_monte_carlo([1, 2])
 
 
+@pytest.mark.slow
 def test_study_command_writes_consistent_outputs(tmp_path, capsys):
     assert main(["study", "montecarlo", "--runs", "1", "--jobs", "1", "--out",
                  str(tmp_path)]) == 0

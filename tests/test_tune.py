@@ -11,6 +11,9 @@ import pytest
 import bmppc_control as bm
 from bmppc_control.paper.example import PAPER_X0, paper_fault_checks, paper_plant, paper_reference
 
+# the module's fixture runs tune's search on the paper plant over 20 s
+pytestmark = pytest.mark.slow
+
 T20 = np.linspace(0.0, 20.0, 2001)
 
 
