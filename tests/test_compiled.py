@@ -1,5 +1,6 @@
 """The numba path of simulate: same equations, same trajectories, same exits, clear refusals."""
 
+import contextlib
 import warnings
 
 import numpy as np
@@ -104,8 +105,9 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits)
     t = np.linspace(0, horizon, int(100 * horizon) + 1)
     # a baseline's derivative filter starts at rest on yd(0): the scenario's whole X0
     x0 = bm.paper_example(name).X0 if name != "faults" else PAPER_X0
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    exit_warns = pytest.warns(bm.FunnelExitWarning, match="funnel exit of law") if exits \
+        else contextlib.nullcontext()
+    with exit_warns:
         got = bm.simulate(loop, t, x0)
         want = bm.simulate(loop, t, x0, compiled=False)
     assert got.solver_stats.path == "compiled" and want.solver_stats.path == "ordered"
@@ -118,8 +120,7 @@ def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits)
         # the two Radau implementations differ by their own error: at the defaults the
         # faults loop's exit times differ by 1.3e-6 s on one machine, 3e-9 s at rtol 1e-9;
         # so the instants are compared at rtol 1e-8, where each is within 1e-6 s
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
+        with pytest.warns(bm.FunnelExitWarning, match="funnel exit of law"):
             got, want = (bm.simulate(loop, t, PAPER_X0, rtol=1e-8, atol=1e-10, compiled=c)
                          for c in (True, False))
         assert got.funnel_exit.time == pytest.approx(want.funnel_exit.time, abs=1e-6)
@@ -206,8 +207,7 @@ def test_a_loop_with_inputs_compiles_with_its_input_table():
     diagram = assert_rhs_is_the_numpy_pass(      # beyond the table too: held there
         loop, fast, seed=3, draws=10, times=(-0.5, 2.5),
         inputs=lambda tk: np.array([np.interp(tk, t, row) for row in U]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")          # inputs that vary over T: it warns
+    with pytest.warns(bm.SampledReferenceWarning, match=r"vary over T"):   # both runs warn
         got = bm.simulate(loop, t, sc.X0, inputs=U)
         want = bm.simulate(loop, t, sc.X0, inputs=U, compiled=False)
     assert got.solver_stats.path == "compiled" and want.solver_stats.path == "ordered"

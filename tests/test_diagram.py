@@ -1,6 +1,5 @@
 """The dependency-ordered pass equals python-control's repeated passes, block for block."""
 
-import warnings
 
 import control as ct
 import numpy as np
@@ -73,11 +72,9 @@ def test_simulate_unchanged_by_the_ordered_pass():
     t = np.linspace(0, 3, 301)
     fast = simulate(sc.closed_loop, t, PAPER_X0, compiled=False)
     assert fast.solver_stats.path == "ordered"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        ref = ct.input_output_response(sc.closed_loop, t, 0, np.append(PAPER_X0, 0.0),
-                                       solve_ivp_method="Radau",
-                                       solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8})
+    ref = ct.input_output_response(sc.closed_loop, t, 0, np.append(PAPER_X0, 0.0),
+                                   solve_ivp_method="Radau",
+                                   solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8})
     np.testing.assert_allclose(fast.x, ref.x, atol=1e-12)
 
 

@@ -8,7 +8,6 @@ crossings found by ``solve_ivp``'s events on the unguarded xi).
 """
 
 import math
-import warnings
 
 import control as ct
 import numpy as np
@@ -21,6 +20,7 @@ from bmppc_control import (
     FunnelLaw,
     FunnelMarginWarning,
     PPCSignals,
+    SolverWarning,
     check_response,
     closed_loop,
     paper_example,
@@ -225,8 +225,7 @@ def _chatter():
 
 
 def test_cvode_stops_at_its_step_budget_where_it_cannot_advance():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with pytest.warns(SolverWarning, match=r"step budget max_steps=3000 used up at t = 0\.5"):
         resp = simulate(_chatter(), np.linspace(0, 1, 11), [1.0], method="CVODE",
                         max_steps=3000)
     assert resp.status == "budget" and resp.solver_stats.nsteps == 3000
@@ -234,8 +233,7 @@ def test_cvode_stops_at_its_step_budget_where_it_cannot_advance():
 
 
 def test_cvode_without_a_budget_fails_where_it_cannot_advance_instead_of_grinding():
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with pytest.warns(SolverWarning, match=r"^CVODE: .*\(at t = 0\.5"):
         resp = simulate(_chatter(), np.linspace(0, 1, 11), [1.0], method="CVODE")
     assert resp.status == "failed" and not resp.success
     # one call of CvodeStepper.MAX_CALL_STEPS steps that cannot move t, maybe one before it

@@ -82,8 +82,7 @@ def test_guarded_law_is_finite_everywhere():
 
 def test_loose_tolerances_still_report_the_exit():
     sc, loop = standard_ppc_loop()
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with pytest.warns(FunnelExitWarning, match="funnel exit of law 'ppc'"):
         resp = simulate(loop, np.linspace(0, 2, 21), sc.X0, method="RK23", rtol=1e-2, atol=1e-2)
     assert resp.success is False and resp.funnel_exit is not None
     assert resp.funnel_exit.time < 0.5

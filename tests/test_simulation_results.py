@@ -1,12 +1,11 @@
 """What simulate returns works with python-control's own result tools."""
 
-import warnings
 
 import matplotlib
 import numpy as np
 import pytest
 
-from bmppc_control import closed_loop, paper_example, simulate
+from bmppc_control import FunnelExitWarning, closed_loop, paper_example, simulate
 from bmppc_control.blocks.sampled import sampled_loop
 from bmppc_control.simulation import SUCCESS_MESSAGE
 from bmppc_control.simulation.sampled import simulate_sampled
@@ -51,8 +50,7 @@ def test_message_is_always_a_string(compiled):
     ok = simulate(sc.closed_loop, [0.0, 0.5], sc.X0, compiled=compiled)
     assert ok.message == SUCCESS_MESSAGE
     std = paper_example("standard_ppc")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
+    with pytest.warns(FunnelExitWarning, match="funnel exit of law 'ppc'"):
         bad = simulate(std.closed_loop, [0.0, 1.0], std.X0, compiled=compiled)
     assert isinstance(bad.message, str) and "funnel exit" in bad.message
 
