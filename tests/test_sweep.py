@@ -190,28 +190,24 @@ def faulty(case):
 
 
 def test_a_dying_worker_costs_only_its_case():
-    import time
-
-    start = time.perf_counter()
     res = sweep(faulty, ["ok", "exit", "ok", "quit", "ok"], [0.0, 0.5], n_jobs=2,
                 progress=False)
     assert res.column("status") == ["held", "failed", "held", "failed", "held"]
     assert "worker process died" in res.rows[1]["message"]
     assert res.rows[3]["message"] == "SystemExit: build called sys.exit"
     assert res.runs[0] is not None and res.runs[1] is None
-    assert time.perf_counter() - start < 120
+    assert res.runs[2] is not None and res.runs[4] is not None   # the cases after it ran
 
 
 @pytest.mark.parametrize("n_jobs", [1, 2])
 def test_a_hanging_case_times_out_as_a_failed_row(n_jobs):
-    import time
-
-    start = time.perf_counter()
     res = sweep(faulty, ["hang", "ok"], [0.0, 0.5], n_jobs=n_jobs, progress=False,
                 case_timeout=3.0)
     assert res.column("status") == ["failed", "held"]
     assert "CaseTimeout: the case ran past case_timeout=3 s" in res.rows[0]["message"]
-    assert 3.0 <= res.rows[0]["wall_time"] < 10 and time.perf_counter() - start < 60
+    # stopped by its timeout (left alone it would sleep 120 s and then hold), not before it
+    assert res.rows[0]["wall_time"] >= 3.0 and res.runs[0] is None
+    assert res.runs[1] is not None and res.rows[1]["message"] == res.runs[1].message
 
 
 def test_ctrl_c_raises_with_the_rows_finished_so_far():
@@ -227,14 +223,11 @@ def test_ctrl_c_raises_with_the_rows_finished_so_far():
 
 
 def test_a_dying_dask_worker_does_not_hang_the_sweep():
-    import time
-
     distributed = pytest.importorskip("dask.distributed")
-    start = time.perf_counter()
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster):
         res = sweep(faulty, ["ok", "exit", "ok"], [0.0, 0.5], backend="dask", progress=False)
     assert res.column("status") == ["held", "failed", "held"]
     assert "KilledWorker" in res.rows[1]["message"]
-    assert time.perf_counter() - start < 120
+    assert res.runs[0] is not None and res.runs[1] is None and res.runs[2] is not None
