@@ -352,7 +352,8 @@ def plant_factory_of(plant: NonlinearIOSystem) -> Callable[..., NonlinearIOSyste
 
     def factory(*, input: str = "usat", output: str = "x") -> NonlinearIOSystem:
         return strict_feedback_plant(plant.f, plant.g, plant.m, name=plant.name, input=input,
-                                     output=output, disturbance=plant.disturbance)
+                                     output=output, disturbance=plant.disturbance,
+                                     params=plant.params)
 
     return factory
 

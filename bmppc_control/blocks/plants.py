@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+import inspect
+import math
+from collections.abc import Callable, Mapping, Sequence
 
 import numpy as np
 from control import NonlinearIOSystem
@@ -12,10 +14,13 @@ from .._signals import state_names, vector
 from .._validation import check_int
 from ._bound import Bound, BoundBlock
 
-#: ``f_i(t, xbar) -> (m,)`` with ``xbar = tilde x_i`` of length m*i.
-DriftFunction = Callable[[float, np.ndarray], np.ndarray]
-#: ``g_i(t, xbar) -> (m, m)``.
-GainFunction = Callable[[float, np.ndarray], np.ndarray]
+#: ``f_i(t, xbar) -> (m,)`` with ``xbar = tilde x_i`` of length m*i, or
+#: ``f_i(t, xbar, params)`` reading the plant's parameters.
+DriftFunction = (Callable[[float, np.ndarray], np.ndarray]
+                 | Callable[[float, np.ndarray, dict], np.ndarray])
+#: ``g_i(t, xbar) -> (m, m)``, or ``g_i(t, xbar, params)``.
+GainFunction = (Callable[[float, np.ndarray], np.ndarray]
+                | Callable[[float, np.ndarray, dict], np.ndarray])
 
 
 class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
@@ -27,6 +32,12 @@ class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
         Steps and channels.
     f, g : list of callables
         The paper's f_i and g_i (checked), kept as given in :attr:`f`, :attr:`g`.
+    reads : tuple of bool
+        Per function, f's then g's: whether it takes ``(t, xbar, params)``
+        (else ``(t, xbar)``), as :func:`takes_params` found at construction.
+    params : dict
+        The plant's parameters (checked, canonical: floats and float arrays),
+        its ``params`` as a python-control block.
     disturbance : bool
         Whether the plant has disturbance inputs ``d{i}[j]``.
     input, output : str
@@ -39,27 +50,57 @@ class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
     feedthrough = False
 
     def __init__(self, n: int, m: int, f: list, g: list, disturbance: bool, input: str,
-                 output: str, name: str) -> None:
+                 output: str, name: str, params: dict | None = None,
+                 reads: tuple | None = None) -> None:
         inputs = vector(input, m) + (state_names(n, m, "d") if disturbance else [])
         super().__init__(self._rate, None, inputs=inputs, states=state_names(n, m),
-                         outputs=state_names(n, m, output), name=name)
+                         outputs=state_names(n, m, output), name=name, params=params or {})
         self.n, self.m, self.f, self.g, self.disturbance = n, m, f, g, bool(disturbance)
+        self.reads = tuple(reads) if reads is not None else (False,) * (2 * n)
+
+    def values(self, params: Mapping | None = None) -> dict:
+        """The plant's own parameters under `params` (the run's merged dict, or overrides):
+        the dict its f_i and g_i that take ``params`` are given, in canonical form."""
+        p = self.params if params is None else params
+        return {k: _value(p.get(k, v), k) for k, v in self.params.items()}
+
+    def checked_params(self, params: dict | None = None) -> dict:
+        """This block's ``params`` under `params`, checked as :func:`strict_feedback_plant`
+        checks them (floats or float arrays of the declared shapes, finite)."""
+        p = self.params if params is None else {**self.params, **params}
+        out = {k: _value(p[k], k) for k in self.params}
+        for k, v in out.items():
+            if np.shape(v) != np.shape(self.params[k]):
+                raise ValueError(f"plant {self.name!r} parameter {k!r} must have the shape "
+                                 f"it was declared with, {np.shape(self.params[k])}, got "
+                                 f"{np.shape(v)}")
+        return out
+
+    def functions(self, params: Mapping | None = None) -> tuple[list, list]:
+        """f_i and g_i as functions of ``(t, xbar)`` under `params` (those that take
+        ``params`` are given :meth:`values`): what eq. (1) calls."""
+        vals = self.values(params) if any(self.reads) else {}
+        funs = [_with_params(fun, vals) if reads else fun
+                for fun, reads in zip(self.f + self.g, self.reads, strict=True)]
+        return funs[:self.n], funs[self.n:]
 
     def bind(self, params: dict) -> Bound:
-        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (1), whose f_i and g_i
-        carry their own constants (the names its errors give are made here, once)."""
+        """:meth:`~bmppc_control.blocks._bound.BoundBlock.bind`: eq. (1), with the f_i and
+        g_i that take ``params`` given the plant's under `params` (the names its errors
+        give are made here, once)."""
         block = f"plant {self.name!r}"
         labels = [(f"f[{i}]", f"g[{i}]") for i in range(self.n)]
-        return Bound(lambda t, x, u: self._step(t, x, u, block, labels), None)
+        f, g = self.functions(params)
+        return Bound(lambda t, x, u: self._step(t, x, u, block, labels, f, g), None)
 
-    def _step(self, t, x, u, block, labels):
+    def _step(self, t, x, u, block, labels, f, g):
         n, m = self.n, self.m
         dx = np.empty(n * m)
         for i in range(n):  # eq. (1), step i + 1
             xbar = x[: m * (i + 1)]
             drive = x[m * (i + 1): m * (i + 2)] if i < n - 1 else u[:m]
-            fi = checked_call(self.f[i], block, labels[i][0], t, xbar, (m,))
-            gi = checked_call(self.g[i], block, labels[i][1], t, xbar, (m, m))
+            fi = checked_call(f[i], block, labels[i][0], t, xbar, (m,))
+            gi = checked_call(g[i], block, labels[i][1], t, xbar, (m, m))
             dx[m * i: m * (i + 1)] = strict_feedback_step(fi, gi, drive) if not \
                 self.disturbance else disturbed_step(fi, gi, drive, u[m * (i + 1): m * (i + 2)])
         return dx
@@ -76,15 +117,63 @@ def disturbed_step(f_i, g_i, drive, d_i):
     return strict_feedback_step(f_i, g_i, drive) + d_i
 
 
-def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:
-    xbar = np.zeros(m * i)
+def _with_params(fun, params: dict):
+    """``fun(t, xbar, params)`` as a function of ``(t, xbar)``."""
+    def call(t, xbar):
+        return fun(t, xbar, params)
+    return call
+
+
+def _value(v, key: str):
+    """A plant parameter in canonical form: a float, or a float array (read-only copy)."""
+    if type(v) is float and math.isfinite(v):
+        return v
     try:
-        val = np.asarray(fun(0.0, xbar), dtype=float)
+        kind = np.asarray(v).dtype.kind
+    except ValueError:          # a ragged list
+        kind = "O"
+    if kind not in "iuf":
+        raise TypeError(f"plant parameter {key!r} must be a real number or an array of "
+                        f"them, got {type(v).__name__} {v!r}")
+    arr = np.array(v, dtype=float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"plant parameter {key!r} must be finite, got {v!r}")
+    if arr.ndim == 0:
+        return float(arr)
+    arr.setflags(write=False)
+    return arr
+
+
+def takes_params(fun, label: str) -> bool:
+    """Whether `fun` takes ``(t, xbar, params)`` (True) or ``(t, xbar)`` (False), from
+    its signature; TypeError when it takes neither."""
+    try:
+        sig = inspect.signature(getattr(fun, "py_func", fun))
+    except (TypeError, ValueError):      # no signature to read (a builtin): as it was
+        return False
+    for n_args, reads in ((3, True), (2, False)):
+        try:
+            sig.bind(*range(n_args))
+        except TypeError:
+            continue
+        return reads
+    raise TypeError(f"{label} takes {sig}; it must take (t, xbar), or (t, xbar, params) to "
+                    "read the plant's params")
+
+
+def _probe(fun, i: int, kind: str, m: int, shape: tuple, params: dict | None) -> None:
+    xbar = np.zeros(m * i)
+    call, args = ("(t, xbar)", "") if params is None else ("(t, xbar, params)", ", params")
+    try:
+        val = np.asarray(fun(0.0, xbar) if params is None else fun(0.0, xbar, params),
+                         dtype=float)
     except Exception as exc:  # noqa: BLE001 - reported with the fix below
+        hint = (f"; params holds {sorted(params)} (declare each name it reads in "
+                "strict_feedback_plant(..., params={...}))" if params is not None else "")
         raise TypeError(
-            f"{kind}[{i - 1}](t, xbar) raised {type(exc).__name__}: {exc} when called as "
-            f"{kind}[{i - 1}](0.0, zeros({m * i})); it must accept (t, xbar) with "
-            f"xbar = [x_1; ...; x_{i}] of length m*{i}"
+            f"{kind}[{i - 1}]{call} raised {type(exc).__name__}: {exc} when called as "
+            f"{kind}[{i - 1}](0.0, zeros({m * i}){args}); it must accept {call} with "
+            f"xbar = [x_1; ...; x_{i}] of length m*{i}{hint}"
         ) from exc
     if val.shape == shape and not np.all(np.isfinite(val)):
         raise ValueError(f"{kind}[{i - 1}](0.0, zeros({m * i})) returned NaN or inf: {val!r}")
@@ -98,6 +187,7 @@ def _probe(fun, i: int, kind: str, m: int, shape: tuple) -> None:
 def strict_feedback_plant(
     f: Sequence[DriftFunction], g: Sequence[GainFunction], m: int, name: str = "plant",
     *, input: str = "usat", output: str = "x", disturbance: bool = False,
+    params: Mapping[str, float | np.ndarray] | None = None,
 ) -> StrictFeedbackPlant:
     """Create the high-order MIMO strict-feedback plant of eq. (1).
 
@@ -108,10 +198,13 @@ def strict_feedback_plant(
     ----------
     f : sequence of n callables
         ``f[i-1](t, xbar)`` is the paper's f_i and returns shape (m,), where
-        ``xbar = [x_1; ...; x_i]`` has length m*i.
+        ``xbar = [x_1; ...; x_i]`` has length m*i. A function that takes a
+        third argument, ``f[i-1](t, xbar, params)``, is given the plant's
+        parameters (`params`, under the run's overrides) as a dict.
     g : sequence of n callables
-        ``g[i-1](t, xbar)`` is g_i and returns shape (m, m). Full, coupled,
-        state- and time-dependent matrices are allowed.
+        ``g[i-1](t, xbar)`` (or ``g[i-1](t, xbar, params)``) is g_i and returns
+        shape (m, m). Full, coupled, state- and time-dependent matrices are
+        allowed.
     m : int
         Channels per step (inputs, outputs, and states per step).
     name : str, optional
@@ -127,6 +220,17 @@ def strict_feedback_plant(
         If True, the plant has further inputs ``d{i}[j]`` added to the x_i
         equations (x_i' = f_i + g_i x_{i+1} + d_i), fed e.g. by
         :func:`~bmppc_control.blocks.faults.disturbance`.
+    params : dict, optional
+        The plant's parameters, name to value (a real number or an array of
+        them), read by the f_i and g_i that take ``params``. They are the
+        block's ``params``: the loop's, overridden per run like every block
+        parameter through ``simulate(..., params=...)``,
+        :func:`~bmppc_control.sweep` and ``control.input_output_response``.
+        The compiled loop reads them at run time, so a new value never
+        compiles again; a function is given the plant's parameters only, not
+        the other blocks'. The names are used as given and must differ from the
+        other blocks' keys (``"sat.ubar"``, ``"ppc.k"``, ...), which the loop's
+        wiring checks.
 
     Returns
     -------
@@ -146,6 +250,15 @@ def strict_feedback_plant(
     ['x1[0]', 'x2[0]']
     >>> plant.dynamics(0.0, [1.0, 2.0], [3.0]).tolist()   # [x2, -x2 + usat]
     [2.0, 1.0]
+
+    A coefficient as a parameter, overridden per run:
+
+    >>> plant = strict_feedback_plant(
+    ...     f=[lambda t, x: np.zeros(1), lambda t, x, p: -p["damping"] * x[1:2]],
+    ...     g=[lambda t, x: np.eye(1), lambda t, x: np.eye(1)], m=1,
+    ...     params={"damping": 1.0})
+    >>> plant.dynamics(0.0, [1.0, 2.0], [3.0], params={"damping": 0.5}).tolist()
+    [2.0, 2.0]
     """
     m = check_int(m, "m")
     f, g = list(f), list(g)
@@ -155,20 +268,32 @@ def strict_feedback_plant(
             f"got len(f)={len(f)}, len(g)={len(g)}"
         )
     n = len(f)
+    if params is not None and not isinstance(params, Mapping):
+        raise TypeError(f"params must be a dict of the plant's parameters, name to value, "
+                        f"got {type(params).__name__}")
+    values = {}
+    for key, v in (params or {}).items():
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"plant parameter names must be non-empty strings, got {key!r}")
+        values[key] = _value(v, key)
+    reads = []
     for kind, funs in (("f", f), ("g", g)):
         for i, fun in enumerate(funs, start=1):
             if not callable(fun):
                 raise TypeError(f"{kind}[{i - 1}] must be a callable (t, xbar) -> array")
-            _probe(fun, i, kind, m, (m,) if kind == "f" else (m, m))
+            reads.append(takes_params(fun, f"{kind}[{i - 1}]"))
+            _probe(fun, i, kind, m, (m,) if kind == "f" else (m, m),
+                   dict(values) if reads[-1] else None)
 
     for label, val in (("input", input), ("output", output)):
         if not isinstance(val, str) or not val.isidentifier():
             raise ValueError(f"{label} must be a signal name such as 'usat' or 'x', got {val!r}")
 
-    return StrictFeedbackPlant(n, m, f, g, bool(disturbance), input, output, name)
+    return StrictFeedbackPlant(n, m, f, g, bool(disturbance), input, output, name, values,
+                               tuple(reads))
 
 
 __all__ = [
     "DriftFunction", "GainFunction", "strict_feedback_plant", "strict_feedback_step",
-    "StrictFeedbackPlant",
+    "StrictFeedbackPlant", "takes_params",
 ]

@@ -26,7 +26,7 @@ from .conditions import check_conditions
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
 from .reference import ReferenceSignal, reference_signal
-from .wiring import require_signals, subsystems
+from .wiring import distinct_params, require_signals, subsystems
 
 
 def check_dt(dt) -> float:
@@ -222,6 +222,7 @@ class SampledLoop:
         if missing:
             raise ValueError(f"plant reads {missing}, which the controller does not output "
                              f"(controller outputs {controller.output_labels})")
+        distinct_params([plant, controller])
         self.plant, self.controller = plant, controller
         subs = subsystems(controller)
         self.laws = [s for s in subs if isinstance(s, FunnelLaw)]

@@ -75,6 +75,25 @@ def _written_twice(blk, role: str, writers: dict[str, str]) -> None:
     writers.update({s: f"the output of {role} ({blk.name!r})" for s in blk.output_labels})
 
 
+def distinct_params(blocks: Sequence[NonlinearIOSystem]) -> None:
+    """Refuse two blocks with a parameter of the same name: `control.interconnect` merges
+    every block's ``params`` into one dict, so one block's value would replace the
+    other's (a plant's ``params`` are named freely; the other blocks' carry their name,
+    ``"sat.ubar"``)."""
+    owner: dict[str, NonlinearIOSystem] = {}
+    for blk in blocks:
+        for key in getattr(blk, "params", None) or {}:
+            other = owner.setdefault(key, blk)
+            if other is not blk:
+                raise ValueError(
+                    f"the parameter {key!r} belongs to both {other.name!r} and {blk.name!r}, "
+                    "and control.interconnect merges every block's params into one dict, so "
+                    "one value would replace the other. Rename it in one block: a plant's "
+                    f"in strict_feedback_plant(..., params={{'{blk.name}.{key}': ...}}) and "
+                    "in the f_i, g_i that read it; another block's by its name= (its keys "
+                    "are '<name>.<parameter>')")
+
+
 def subsystems(sys: NonlinearIOSystem) -> list[NonlinearIOSystem]:
     """The blocks of `sys`: its ``syslist`` when it is an interconnection, else `sys`
     itself (a loop or a controller may be either)."""
@@ -239,10 +258,11 @@ def closed_loop(
     outlist += mod_outputs
     outlist += vector("e", m)
     outlist += [s for s in extra_outputs if s not in outlist]
+    distinct_params(syslist)
     return ct.interconnect(syslist, inplist=inplist, outlist=outlist, inputs=inplist or None,
                            outputs=outlist, name=name)
 
 
 __all__ = [
-    "as_iosystem", "closed_loop", "require_signals", "subsystems",
+    "as_iosystem", "closed_loop", "distinct_params", "require_signals", "subsystems",
 ]

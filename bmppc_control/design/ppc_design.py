@@ -134,13 +134,14 @@ def ideal_input(plant: StrictFeedbackPlant, reference: Callable[[float], np.ndar
     half = max(4, int(round(0.05 / h)))
     width = min(2 * half + 1, t.size - (1 - t.size % 2))
     xs = [np.array([np.asarray(reference(tk), dtype=float).reshape(m) for tk in t]).T]
+    f, g = plant.functions()                 # under the plant's own params
     for i in range(n):                       # eq. (1), step i + 1, solved for its drive
         rate = savgol_filter(xs[-1], width, 5, deriv=1, delta=h, axis=-1, mode="interp")
         drive = np.empty((m, t.size))
         for kk, tk in enumerate(t):
             xb = np.concatenate([x[:, kk] for x in xs])
-            drive[:, kk] = np.linalg.solve(np.asarray(plant.g[i](tk, xb), dtype=float),
-                                           rate[:, kk] - np.asarray(plant.f[i](tk, xb)))
+            drive[:, kk] = np.linalg.solve(np.asarray(g[i](tk, xb), dtype=float),
+                                           rate[:, kk] - np.asarray(f[i](tk, xb)))
         xs.append(drive)
     return np.array(xs[:-1]), xs[-1]
 
@@ -288,8 +289,8 @@ class _Robustness:
 
 def _chain_gains(plant: StrictFeedbackPlant, xeq: np.ndarray) -> np.ndarray:
     """``|diag g_i|`` at the operating point, (n, m): the scale of each step's drive."""
-    m = plant.m
-    out = np.array([np.abs(np.diag(np.asarray(plant.g[i](0.0, xeq[: m * (i + 1)]), float)))
+    m, g = plant.m, plant.functions()[1]
+    out = np.array([np.abs(np.diag(np.asarray(g[i](0.0, xeq[: m * (i + 1)]), float)))
                     for i in range(plant.n)])
     return np.maximum(out, 1e-9)
 
@@ -492,7 +493,7 @@ class PPCDesignResult:
         """The loop with seeded sensor noise of standard deviation `std` on every measured
         state, held for `dt` (default 1 ms): :func:`~bmppc_control.sensor_noise`."""
         p = self.plant
-        noisy = strict_feedback_plant(p.f, p.g, p.m, name=p.name, output="xp")
+        noisy = strict_feedback_plant(p.f, p.g, p.m, name=p.name, output="xp", params=p.params)
         noise = sensor_noise(float(std), p.n, p.m, dt=self.noise_dt if dt is None else dt,
                              seed=self.noise_seed if seed is None else seed)
         return self.closed_loop(blocks=[noise], plant=noisy)

@@ -32,6 +32,7 @@ from ...blocks.reference import ReferenceSignal
 from ...blocks.saturation import Saturation
 from .. import _radau
 from ._kernels import USER_FAULT, NotCompilable
+from ._params import CONSTRUCTOR, layout
 from ._user import UserFunction, described
 
 # --- code generation ------------------------------------------------------------------
@@ -133,10 +134,20 @@ def _plant(b: Builder, sub: StrictFeedbackPlant, at: Site) -> None:
     n, m, u, x0 = sub.n, sub.m, at.u, at.xs.start
     fs = [described(f, f"plant {sub.name!r} f[{i}]") for i, f in enumerate(sub.f)]
     gs = [described(g, f"plant {sub.name!r} g[{i}]") for i, g in enumerate(sub.g)]
+    # the plant's params: its slice of P, read by name at run time (see ._params)
+    values = sub.checked_params(at.params)
+    try:
+        text, packed = layout(values)
+    except ValueError as exc:
+        raise NotCompilable(str(exc)) from None
+    pp = f"pp{at.k}"
+    if any(sub.reads):
+        b.out.append(f"{pp} = {CONSTRUCTOR}({b.param(packed)}, {text!r})")
     b.keys.append(("plant", n, m, sub.disturbance, tuple(f.key for f in fs),
-                   tuple(g.key for g in gs)))
+                   tuple(g.key for g in gs), sub.reads, text))
     b.out.append(f"y[{_sl(at.ys)}] = z[{_sl(at.xs)}]")
     block = f"plant {sub.name!r}"
+    bound_f, bound_g = sub.functions(values)      # what the numpy path calls
     for i in range(n):
         drive = (f"np.ascontiguousarray(z[{x0 + m * (i + 1)}:{x0 + m * (i + 2)}])"
                  if i < n - 1 else (f"np.ascontiguousarray({u}[:{m}])" if sub.disturbance
@@ -144,10 +155,12 @@ def _plant(b: Builder, sub: StrictFeedbackPlant, at: Site) -> None:
         xbar = f"z[{x0}:{x0 + m * (i + 1)}]"
         cut = slice(x0, x0 + m * (i + 1))
         f, g = f"f{at.k}_{i}", f"g{at.k}_{i}"
-        b.rhs += b.checked(f, b.call("F", fs[i], f"t, {xbar}"), m, False,
-                           (block, f"f[{i}]", sub.f[i], cut, (m,)))
-        b.rhs += b.checked(g, b.call("G", gs[i], f"t, {xbar}"), m, True,
-                           (block, f"g[{i}]", sub.g[i], cut, (m, m)))
+        args_f = f"t, {xbar}" + (f", {pp}" if sub.reads[i] else "")
+        args_g = f"t, {xbar}" + (f", {pp}" if sub.reads[n + i] else "")
+        b.rhs += b.checked(f, b.call("F", fs[i], args_f), m, False,
+                           (block, f"f[{i}]", bound_f[i], cut, (m,)))
+        b.rhs += b.checked(g, b.call("G", gs[i], args_g), m, True,
+                           (block, f"g[{i}]", bound_g[i], cut, (m, m)))
         step = (f"disturbed_step({f}, {g}, {drive}, {u}[{m * (i + 1)}:{m * (i + 2)}])"
                 if sub.disturbance else f"strict_feedback_step({f}, {g}, {drive})")
         b.rhs.append(f"dz[{x0 + m * i}:{x0 + m * (i + 1)}] = {step}")

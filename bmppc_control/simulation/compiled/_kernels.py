@@ -34,6 +34,7 @@ from ...blocks.plants import disturbed_step, strict_feedback_step
 from ...blocks.saturation import saturate
 from .. import _radau
 from ..options import interpolated_inputs
+from . import _params
 
 #: Prefix of the error the generated wiring raises for a bad value of a user function.
 USER_FAULT = "bmppc-user-function:"
@@ -206,6 +207,9 @@ def _numba_locked():
             register_jitable(fn)          # for the helpers that call each other
             BLOCK_KERNELS[name] = jit_cached(numba, fn)
         BLOCK_KERNELS.update(_radau.constants())
+        # a plant's params as its functions read them (params["mass"], at run time)
+        _params.register(numba)
+        BLOCK_KERNELS[_params.CONSTRUCTOR] = _params.constructor()
         _registered = True
     return numba
 
