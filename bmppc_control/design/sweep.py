@@ -160,7 +160,9 @@ def _run_case(build, case, T, options, case_timeout=None
     resp = None
     try:
         with _time_limit(case_timeout):
-            loop, x0 = build(case)
+            loop, x0, params = _built(build, case)
+            if params is not None:        # the case's over the sweep's params=
+                options = {**options, "params": {**(options.get("params") or {}), **params}}
             # exits and solver failures are recorded in the row ("quiet": no warnings,
             # whose filters are not thread-safe on a threaded Dask worker)
             resp = simulate(loop, T, x0, **{"on_exit": "quiet", **options})
@@ -190,6 +192,19 @@ def _run_case(build, case, T, options, case_timeout=None
     return resp, row
 
 
+def _built(build, case) -> tuple:
+    """``(loop, X0, params or None)`` of a case: what `build` returned, checked."""
+    out = build(case)
+    if not isinstance(out, (tuple, list)) or len(out) not in (2, 3):
+        raise TypeError("build(case) must return (closed_loop, X0) or (closed_loop, X0, "
+                        f"params), got {type(out).__name__}")
+    params = out[2] if len(out) == 3 else None
+    if params is not None and not isinstance(params, dict):
+        raise TypeError("the params build(case) returns must be a dict of parameter "
+                        f"overrides, got {type(params).__name__}")
+    return out[0], out[1], params
+
+
 def _prebuild(build, case) -> None:
     """Build the compiled form of a case's loop before any run (and into the disk cache),
     so that a sweep's runs do not start on numpy while it builds, and every worker and
@@ -199,8 +214,8 @@ def _prebuild(build, case) -> None:
     from ..simulation import compiled
 
     try:
-        loop, _ = build(case)
-        compiled.compile_loop(loop, wait=True)
+        loop, _, params = _built(build, case)
+        compiled.compile_loop(loop, params, wait=True)
     except Exception:  # noqa: BLE001 - the case's own run reports what is wrong with it
         pass
 
@@ -244,9 +259,13 @@ def sweep(
     Parameters
     ----------
     build : callable
-        ``build(case) -> (closed_loop, X0)``. It runs in worker processes, so
-        it must be picklable (module-level functions, or functions defined in
-        a notebook, work with joblib's default loky backend).
+        ``build(case) -> (closed_loop, X0)``, or ``(closed_loop, X0, params)``
+        with the case's parameter overrides (applied over ``params=`` of
+        `simulate_options`), so that cases that differ only in parameter values,
+        a plant's included, can share one loop and one compiled form. It runs
+        in worker processes, so it must be picklable (module-level functions,
+        or functions defined in a notebook, work with joblib's default loky
+        backend).
     cases : sequence
         The cases; dict cases get one summary column per key.
     T : array_like or float
