@@ -202,8 +202,8 @@ def test_noise_that_throws_a_measured_xi_out_is_an_exit_not_a_solver_failure():
 
     case = next(c for c in monte_carlo_cases(1, seed=0)
                 if c["design"] == "paper" and c["noise"] > 0)
-    loop, x0 = build_case({**case, "noise": 1e-4})
-    resp = bm.simulate(loop, np.linspace(0.0, 6.0, 601), x0, on_exit="quiet")
+    loop, x0, params = build_case({**case, "noise": 1e-4})
+    resp = bm.simulate(loop, np.linspace(0.0, 6.0, 601), x0, params=params, on_exit="quiet")
     ex = resp.funnel_exit
     assert ex is not None and not resp.success and "funnel exit" in resp.message
     assert abs(ex.time * 100 - round(ex.time * 100)) < 1e-9          # at a noise jump

@@ -46,10 +46,14 @@ def test_cases_build_loops_with_noise_where_drawn():
     cases = monte_carlo_cases(1)
     quiet = next(c for c in cases if c["noise"] == 0)
     noisy = next(c for c in cases if c["noise"] > 0)
-    loop, x0 = build_case(quiet)
+    loop, x0, params = build_case(quiet)
     assert "noise" not in [s.name for s in loop.syslist] and x0.shape == (4,)
-    loop, _ = build_case(noisy)
+    # the drawn coefficients are the run's overrides of the plant's parameters
+    assert params == {f"plant.{c}": quiet[c] for c in NOMINAL}
+    assert set(params) <= set(loop.params)
+    loop, _, params = build_case(noisy)
     assert "noise" in [s.name for s in loop.syslist]
+    assert params == {f"plant.{c}": noisy[c] for c in NOMINAL}
     with pytest.raises(ValueError, match="design must be one of"):
         design_blocks("fast")
 

@@ -10,6 +10,7 @@ from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
 
 from .._display import text_html
+from .._signals import param_key
 from ..analysis.specification import Specification
 from ..blocks.law import ppc_law
 from ..blocks.linear import loop_initial_state
@@ -124,12 +125,18 @@ def paper_plant(
     c = 1 (`cubic`), d = 1 (`damping`) and g = 1 (`gain`). Other values
     model plant uncertainty; the controller never reads them.
 
+    The coefficients are the plant's ``params``, under the keys
+    ``"<name>.stiffness"``, ``"<name>.coupling"``, ... (``"plant.gain"`` by
+    default), so a run may override them (``simulate(loop, T, X0,
+    params={"plant.gain": 0.9})``, or per case in :func:`~bmppc_control.sweep`)
+    and every value shares one compiled loop.
+
     Parameters
     ----------
     name : str, optional
         Block name.
     stiffness, coupling, cubic, damping, gain : float, optional
-        The coefficients above.
+        The coefficients above (the parameters' values).
     **plant_options
         ``input``, ``output``, ``disturbance`` of :func:`strict_feedback_plant`.
 
@@ -137,9 +144,12 @@ def paper_plant(
     -------
     StrictFeedbackPlant
     """
-    a, b, c, d, k = (float(v) for v in (stiffness, coupling, cubic, damping, gain))
+    values = {"stiffness": stiffness, "coupling": coupling, "cubic": cubic,
+              "damping": damping, "gain": gain}
+    ka, kb, kc, kd, kg = (param_key(name, c) for c in values)
 
-    def f2(t, x):
+    def f2(t, x, params):
+        a, b, c, d = params[ka], params[kb], params[kc], params[kd]
         x11, x12, x21, x22 = x[0], x[1], x[2], x[3]
         return np.array([-d * x21 - (a * x11 - b * x12 + c * x11**3 + np.sin(t)),
                          -d * x22 - (a * x12 - b * x11 + c * x12**3 + np.cos(t))])
@@ -147,11 +157,12 @@ def paper_plant(
     def g1(t, x):
         return np.eye(2)
 
-    def g2(t, x):
-        return k * np.eye(2)
+    def g2(t, x, params):
+        return params[kg] * np.eye(2)
 
     return strict_feedback_plant(
-        f=[lambda t, x: np.zeros(2), f2], g=[g1, g2], m=2, name=name, **plant_options)
+        f=[lambda t, x: np.zeros(2), f2], g=[g1, g2], m=2, name=name,
+        params={param_key(name, c): v for c, v in values.items()}, **plant_options)
 
 
 #: Controllers :func:`paper_example` can put in the loop.

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .._signals import param_key
 from ..analysis.reports import output_band
 from ..blocks.faults import sensor_noise
 from ..blocks.saturation import saturation
@@ -90,18 +91,21 @@ def monte_carlo_cases(runs_per_group: int, seed: int = 0) -> list[dict]:
 
 
 def build_case(case: dict):
-    """``(closed loop, X0)`` of one Monte Carlo case (module level: picklable for sweep)."""
+    """``(closed loop, X0, params)`` of one Monte Carlo case (module level: picklable for
+    sweep): the nominal :func:`~bmppc_control.paper.example.paper_plant`, whose drawn
+    coefficients are the run's parameter overrides, so every case of a structure shares
+    one compiled loop."""
     law, gen = design_blocks(case["design"])
-    coeff = {c: case[c] for c in COEFFICIENTS}
     blocks = []
     if case["noise"] > 0:
-        plant = paper_plant(output="xp", **coeff)
+        plant = paper_plant(output="xp")
         blocks = [sensor_noise(case["noise"], 2, 2, dt=0.01, seed=case["noise_seed"])]
     else:
-        plant = paper_plant(**coeff)
+        plant = paper_plant()
     loop = closed_loop(plant, law, saturation(5.0, m=2), gen, reference=paper_reference,
                        blocks=blocks)
-    return loop, np.array(case["x0"])
+    params = {param_key(plant.name, c): case[c] for c in COEFFICIENTS}
+    return loop, np.array(case["x0"]), params
 
 
 @dataclass
@@ -137,8 +141,9 @@ def monte_carlo(runs_per_group: int = 50, *, seed: int = 0, T: float = 20.0,
 
     Both designs ("paper": Section V's parameters; "tuned": :data:`TUNED_PAPER`)
     meet the same random draws in three groups (:data:`GROUPS`). Runs take
-    the compiled path: a drawn plant differs from the nominal one only in the
-    numbers its functions' closures hold, which the compiled loop reads at run
+    the compiled path: a drawn plant differs from the nominal one only in its
+    coefficients, which are the plant's parameters (:func:`build_case` passes
+    them as the run's ``params``) and which the compiled loop reads at run
     time, so the study compiles two loops (without and with sensor noise),
     both built before the runs.
 
