@@ -148,7 +148,7 @@ def test_mixed_forms_and_functions_without_params():
 
 
 @pytest.mark.parametrize(("fun", "text"), [
-    (lambda t: np.zeros(1), r"takes \(t\); it must take \(t, xbar\), or \(t, xbar, params\)"),
+    (lambda t: np.zeros(1), r"takes \(t\); it must accept \(t, xbar\), or \(t, xbar, params\)"),
     (lambda t, x, p, q: np.zeros(1), r"takes \(t, x, p, q\)"),
     (lambda t, x, p: p["mas"] * np.zeros(1), r"KeyError: 'mas'.*params holds \['mass'\]"),
 ])

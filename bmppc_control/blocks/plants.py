@@ -157,7 +157,7 @@ def takes_params(fun, label: str) -> bool:
         except TypeError:
             continue
         return reads
-    raise TypeError(f"{label} takes {sig}; it must take (t, xbar), or (t, xbar, params) to "
+    raise TypeError(f"{label} takes {sig}; it must accept (t, xbar), or (t, xbar, params) to "
                     "read the plant's params")
 
 

@@ -20,7 +20,8 @@ its parameter vector, interpolated by the function the numpy path calls
 
 Compiled loops are cached per process by their structure and by the code
 (and closure values) of the user's functions, so the many loops of a sweep
-compile once; parameter values are passed at run time.
+compile once; parameter values, a plant's ``params`` included (read by name
+through :mod:`._params`), are passed at run time.
 
 Install with ``pip install "bmppc_control[compiled]"`` (numba).
 
@@ -28,6 +29,7 @@ The parts, one concern each:
 
 - :mod:`._kernels`: the block kernels and their registration with numba;
 - :mod:`._user`: the user's functions, described stably and compiled as they are;
+- :mod:`._params`: a plant's parameters as its compiled functions read them;
 - :mod:`._codegen`: the generated wiring of one loop;
 - :mod:`._cache`: numba's disk cache for it (keys, a private directory,
   verified files);
