@@ -65,7 +65,8 @@ def test_compare_job_runs_every_controller_with_the_new_columns(tmp_path, capsys
     from bmppc_control.paper.example import comparison_scenarios
 
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)     # python-control's MPC solver notes
+        warnings.filterwarnings(    # python-control's MPC solver notes
+            "ignore", "unable to solve optimal control problem", UserWarning)
         assert main(["compare", "--out", str(tmp_path), "--T", "0.5", "--points", "51"]) == 0
     capsys.readouterr()
     header, *rows = (tmp_path / "compare.csv").read_text().splitlines()

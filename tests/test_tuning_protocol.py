@@ -83,7 +83,8 @@ def test_the_protocol_keeps_the_published_tuning(name):
     the protocol's margin, and no trial that does so has a steady ratio more than 1 % below
     it (a near tie may fall either way on another machine's arithmetic)."""
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)     # python-control's MPC solver notes
+        warnings.filterwarnings(    # python-control's MPC solver notes
+            "ignore", "unable to solve optimal control problem", UserWarning)
         result = tune_baseline(name, lambda **p: paper_example(name, tuning=p),
                                TUNING_SPACE[name], PAPER_SPEC)
     assert len(result.trials) <= TUNING_BUDGET
