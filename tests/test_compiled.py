@@ -277,8 +277,8 @@ def test_plant_functions_that_call_module_helpers_compile():
     np.testing.assert_allclose(fast.x, slow.x, atol=1e-6)
 
 
-def test_plants_differing_in_closure_floats_share_one_compiled_loop():
-    """paper_plant's coefficients are closure floats: they are read at run time (a Monte
+def test_plants_differing_in_coefficients_share_one_compiled_loop():
+    """paper_plant's coefficients are its params: they are read at run time (a Monte
     Carlo draw does not compile again), and each draw's run equals an independent loop
     that calls the same plant functions with its own numbers."""
     from bmppc_control.paper.example import paper_plant, paper_reference
@@ -291,7 +291,7 @@ def test_plants_differing_in_closure_floats_share_one_compiled_loop():
     for coeff in ({"stiffness": 2.3, "gain": 0.9}, {"stiffness": 1.7, "cubic": 1.2}):
         plant = paper_plant(**coeff)
         loop = bm.closed_loop(plant, sc.law, sc.saturation, sc.sigma, reference=paper_reference)
-        ref = GenericLoop(2, 2, plant.f, plant.g, paper_reference, rho0, rho_inf, 1.0,
+        ref = GenericLoop(2, 2, *plant.functions(), paper_reference, rho0, rho_inf, 1.0,
                           [1.0, 1.0], c, 4.1, 10.0, 0.02, 20.0, 5.0)
         want = ref.solve(np.append(PAPER_X0, 0.0), t)
         resp = bm.simulate(loop, t, PAPER_X0, rtol=1e-9, atol=1e-11, compiled=True)

@@ -84,12 +84,12 @@ def test_disturbance_block_equals_a_term_in_f2():
     loop = bm.closed_loop(paper_plant(disturbance=True), law, sat, gen,
                           reference=paper_reference, blocks=[disturbance(d, 2, 2)])
     resp = bm.simulate(loop, T8, PAPER_X0)
-    base = paper_plant()
+    f, g = paper_plant().functions()         # f_i(t, xbar) under the plant's params
 
     def f2(t, x):
-        return base.f[1](t, x) + d(t)[1]
+        return f[1](t, x) + d(t)[1]
 
-    by_hand = bm.strict_feedback_plant([base.f[0], f2], base.g, 2)
+    by_hand = bm.strict_feedback_plant([f[0], f2], g, 2)
     want = bm.simulate(bm.closed_loop(by_hand, law, sat, gen, reference=paper_reference),
                        T8, PAPER_X0)
     assert resp.success and want.success
