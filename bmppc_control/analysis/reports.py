@@ -18,6 +18,7 @@ from ..blocks.law import (
 )
 from ..blocks.modification import SigmaGenerator, input_norm, saturation_deficiency
 from ..blocks.performance import rho_grid, steady_state_time
+from ..simulation.status import CHECK_STATUSES, Status
 
 
 @dataclass
@@ -113,16 +114,9 @@ def theorem2_bounds(law: PPCLaw, sigma: SigmaGenerator, resp: TimeResponseData |
     return Theorem2Bounds(lower, upper, np.asarray(resp.time))
 
 
-#: The statuses of :class:`ResponseCheck`, with their meaning.
-STATUS = {
-    "held": "reached its final time with every funnel kept",
-    "exit": "left a funnel; the run is invalid from the exit on",
-    "stalled": "ended where the solver could not advance next to a funnel boundary, "
-               "with no crossing located: neither an exit nor a hold (the response's "
-               "margin says how near)",
-    "stopped": "ended before its final time (solver failure or budget); every funnel "
-               "held up to there, which says nothing about the rest of the horizon",
-}
+#: The statuses of :class:`ResponseCheck` (:data:`~bmppc_control.simulation.status.
+#: CHECK_STATUSES`), by value, with their meaning.
+STATUS = {s.value: s.meaning for s in CHECK_STATUSES}
 
 
 @dataclass(frozen=True)
@@ -131,8 +125,9 @@ class ResponseCheck:
 
     Attributes
     ----------
-    status : {"held", "exit", "stalled", "stopped"}
-        See :data:`STATUS`.
+    status : Status
+        Status.HELD, EXIT, STALLED or STOPPED (a ``str`` equal to "held", "exit",
+        "stalled" or "stopped"); see :data:`STATUS`.
     t_start, t_end : float
         The span of the response (s).
     exit : FunnelExit or None
@@ -147,7 +142,7 @@ class ResponseCheck:
         One line saying all of the above.
     """
 
-    status: str
+    status: Status
     t_start: float
     t_end: float
     exit: FunnelExit | None
@@ -157,7 +152,7 @@ class ResponseCheck:
     @property
     def held(self) -> bool:
         """True only for a run that reached its final time with every funnel kept."""
-        return self.status == "held"
+        return self.status is Status.HELD
 
     def __str__(self) -> str:
         return self.message
@@ -174,10 +169,10 @@ def _check(resp, law, t, sig, final_time) -> ResponseCheck:
     span = f"run on [{t0:.6g}, {t1:.6g}] s"
     exit_ = getattr(resp, "funnel_exit", None)   # simulate's event: the exit instant itself
     if exit_ is not None:
-        return ResponseCheck("exit", t0, t1, exit_, exit_.time,
+        return ResponseCheck(Status.EXIT, t0, t1, exit_, exit_.time,
                              f"{span}: {exit_}; the run is invalid from there")
-    if getattr(resp, "status", None) == "stalled":     # simulate's own verdict
-        return ResponseCheck("stalled", t0, t1, None, t1, f"{span}: {resp.message}")
+    if getattr(resp, "status", None) == Status.STALLED:     # simulate's own verdict
+        return ResponseCheck(Status.STALLED, t0, t1, None, t1, f"{span}: {resp.message}")
     # not (margin > 0): an exit, and a NaN xi too; the grid's instants are folded into
     # the channels, each column counted on its own (step_margins)
     n = sig.xi.shape[0]
@@ -188,7 +183,7 @@ def _check(resp, law, t, sig, final_time) -> ResponseCheck:
         ex = exit_at(t[kk], law, signals_at(sig, kk))
         before = float(t[kk - 1]) if kk else t0
         return ResponseCheck(
-            "exit", t0, t1, ex, before,
+            Status.EXIT, t0, t1, ex, before,
             f"{span}: funnel of law {law.name!r} left between t = {before:.6g} s and "
             f"t = {ex.time:.6g} s (first violation on the output grid: step i={ex.step}, "
             f"channel j={ex.channel}, |xi| = {abs(ex.xi):.6g}); the run is invalid from "
@@ -198,10 +193,10 @@ def _check(resp, law, t, sig, final_time) -> ResponseCheck:
     if not reached:
         why = resp.message or ("the response ends before the final time "
                                f"{final_time:.6g} s" if final_time is not None else "")
-        return ResponseCheck("stopped", t0, t1, None, t1,
+        return ResponseCheck(Status.STOPPED, t0, t1, None, t1,
                              f"{span}: stopped before its final time ({why}); every funnel "
                              "held up to there")
-    return ResponseCheck("held", t0, t1, None, t1, f"{span}: every funnel held to the end")
+    return ResponseCheck(Status.HELD, t0, t1, None, t1, f"{span}: every funnel held to the end")
 
 
 def check_response(resp: TimeResponseData, law: FunnelLaw, *, params: dict | None = None,
@@ -332,7 +327,7 @@ class ConstraintReport:
 
         chk = self.check
         lines = [
-            ("HELD: " if chk.status == "held" else "FUNNEL EXIT: " if chk.status == "exit"
+            ("HELD: " if chk.status is Status.HELD else "FUNNEL EXIT: " if chk.status is Status.EXIT
              else "STOPPED EARLY: ") + chk.message,
             f"modified constraints (PC) held: {self.held}",
             f"  margin min_t(rho1 + eta1*sigma - |e|) per channel: {fmt(self.margin)}",

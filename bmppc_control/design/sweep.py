@@ -26,6 +26,7 @@ from ..blocks.law import FunnelLaw
 from ..blocks.modification import SigmaGenerator
 from ..blocks.wiring import subsystems
 from ..simulation import simulate, simulate_keywords
+from ..simulation.status import Status
 
 
 @dataclass
@@ -39,9 +40,11 @@ class SweepResult:
         iterating over the result gives them.
     rows : list of dict
         Per case: its parameters (``case.*`` for a dict case, else ``case``),
-        ``status`` ("held", "exit", "stalled", "stopped" as
-        :data:`~bmppc_control.analysis.STATUS`, or "failed" for a case that
-        raised), ``success``, ``t_end`` (the last time the run covers),
+        ``status`` (a :class:`~bmppc_control.simulation.status.Status`: held,
+        exit, stalled, stopped as :data:`~bmppc_control.analysis.STATUS`, FAILED
+        for a case that raised, NOT_RUN for one an interruption left; a ``str``
+        equal to "held", "exit", "stalled", "stopped", "failed", "not run"),
+        ``success``, ``t_end`` (the last time the run covers),
         ``exit_time``, ``message``, ``held`` (True only for a run that reached
         the final time with every funnel held), ``max_abs_xi``,
         ``steady_bound``, ``steady_max_abs_e`` and ``wall_time`` (s).
@@ -65,13 +68,14 @@ class SweepResult:
         """One line: how many runs held, left a funnel, stalled at a boundary, stopped early
         or failed."""
         status = self.column("status")
-        counts = {k: status.count(k)
-                  for k in ("held", "exit", "stalled", "stopped", "failed", "not run")}
-        text = (f"{len(self)} runs: {counts['held']} held to the final time, {counts['exit']} "
-                f"left a funnel, {counts['stalled']} stalled at a funnel boundary, "
-                f"{counts['stopped']} stopped early, {counts['failed']} failed "
-                "before or while simulating")
-        return text + (f", {counts['not run']} not run" if counts["not run"] else "")
+        counts = {k: status.count(k) for k in (Status.HELD, Status.EXIT, Status.STALLED,
+                                                  Status.STOPPED, Status.FAILED, Status.NOT_RUN)}
+        text = (f"{len(self)} runs: {counts[Status.HELD]} held to the final time, "
+                f"{counts[Status.EXIT]} left a funnel, {counts[Status.STALLED]} stalled at a "
+                f"funnel boundary, {counts[Status.STOPPED]} stopped early, "
+                f"{counts[Status.FAILED]} failed before or while simulating")
+        not_run = counts[Status.NOT_RUN]
+        return text + (f", {not_run} not run" if not_run else "")
 
     def __str__(self) -> str:
         return self.summary() + "\n" + text_table(*self._table())
@@ -124,7 +128,7 @@ def _case_row(case, message: str | None = None) -> dict[str, Any]:
     """The row of `case` before (or without) a run: status "failed", with `message`."""
     row: dict[str, Any] = ({f"case.{k}": v for k, v in case.items()} if isinstance(case, dict)
                            else {"case": case})
-    row.update(status="failed", success=False, t_end=None, exit_time=None, message=message,
+    row.update(status=Status.FAILED, success=False, t_end=None, exit_time=None, message=message,
                held=None, max_abs_xi=None, steady_bound=None, steady_max_abs_e=None,
                wall_time=None)
     return row
@@ -166,9 +170,9 @@ def _run_case(build, case, T, options, case_timeout=None
             resp = simulate(loop, T, x0, **{"on_exit": "quiet", **options})
             row.update(success=bool(resp.success), message=resp.message,
                        t_end=float(resp.time[-1]),
-                       status="held" if resp.success else "stopped")
+                       status=Status.HELD if resp.success else Status.STOPPED)
             if resp.funnel_exit is not None:
-                row.update(exit_time=resp.funnel_exit.time, status="exit")
+                row.update(exit_time=resp.funnel_exit.time, status=Status.EXIT)
             law, gen = _blocks(loop)
             if law is not None:
                 rep = constraint_report(resp, law, gen)
@@ -184,7 +188,7 @@ def _run_case(build, case, T, options, case_timeout=None
         raise
     except BaseException as exc:  # noqa: BLE001 - a failed case (SystemExit too) is data
         resp = None if isinstance(exc, CaseTimeout) else resp
-        row.update(status="failed", success=False, held=None,
+        row.update(status=Status.FAILED, success=False, held=None,
                    message=f"{type(exc).__name__}: {exc}")
     row["wall_time"] = time.perf_counter() - start
     return resp, row
@@ -394,7 +398,7 @@ def sweep(
                         if bar is not None:
                             bar.update(1)
     except KeyboardInterrupt:
-        done = [row if row is not None else {**_case_row(c), "status": "not run"}
+        done = [row if row is not None else {**_case_row(c), "status": Status.NOT_RUN}
                 for c, row in zip(cases, rows, strict=True)]
         raise SweepInterrupted(SweepResult(runs, done)) from None
     finally:

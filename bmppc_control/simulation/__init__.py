@@ -1,10 +1,12 @@
 """The simulation layer: one driver for every kind of run.
 
 - :mod:`.steppers`: scipy's solvers, SUNDIALS CVODE and fixed-step RK4, and
-  the Radau IIA compiled with a loop (:mod:`._radau`), one advance at a
-  time, each locating its own funnel exit;
-- :mod:`.driver`: the integration loop over the segments between cut instants,
-  the funnel watch on the output grid, budgets, and the :class:`Trajectory`;
+  the Radau IIA compiled with a loop (:mod:`._radau`), each advance returning
+  an immutable record of what it did; :func:`~.steppers.select` chooses one;
+- :mod:`.driver`: the integration loop over the segments between cut instants:
+  work counters, budgets, the output grid, the funnel watch (one boundary rule,
+  one event finder), and the :class:`Trajectory`;
+- :mod:`.status`: :class:`Status`, the one vocabulary of how a run ended;
 - :mod:`.watch`: one margin, one initial check and one exit record;
 - :mod:`.diagram`: a block diagram evaluated in one ordered pass;
 - :mod:`.compiled`: the same loop generated and compiled with numba, cached;
@@ -43,12 +45,14 @@ from .results import (
     finish,
 )
 from .sampled import SAMPLED_METHODS, SampledStats, simulate_sampled
+from .status import CHECK_STATUSES, RUN_STATUSES, Status
 from .steppers import CVODE, SCIPY_METHODS
 
 __all__ = [
-    "ALIASES", "BMPPCWarning", "CVODE", "CacheWarning", "DEFAULT_ATOL", "DEFAULT_METHOD",
+    "ALIASES", "BMPPCWarning", "CHECK_STATUSES", "CVODE", "CacheWarning", "DEFAULT_ATOL",
+    "DEFAULT_METHOD",
     "DEFAULT_RTOL", "FunnelExit", "FunnelExitError", "FunnelExitWarning", "FunnelMarginWarning",
-    "NEAR_BOUNDARY",
+    "NEAR_BOUNDARY", "RUN_STATUSES", "Status",
     "MAX_GRID_POINTS", "SAMPLED_METHODS", "SCIPY_METHODS", "SOLVE_IVP_KEYS", "STATUS",
     "SUCCESS_MESSAGE", "SampledReferenceWarning", "SampledStats", "SimulationResponse",
     "SolverStats", "SolverWarning", "Trajectory", "check_run_options", "finish", "integrate",

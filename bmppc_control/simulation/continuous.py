@@ -26,7 +26,7 @@ from ..blocks.conditions import merge_params
 from ..blocks.law import FunnelLaw
 from . import compiled as _compiled
 from .diagram import OrderedDiagram, run_copy
-from .driver import STATUS, Problem, integrate
+from .driver import Problem, integrate
 from .options import (
     ALIASES,
     breakpoint_cuts,
@@ -38,7 +38,8 @@ from .options import (
     time_grid,
 )
 from .results import SimulationResponse, SolverStats, finish, margin_note, outcome
-from .steppers import CompiledRadauStepper, stepper_class
+from .status import Status
+from .steppers import select
 from .watch import FunnelWatch
 
 
@@ -125,6 +126,8 @@ class CompiledProblem(Problem):
 
     def __init__(self, fast: _compiled.CompiledLoop, numpy_loop: LoopProblem) -> None:
         self.fast, self.numpy_loop = fast, numpy_loop
+        # "Radau" on a compiled loop: the same method compiled with it (steppers.select)
+        self.radau_loop = fast
         self.nx, self.watched = numpy_loop.nx, numpy_loop.watched
         d = numpy_loop.diagram
         # the loop's outputs read [block outputs y; block inputs C y + B u]
@@ -141,12 +144,6 @@ class CompiledProblem(Problem):
     def margin(self, t, x) -> float:
         return self.fast.margin(t, x)
 
-    def stepper(self, method, cls, extra):
-        # "Radau" on a compiled loop: the same method compiled with it (the class
-        # scipy.integrate.Radau keeps scipy's stepper)
-        if method == "Radau" and self.fast.radau is not None:
-            return CompiledRadauStepper, {"loop": self.fast}
-        return cls, extra
 
     def observe(self, t, x):
         _, yb, mg = self.fast._eval(t, x)
@@ -311,7 +308,7 @@ def simulate(
     check_run_options(on_exit, opts["rtol"], opts["atol"], max_wall_time, max_steps,
                       opts["max_step"], opts["first_step"])
     t = time_grid(T)
-    method_name = stepper_class(opts["method"])[2]
+    method_name = select(opts["method"]).name
     blocks = _blocks(sys)
     eff = merge_params([b.sys for b in blocks], sys.params, params)
     laws = [b for b in blocks if isinstance(b.sys, FunnelLaw)]
@@ -356,14 +353,15 @@ def simulate(
         traj.t, traj.y, traj.x, traj.u, issiso=sys.issiso(), output_labels=sys.output_labels,
         state_labels=sys.state_labels, input_labels=sys.input_labels,
         title="Input/output response for " + sys.name, sysname=sys.name, params=eff,
-        success=traj.status == 0, message=message, plot_inputs=sys.ninputs > 0,
+        success=traj.status is Status.FINISHED, message=message, plot_inputs=sys.ninputs > 0,
         return_x=bool(opts["return_x"]), squeeze=squeeze, funnel_exit=exit_,
-        solver_stats=stats, margin=traj.margin, status=STATUS[traj.status][0])
+        solver_stats=stats, margin=traj.margin, status=traj.status)
     if traj.error is not None:
         traj.error.response = resp
         raise traj.error
-    failure = None if traj.status == 0 or exit_ is not None else \
-        message if traj.status in (-2, -4) else f"{message} (at t = {traj.t[-1]:.6g} s)"
+    failure = None if traj.status is Status.FINISHED or exit_ is not None else \
+        message if traj.status in (Status.BUDGET, Status.STALLED) else \
+        f"{message} (at t = {traj.t[-1]:.6g} s)"
     return finish(resp, on_exit, failure, opts["rtol"] if watch else None)
 
 

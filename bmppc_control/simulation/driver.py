@@ -2,68 +2,171 @@
 
 :func:`integrate` advances a stepper (:mod:`.steppers`) one advance (a step, or a batch) at a
 time over the segments between cut instants (declared breakpoints, sample
-instants), records the output times, watches the funnel margin and stops at
-the first exit, at a solver failure or when a budget runs out. Runs differ
-only in the :class:`Problem` they integrate: what evaluates the right-hand
-side, the outputs and the margin, and what happens at a cut (a sampled
-controller updates its held command there; a continuous loop restarts the
-solver, which is exact at a jump).
+instants). Each advance returns an immutable :class:`~.steppers.Step`; the
+driver owns what follows from it: it adds up the work, checks the budgets,
+records the output times, watches the funnel margin with the one boundary
+rule (:func:`outside`) and locates an exit with the one event finder
+(:func:`locate`), and stops at the first exit, at a solver failure or when a
+budget runs out. Runs differ only in the :class:`Problem` they integrate: what
+evaluates the right-hand side, the outputs and the margin, and what happens at
+a cut (a sampled controller updates its held command there; a continuous loop
+restarts the solver, which is exact at a jump).
 
-The result is a :class:`Trajectory` with declared fields and a status from
-:data:`STATUS`, in the manner of ``scipy.integrate.solve_ivp``'s ``OdeResult``.
+The result is a :class:`Trajectory` with declared fields and a
+:class:`~.status.Status`, in the manner of ``scipy.integrate.solve_ivp``'s
+``OdeResult``.
+
+A margin is ``1 - max |xi|`` (> 0 inside every funnel,
+:func:`~bmppc_control.blocks.law.funnel_margin`); the event is its crossing from
+positive to non-positive, and nothing else: a margin that stays positive, however
+small, is a hold. The crossing is reported at the earliest instant found with a
+margin <= 0, within a few units in the last place of the root, so that the exit
+record shows the funnel left (a root estimate on the inside would show ``|xi|`` < 1,
+and at a jump of the loop, the value before it).
 """
 
 from __future__ import annotations
 
+import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import NoReturn
 
 import numpy as np
 
 from .._errors import UserFunctionError
-from .steppers import (
-    BUDGET,
-    EVENT,
-    FAILED,
-    OK,
-    Budget,
-    RK4Stepper,
-    Stepper,
-    crossing,
-    moved,
-    stepper_class,
-)
+from . import _radau
+from .status import RUN_STATUSES, Status
+from .steppers import Choice, Step, Stepper, clipped, select
 
 #: A solver that fails where the funnel margin is below this has stalled at a funnel
-#: boundary (status -4): it could not advance, and no crossing was located. Above it,
-#: the failure is the solver's own (status -1), a jump the loop did not declare, say.
+#: boundary (Status.STALLED): it could not advance, and no crossing was located. Above
+#: it, the failure is the solver's own (Status.FAILED), a jump the loop did not declare.
 NEAR_BOUNDARY = 1e-3
 #: A solver has stalled when its last STALL_STEPS accepted steps did not get on
-#: (:func:`~.steppers.moved`: t advanced by less than 1e-9 of max(1, |t|)) while the margin
-#: is below NEAR_BOUNDARY: it is creeping up to a boundary (steps of 1e-14 s, on the
-#: flexible-joint chain at rtol 1e-8) without crossing.
+#: (:func:`moved`) while the margin is below NEAR_BOUNDARY: it is creeping up to a
+#: boundary (steps of 1e-14 s, on the flexible-joint chain at rtol 1e-8) without crossing.
 STALL_STEPS = 100
+#: Anywhere else, IDLE_STEPS accepted steps that did not get on are a failure (CVODE
+#: stepping at ``t + h = t``), not a stall without end.
+IDLE_STEPS = 5000
+#: Steps that advance t by less than STALL_SPAN * max(1, |t|) all told are not getting on.
+STALL_SPAN = 1e-9
+#: How close to its root :func:`locate` places an exit, in units of the time's ulp (the
+#: compiled Radau's own bisection uses the same).
+CROSSING_ULPS = _radau.RADAU_CROSSING_ULPS
+#: Steps of scipy's Radau at most that replay a compiled user fault from the last step.
+REPLAY_STEPS = 10000
 
-#: What a :class:`Trajectory`'s ``status`` means, and its name in a response.
-STATUS = {
-    0: ("finished", "the final time was reached (every funnel held: its margin stayed > 0)"),
-    1: ("exit", "a funnel was left: |xi| reached 1, located by root finding (the run ends "
-                "at the crossing)"),
-    -1: ("failed", "the solver failed"),
-    -2: ("budget", "a budget (max_steps, max_wall_time) ran out"),
-    -3: ("error", "a user function failed (see Trajectory.error)"),
-    -4: ("stalled", f"the solver could not advance with a funnel margin below {NEAR_BOUNDARY:g} "
-                    "and no crossing located: neither an exit nor a hold"),
-}
+#: What a :class:`Trajectory`'s (and a response's) ``status`` means, by its value.
+STATUS = {s.value: s.meaning for s in RUN_STATUSES}
+
+
+def moved(t0: float, t1: float) -> bool:
+    """Whether steps from `t0` to `t1` got on: t advanced by STALL_SPAN * max(1, |t1|)."""
+    return t1 - t0 >= STALL_SPAN * max(1.0, abs(t1))
+
+
+def outside(margin: float) -> bool:
+    """The one boundary rule: a margin at or below the boundary (or NaN) is an exit."""
+    return not margin > 0
+
+
+def locate(margin: Callable[[float, np.ndarray], float], step: Step, lo: float, hi: float,
+           x_hi: np.ndarray) -> tuple[float, np.ndarray, int]:
+    """The one event finder: the exit instant in (lo, hi] on the step's interpolant,
+    where the margin is inside at `lo` and :func:`outside` at `hi` (state `x_hi`).
+
+    Bisection down to :data:`CROSSING_ULPS` units in the last place of `hi`, keeping
+    the bracket; the right end is returned, so the margin there is outside: the funnel
+    is left at the instant reported, at a smooth crossing and at a jump alike. `hi`
+    itself where the step has no interpolant over [lo, hi] (a compiled batch's earlier
+    step). Returns ``(t_e, x_e, rhs calls the interpolant made)``.
+    """
+    if step.dense is None or lo < step.t_old or lo >= hi:
+        return hi, x_hi, 0
+    tol = CROSSING_ULPS * np.finfo(float).eps * max(abs(hi), 1.0)
+    probes = 0
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        if mid <= lo or mid >= hi:
+            break
+        probes += 1
+        if outside(margin(mid, step.dense(mid))):
+            hi = mid
+        else:
+            lo = mid
+    x_e = x_hi if hi == step.t_new else step.dense(hi)
+    return hi, np.array(x_e, dtype=float), (probes + (hi != step.t_new)) * step.dense_nfev
+
+
+def step_exit(margin, step: Step) -> tuple[float, np.ndarray, int] | None:
+    """Where `step` left a funnel, or None: its integrator's own crossing when the
+    boundary rule holds there, else the event finder's, when the step ends outside."""
+    if step.crossing is not None and step.dense is not None:
+        te = step.crossing
+        xe = step.y if te == step.t_new else np.array(step.dense(te), dtype=float)
+        if outside(margin(te, xe)):
+            return te, xe, step.dense_nfev
+    if outside(margin(step.t_new, step.y)):
+        return locate(margin, step, step.t_old, step.t_new, step.y)
+    return None
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The run's budgets on accepted steps and wall time (from `start`)."""
+
+    max_steps: int | None
+    max_wall_time: float | None
+    start: float
+
+    def left(self, steps: int, t: float) -> str | None:
+        """None while both budgets last after `steps` steps; else the message naming the
+        one used up."""
+        if self.max_steps is not None and steps >= self.max_steps:
+            return f"step budget max_steps={self.max_steps} used up at t = {t:.6g} s"
+        if self.max_wall_time is not None and \
+                time.perf_counter() - self.start > self.max_wall_time:
+            return (f"wall-time budget max_wall_time={self.max_wall_time:g} s used up at "
+                    f"t = {t:.6g} s")
+        return None
+
+    def steps_left(self, steps: int) -> int:
+        """Accepted steps the next advance may take."""
+        return np.iinfo(np.int64).max if self.max_steps is None else self.max_steps - steps
+
+
+@dataclass(frozen=True)
+class Work:
+    """Accepted steps and work counters, added up over the advances."""
+
+    nsteps: int = 0
+    nfev: int = 0
+    njev: int = 0
+    nlu: int = 0
+
+    def plus(self, step: Step) -> Work:
+        """These counters with `step`'s added."""
+        return Work(self.nsteps + step.nsteps, self.nfev + step.nfev, self.njev + step.njev,
+                    self.nlu + step.nlu)
+
+    def more(self, nfev: int) -> Work:
+        """These counters with `nfev` more right-hand-side calls (the event finder's)."""
+        return Work(self.nsteps, self.nfev + nfev, self.njev, self.nlu)
 
 
 class Problem:
     """What the driver integrates. Subclasses set ``nx`` and define the methods.
 
-    ``watched`` says whether there are funnels to watch (``margin`` is then used).
+    ``watched`` says whether there are funnels to watch (``margin`` is then used);
+    ``radau_loop`` is a compiled loop whose Radau runs ``method="Radau"``
+    (:func:`~.steppers.select`), or None.
     """
 
     nx: int
     watched: bool = False
+    radau_loop = None
 
     def rhs(self, t: float, x: np.ndarray) -> np.ndarray:
         """dx/dt."""
@@ -82,7 +185,7 @@ class Problem:
         """:meth:`observe` at the output times `ts` (states: the rows of `X`), in order,
         up to and including the first one whose margin is not > 0 when watched: rows of
         ``(outputs, inputs)`` and the margins, possibly fewer than ``len(ts)``.
-        `recorded` is what the stepper evaluated there (:meth:`.Stepper.outputs`),
+        `recorded` is what the stepper evaluated there (:attr:`.Step.recorded`),
         for a problem whose evaluation it is."""
         out = []
         for t, x in zip(ts, X, strict=True):
@@ -97,11 +200,6 @@ class Problem:
         """The state to go on from at the start of a segment (identity by default)."""
         return x
 
-    def stepper(self, method, cls: type[Stepper], extra: dict) -> tuple[type[Stepper], dict]:
-        """The stepper for `method` (`cls` and its options, from
-        :func:`~.steppers.stepper_class`); a problem with a stepper of its own for that
-        method returns it instead."""
-        return cls, extra
 
 
 @dataclass(frozen=True)
@@ -115,8 +213,8 @@ class Trajectory:
         output times reached, then the exit instant or the last accepted step.
     margin : ndarray
         The funnel margin at those points (inf without funnels).
-    status : int
-        See :data:`STATUS`.
+    status : Status
+        One of :data:`~.status.RUN_STATUSES` (see :data:`STATUS`).
     message : str
         The solver's or the budget's message ("" when the final time was reached).
     exit_point : tuple or None
@@ -124,7 +222,7 @@ class Trajectory:
     nsteps, nfev, njev, nlu : int
         Accepted steps and work counters, over all segments.
     error : Exception or None
-        The user function's error (status -3).
+        The user function's error (Status.ERROR).
     """
 
     t: np.ndarray
@@ -132,7 +230,7 @@ class Trajectory:
     y: np.ndarray
     u: np.ndarray
     margin: np.ndarray
-    status: int
+    status: Status
     message: str
     exit_point: tuple | None
     nsteps: int
@@ -180,20 +278,152 @@ class _Rows:
                 np.concatenate(self.m))
 
 
-def _located(st: Stepper, margin, lo: float, hi: float, x_hi: np.ndarray
-             ) -> tuple[float, np.ndarray]:
-    """The crossing in (lo, hi] on the stepper's interpolant (:func:`~.steppers.crossing`),
-    where the margin is positive at `lo` and not at `hi` (state `x_hi`); `hi` itself where
-    the interpolant does not reach back to `lo` (a compiled batch's earlier step)."""
-    if not st.dense or lo < st.t_old or lo >= hi:
-        return hi, x_hi
-    te = crossing(lambda tt: margin(tt, st.at(tt)), lo, hi)
-    return te, (x_hi if te == hi else st.at(te))
+@dataclass(frozen=True)
+class _End:
+    """How a segment ended: `status` None when it reached its end; (t, x) the last
+    accepted point."""
+
+    status: Status | None
+    t: float
+    x: np.ndarray
+    work: Work
+    message: str = ""
+    exit_point: tuple | None = None
+    error: Exception | None = None
 
 
-def _stalled(st: Stepper, mark: tuple[int, float], margin) -> bool:
-    """Whether `st` crept (see :data:`STALL_STEPS`) next to a boundary since `mark`."""
-    return not moved(mark[1], st.t) and margin(st.t, st.x) < NEAR_BOUNDARY
+def _states(step: Step, ts: np.ndarray, nx: int) -> tuple[np.ndarray, tuple | None]:
+    """The states at the output times `ts` inside `step` (rows), and what the stepper
+    evaluated there when it recorded them itself, else None."""
+    if step.recorded is not None:
+        rts, X, (Yb, M) = step.recorded
+        k = len(ts)
+        if len(rts) >= k and np.array_equal(rts[:k], ts):
+            return X[:k], (Yb[:k], M[:k])
+    X = [step.y if tq == step.t_new else step.dense(float(tq)) for tq in ts]
+    return np.array(X, dtype=float).reshape(len(ts), nx), None
+
+
+def _record(problem: Problem, margin, step: Step, ts: np.ndarray, rows: _Rows
+            ) -> tuple[tuple | None, int]:
+    """Record the output times `ts` the step passed; ``(exit point, rhs calls)`` when
+    one of them is outside a funnel: an excursion within one step, seen on the output
+    grid, whose crossing is located between the last point known inside and that time
+    (the earliest violation wins over a later event)."""
+    X, recorded = _states(step, ts, problem.nx)
+    Y, U, M = problem.observe_many(ts, X, recorded)
+    n = M.size
+    if problem.watched and n and outside(M[-1]):
+        lo = max(rows.last_t() if n == 1 else float(ts[n - 2]), step.t_old)
+        te, xe, nfev = locate(margin, step, lo, float(ts[n - 1]), X[n - 1])
+        rows.extend(ts[:n - 1], X[:n - 1], Y[:n - 1], U[:n - 1], M[:n - 1])
+        rows.add(te, xe, *problem.observe(te, xe))
+        return (te, xe.copy()), nfev
+    rows.extend(ts[:n], X[:n], Y, U, M)
+    return None, 0
+
+
+def _progress(mark: tuple[int, float], work: Work, step: Step, margin
+              ) -> tuple[tuple[int, float], str | None]:
+    """The stall window's new mark, and a failure message when the steps since `mark`
+    did not get on (:data:`STALL_STEPS` next to a boundary, :data:`IDLE_STEPS`
+    anywhere)."""
+    steps = work.nsteps - mark[0]
+    if steps < STALL_STEPS:
+        return mark, None
+    if moved(mark[1], step.t_new):
+        return (work.nsteps, step.t_new), None
+    near = margin is not None and margin(step.t_new, step.y) < NEAR_BOUNDARY
+    if near or steps >= IDLE_STEPS:
+        return mark, f"{steps} steps advanced t by {step.t_new - mark[1]:.3g} s only"
+    return mark, None
+
+
+def _replay(choice: Choice, problem: Problem, faulted: Stepper, step: Step, b: float,
+            top: float) -> NoReturn:
+    """Raise a compiled fault as the user's error: step on from the last accepted step
+    with scipy's Radau on the same right-hand side, whose call raises it as a
+    UserFunctionError with the block, time and state; failing that (it did not fault
+    again), the compiled loop's own reading of it at the last step."""
+    st = choice.replay(problem.rhs, step.t_new, step.y, b, top)
+    for _ in range(REPLAY_STEPS):
+        rec = st.advance(1)
+        if rec.failure is not None or rec.t_new >= b:
+            break
+    faulted.raise_fault(step.fault, step.t_new, step.y)
+    raise step.fault
+
+
+def _advance(problem: Problem, choice: Choice, st: Stepper, pending: np.ndarray, a: float,
+             b: float, top: float, x: np.ndarray, rows: _Rows, limits: Limits,
+             work: Work) -> _End:
+    """Advance `st` over [a, b] from (a, x) until b, an exit, a failure or a budget."""
+    margin = clipped(problem.margin, top) if problem.watched else None
+    t, done, mark = a, 0, (work.nsteps, a)
+    try:
+        while t < b:
+            why = limits.left(work.nsteps, t)
+            if why is not None:
+                return _End(Status.BUDGET, t, x, work, why)
+            step = st.advance(limits.steps_left(work.nsteps))
+            work = work.plus(step)
+            if step.fault is not None:
+                t, x = step.t_new, step.y
+                _replay(choice, problem, st, step, b, top)
+            if step.failure is not None:
+                return _End(Status.FAILED, t, x, work, step.failure)
+            t, x = step.t_new, step.y
+            mark, why = _progress(mark, work, step, margin)
+            if why is not None:
+                return _End(Status.FAILED, t, x, work, why)
+            found = None if margin is None else step_exit(margin, step)
+            limit = step.t_new if found is None else found[0]
+            reached = int(np.searchsorted(pending, limit, side="right"))
+            if reached > done:
+                excursion, nfev = _record(problem, margin, step, pending[done:reached], rows)
+                work, done = work.more(nfev), reached
+                if excursion is not None:
+                    return _End(Status.EXIT, t, x, work, "funnel left between two output "
+                                "times", excursion)
+            if found is not None:
+                te, xe, nfev = found
+                if te > rows.last_t():
+                    rows.add(te, xe, *problem.observe(te, xe))
+                return _End(Status.EXIT, t, x, work.more(nfev),
+                            "a funnel was left", (te, xe))
+    except UserFunctionError as exc:
+        return _End(Status.ERROR, t, x, work, str(exc), error=exc)
+    return _End(None, t, x, work)
+
+
+def _segment(problem: Problem, choice: Choice, grid: np.ndarray, a: float, b: float,
+             last: bool, first: bool, x: np.ndarray, rows: _Rows, limits: Limits,
+             work: Work) -> _End:
+    """One segment [a, b] between cuts, from the state `x` before the cut at `a`."""
+    try:
+        x_cut = problem.cut(a, x)
+        if not np.all(np.isfinite(x_cut)):
+            # a block's update at the cut (a sampled controller unstable at its period)
+            # diverged: the run ends here, as a failure, not inside the stepper (its last
+            # point is the state before the update)
+            return _End(Status.FAILED, a, x, work, (
+                f"the state is not finite at t = {a:.6g} s: a block diverged at its update "
+                "(a sampled controller unstable at its period, for example)"))
+        x = x_cut
+        seg = grid[(grid >= a) & ((grid < b) | (last & (grid <= b)))]
+        y, u, mg = problem.observe(a, x)
+    except UserFunctionError as exc:
+        return _End(Status.ERROR, a, x, work, str(exc), error=exc)
+    if problem.watched and not first and outside(mg):
+        rows.add(a, x, y, u, mg)
+        return _End(Status.EXIT, a, x, work, "funnel left at a cut", (float(a), x.copy()))
+    if seg.size and seg[0] == a:
+        rows.add(a, x, y, u, mg)
+    # inside [a, b) every block holds its pre-jump value: the stepper reads time at most
+    # one bit before the cut (a stage at t = b, Radau's last node, included)
+    top = b if last else float(np.nextafter(b, -np.inf))
+    st = choice.make(problem.rhs, a, x, b, grid=seg, top=top, watched=problem.watched)
+    return _advance(problem, choice, st, seg[seg > a], a, b, top, x, rows, limits, work)
 
 
 def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.ndarray,
@@ -213,7 +443,7 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
         ``problem.cut``; the funnels are checked there too (a jump can move a
         measured xi out of its funnel at once, where no event sees a crossing).
     method : str or OdeSolver subclass
-        See :func:`~bmppc_control.simulation.steppers.stepper_class`.
+        See :func:`~bmppc_control.simulation.steppers.select`.
     rtol, atol, max_step, first_step, substeps
         Stepper options (`substeps` and `max_step` for "rk4", which takes no
         `first_step`: a ValueError).
@@ -224,108 +454,34 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
     -------
     Trajectory
     """
-    cls, extra = problem.stepper(method, *stepper_class(method)[:2])
-    opts = dict(extra, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
-    if cls is RK4Stepper:       # fixed steps: no tolerances
-        if first_step is not None:
-            raise ValueError("first_step applies to the adaptive methods; 'rk4' takes equal "
-                             "steps (substeps per segment, none longer than max_step)")
-        opts = {"substeps": substeps, "max_step": max_step}
+    choice = select(method, problem.radau_loop, rtol=rtol, atol=atol, max_step=max_step,
+                    first_step=first_step, substeps=substeps)
+    limits = Limits(max_steps, max_wall_time, time.perf_counter())
     t0, t_end = float(grid[0]), float(grid[-1])
     edges = np.concatenate([[t0], cuts, [t_end]])
     rows = _Rows()
-    x = np.array(x0, dtype=float)
-    margin = problem.margin if problem.watched else None
-    status, message, exit_point, error = 0, "", None, None
-    nfev = njev = nlu = 0
-    budget = Budget(max_steps, max_wall_time)
-    mark = (0, t0)           # (steps, t) where the stall window starts
-    st = None
-    try:
-        for a, b in zip(edges[:-1], edges[1:], strict=True):
-            last = b == t_end
-            x = problem.cut(a, x)
-            if not np.all(np.isfinite(x)):
-                # a block's update at the cut (a sampled controller unstable at its period)
-                # diverged: the run ends here, as a failure, not inside the stepper
-                status, message = -1, (f"the state is not finite at t = {a:.6g} s: a block "
-                                       "diverged at its update (a sampled controller "
-                                       "unstable at its period, for example)")
-                break
-            seg = grid[(grid >= a) & ((grid < b) | (last & (grid <= b)))]
-            y, u, mg = problem.observe(a, x)
-            if problem.watched and a > t0 and not mg > 0:
-                rows.add(a, x, y, u, mg)
-                status, exit_point, message = 1, (float(a), x.copy()), "funnel left at a cut"
-                break
-            if seg.size and seg[0] == a:
-                rows.add(a, x, y, u, mg)
-            pending, done = seg[seg > a], 0
-            # inside [a, b) every block holds its pre-jump value: the stepper reads time at
-            # most one bit before the cut (a stage at t = b, Radau's last node, included)
-            top = b if last else float(np.nextafter(b, -np.inf))
-            st = cls(problem.rhs, margin, a, x, b, grid=seg, budget=budget, top=top, **opts)
-            while st.t < b:
-                kind, msg = st.step()
-                if kind == OK and margin is not None and budget.steps - mark[0] >= STALL_STEPS:
-                    if _stalled(st, mark, margin):
-                        kind, msg = FAILED, (f"{budget.steps - mark[0]} steps advanced t by "
-                                             f"{st.t - mark[1]:.3g} s only")
-                    mark = (budget.steps, st.t)
-                if kind == BUDGET:
-                    status, message = -2, msg
-                    break
-                if kind == FAILED:
-                    status, message = -1, msg
-                    break
-                limit = st.exit[0] if kind == EVENT else st.t
-                reached = int(np.searchsorted(pending, limit, side="right"))
-                if reached > done:
-                    ts, done = pending[done:reached], reached
-                    X, recorded = st.outputs(ts)
-                    Y, U, M = problem.observe_many(ts, X, recorded)
-                    n = M.size
-                    if problem.watched and n and not M[-1] > 0:
-                        # an excursion within one step, seen on the output grid: the
-                        # earliest violation wins over a later event, and its crossing
-                        # is located between the last point known inside and that time
-                        lo = max(rows.last_t() if n == 1 else float(ts[n - 2]), st.t_old)
-                        te, xe = _located(st, margin, lo, float(ts[n - 1]), X[n - 1])
-                        rows.extend(ts[:n - 1], X[:n - 1], Y[:n - 1], U[:n - 1], M[:n - 1])
-                        y, u, mg = problem.observe(te, xe)
-                        rows.add(te, xe, y, u, mg)
-                        status, message = 1, "funnel left between two output times"
-                        exit_point = (te, xe.copy())
-                        break
-                    rows.extend(ts[:n], X[:n], Y, U, M)
-                if kind == EVENT:
-                    te, xe = st.exit
-                    if te > rows.last_t():
-                        y, u, mg = problem.observe(te, xe)
-                        rows.add(te, xe, y, u, mg)
-                    status, exit_point, message = 1, (te, xe), msg
-                    break
-            nfev, njev, nlu = nfev + st.nfev, njev + st.njev, nlu + st.nlu
-            if status != 0:
-                break
-            x = st.x
-    except UserFunctionError as exc:
-        status, message, error = -3, str(exc), exc
-    if status in (-1, -2, -3) and st is not None and st.t > rows.last_t():
+    end = _End(None, t0, np.array(x0, dtype=float), Work())
+    for a, b in zip(edges[:-1], edges[1:], strict=True):
+        end = _segment(problem, choice, grid, float(a), float(b), b == t_end, a == t0, end.x,
+                       rows, limits, end.work)
+        if end.status is not None:
+            break
+    status = Status.FINISHED if end.status is None else end.status
+    if status in (Status.FAILED, Status.BUDGET, Status.ERROR) and end.t > rows.last_t():
         # end at the last accepted step, not at the last output time before it
         try:
-            y, u, mg = problem.observe(st.t, st.x)
+            rows.add(end.t, end.x, *problem.observe(end.t, end.x))
         except UserFunctionError:
             pass
-        else:
-            rows.add(st.t, st.x, y, u, mg)
     t, xs, ys, us, ms = rows.arrays()
-    if status == -1 and problem.watched and ms.size and ms[-1] < NEAR_BOUNDARY:
-        status = -4         # the solver failed next to a boundary it did not cross
-    return Trajectory(t, xs, ys, us, ms, status, message, exit_point, budget.steps, nfev, njev,
-                      nlu, error)
+    if status is Status.FAILED and problem.watched and ms.size and ms[-1] < NEAR_BOUNDARY:
+        status = Status.STALLED     # the solver failed next to a boundary it did not cross
+    w = end.work
+    return Trajectory(t, xs, ys, us, ms, status, end.message, end.exit_point, w.nsteps,
+                      w.nfev, w.njev, w.nlu, end.error)
 
 
 __all__ = [
-    "integrate", "NEAR_BOUNDARY", "Problem", "STATUS", "Trajectory",
+    "CROSSING_ULPS", "integrate", "Limits", "locate", "moved", "NEAR_BOUNDARY", "outside",
+    "Problem", "STALL_SPAN", "STATUS", "step_exit", "Trajectory", "Work",
 ]

@@ -10,6 +10,7 @@ from control import TimeResponseData
 
 from .._warnings import FunnelExitWarning, FunnelMarginWarning, SolverWarning
 from ..blocks.law import FunnelExit
+from .status import Status
 
 #: The message of a run that reached its final time (on every path and method).
 SUCCESS_MESSAGE = "The solver successfully reached the end of the integration interval."
@@ -58,22 +59,22 @@ class SimulationResponse(TimeResponseData):
     margin : ndarray or None
         The funnel margin 1 - max ``|xi_{i,j}|`` at each time point (the least
         over the loop's funnel laws; inf without funnels).
-    status : str
-        How the run ended: "finished", "exit", "stalled" (the solver could not
-        advance next to a funnel boundary, and no crossing was located),
-        "failed", "budget" or "error"; see
-        :data:`bmppc_control.simulation.STATUS`.
+    status : Status
+        How the run ended, one of :data:`~bmppc_control.simulation.status.RUN_STATUSES`
+        (a ``str`` equal to its value): "finished", "exit", "stalled" (the solver
+        could not advance next to a funnel boundary, and no crossing was located),
+        "failed", "budget" or "error"; see :data:`bmppc_control.simulation.STATUS`.
     """
 
     def __init__(self, *args, funnel_exit: FunnelExit | None = None, solver_stats=None,
                  dt: float | None = None, margin: np.ndarray | None = None,
-                 status: str = "finished", **kwargs) -> None:
+                 status: Status | str = Status.FINISHED, **kwargs) -> None:
         super().__init__(*args, **kwargs)
         self.funnel_exit = funnel_exit
         self.solver_stats = solver_stats
         self.dt = dt
         self.margin = margin
-        self.status = status
+        self.status = Status(status)
 
     @property
     def min_margin(self) -> float:
@@ -106,9 +107,9 @@ def outcome(traj, watch, law_inputs, stopped: str) -> tuple[FunnelExit | None, s
         te, xe = traj.exit_point
         exit_ = watch.exit(te, law_inputs(te, xe))
         return exit_, str(exit_)
-    if traj.status == 0:
+    if traj.status is Status.FINISHED:
         return None, SUCCESS_MESSAGE
-    if traj.status == -4:
+    if traj.status is Status.STALLED:
         t_s = float(traj.t[-1])
         near = watch.exit(t_s, law_inputs(t_s, traj.x[:, -1]))
         return None, (

@@ -19,9 +19,10 @@ from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from ..blocks.wiring import subsystems
 from .diagram import OrderedDiagram, bound, run_copy
-from .driver import STATUS, Problem, integrate
+from .driver import Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
+from .status import Status
 from .watch import FunnelWatch
 
 
@@ -283,14 +284,15 @@ def simulate_sampled(
         + problem.error_labels,
         state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
-        params=eff, success=traj.status == 0, message=message, plot_inputs=False,
+        params=eff, success=traj.status is Status.FINISHED, message=message, plot_inputs=False,
         return_x=bool(return_x), squeeze=squeeze, funnel_exit=exit_,
         solver_stats=SampledStats(updates, traj.nfev, wall, method), dt=dt,
-        margin=traj.margin, status=STATUS[traj.status][0])
+        margin=traj.margin, status=traj.status)
     if traj.error is not None:
         traj.error.response = out
         raise traj.error
-    return finish(out, on_exit, None if traj.status == 0 or exit_ is not None else message)
+    no_failure = traj.status is Status.FINISHED or exit_ is not None
+    return finish(out, on_exit, None if no_failure else message)
 
 
 def _state(X0, sys, label) -> np.ndarray:
