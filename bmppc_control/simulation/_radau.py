@@ -65,7 +65,7 @@ RADAU_MAX_FACTOR = 10.0
 RADAU_EPS = 2.220446049250313e-16
 RADAU_JAC_DIFF_BIG = RADAU_EPS ** 0.25     # as scipy's num_jac: a column change this large
 RADAU_JAC_MIN_FACTOR = 1e3 * RADAU_EPS     # shrinks the increment, down to this factor
-RADAU_CROSSING_ULPS = 4.0   # an exit is located to this many ulps of t (see steppers)
+RADAU_CROSSING_ULPS = 4.0   # an exit is located to this many ulps of t (see driver.locate)
 
 # return codes of radau_advance
 RADAU_TARGET, RADAU_EXIT, RADAU_FAILED, RADAU_PAUSE = 0, 1, 2, 3
@@ -287,6 +287,37 @@ def _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
     K[5] = 0
 
 
+def _radau_record(G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top):
+    """Record the output times of `G` in (t, t_new], the step just accepted, from its
+    dense output: the states into the rows of `X` (K[6] of them so far), the loop's
+    signals and margin there (``core``'s second and third values) into `YG` and `MG`."""
+    while K[6] < G.size and G[K[6]] <= t_new:
+        # at the step's end, the step's own value (the dense output equals it but
+        # for rounding)
+        xg = y.copy() if G[K[6]] == t_new else _radau_dense(Q, y_old, (G[K[6]] - t) / h)
+        _, yg, mg_g = core(min(G[K[6]], top), xg, P)
+        X[K[6]] = xg
+        YG[K[6]] = yg
+        MG[K[6]] = mg_g
+        K[6] += 1
+
+
+def _radau_crossing(Q, y_old, t, h, t_new, P, top, K):
+    """The margin's crossing inside the step [t, t_new] that ended outside, by bisection
+    on its dense output to RADAU_CROSSING_ULPS ulps; the bracket's far end is kept,
+    where the margin is <= 0 (the driver's boundary rule, driver.outside)."""
+    lo, hi = 0.0, 1.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        if _radau_f(t + mid * h, _radau_dense(Q, y_old, mid), P, top, K)[2] > 0.0:
+            lo = mid
+        else:
+            hi = mid
+        if (hi - lo) * h <= RADAU_CROSSING_ULPS * RADAU_EPS * max(abs(t_new), 1.0):
+            break
+    return t + hi * h
+
+
 def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, atol,
                   max_step, steps_left, watched):
     """Take accepted steps until t = t_bound, an exit, a failure or `steps_left` steps.
@@ -396,15 +427,7 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
         S[1] = t
         S[0] = t_new
         S[8] = h
-        while K[6] < G.size and G[K[6]] <= t_new:
-            # at the step's end, the step's own value (the dense output equals it but
-            # for rounding)
-            xg = y.copy() if G[K[6]] == t_new else _radau_dense(Q, y_old, (G[K[6]] - t) / h)
-            _, yg, mg_g = core(min(G[K[6]], top), xg, P)
-            X[K[6]] = xg
-            YG[K[6]] = yg
-            MG[K[6]] = mg_g
-            K[6] += 1
+        _radau_record(G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top)
         S[3] = h_abs
         S[4] = error_norm
         S[2] = h_abs * factor
@@ -416,22 +439,10 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
         else:
             K[4] = 0
         S[5] = mg
-        if watched:
-            if not mg > 0.0:
-                # the crossing inside the step, by bisection on the dense output; the
-                # bracket's far end is kept, where the margin is <= 0 (steppers.crossing)
-                lo, hi = 0.0, 1.0
-                for _ in range(60):
-                    mid = 0.5 * (lo + hi)
-                    if _radau_f(t + mid * h, _radau_dense(Q, y_old, mid), P, top, K)[2] > 0.0:
-                        lo = mid
-                    else:
-                        hi = mid
-                    if (hi - lo) * h <= RADAU_CROSSING_ULPS * RADAU_EPS * max(abs(t_new), 1.0):
-                        break
-                S[6] = t + hi * h
-                S[7] = mg
-                return RADAU_EXIT
+        if watched and not mg > 0.0:
+            S[6] = _radau_crossing(Q, y_old, t, h, t_new, P, top, K)
+            S[7] = mg
+            return RADAU_EXIT
     return RADAU_TARGET
 # --- end of loop -------------------------------------------------------------------------
 
@@ -439,11 +450,13 @@ _TEXT = Path(__file__).read_text()
 #: The text of the loop-dependent functions, appended to each generated module.
 LOOP_SOURCE = _TEXT.split("# --- loop:")[1].split("\n", 1)[1].split("# --- end of loop")[0]
 #: Their names, compiled (after ``core``) in each generated module.
-LOOP_FUNCTIONS = ("_radau_f", "_radau_jac", "_radau_newton", "_radau_start", "radau_advance")
+LOOP_FUNCTIONS = ("_radau_f", "_radau_jac", "_radau_newton", "_radau_start", "_radau_record",
+                  "_radau_crossing", "radau_advance")
 #: Of those, the ones compiled into their callers (numba inlines them): numba optimizes the
 #: whole of a compiled function's callees again for each function compiled on its own, so
 #: one entry point, ``radau_advance``, keeps ``core`` from being optimized several times.
-INLINED = ("_radau_f", "_radau_jac", "_radau_newton", "_radau_start")
+INLINED = ("_radau_f", "_radau_jac", "_radau_newton", "_radau_start", "_radau_record",
+           "_radau_crossing")
 
 
 def helpers() -> dict:
