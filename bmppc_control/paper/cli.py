@@ -136,7 +136,8 @@ def run_study(which: str, out: Path, runs: int, jobs: int | None) -> int:
         import warnings
 
         with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)   # python-control's MPC solver notes
+            warnings.filterwarnings(    # python-control's MPC solver notes, by message
+                "ignore", "unable to solve optimal control problem", UserWarning)
             table = studies.robustness_study(progress=True)
         text = str(table)
         table.to_csv(out / "robustness.csv")
