@@ -247,7 +247,7 @@ def check_response(resp: TimeResponseData, law: FunnelLaw, *, params: dict | Non
     True
     >>> chk = check_response(resp, sc.law)
     >>> chk.status, chk.exit.step, chk.exit.channel, round(chk.valid_until, 2)
-    ('exit', 2, 1, 0.32)
+    (<Status.EXIT: 'exit'>, 2, 1, 0.32)
     """
     t, sig = _grid_signals(_response(resp), _funnel_law(law),
                            resp.params if params is None else params)

@@ -375,7 +375,7 @@ def _advance(problem: Problem, choice: Choice, st: Stepper, pending: np.ndarray,
             t, x = step.t_new, step.y
             mark, why = _progress(mark, work, step, margin)
             if why is not None:
-                return _End(Status.FAILED, t, x, work, why)
+                return _End(Status.FAILED, t, x, work, f"{choice.name}: {why}")
             found = None if margin is None else step_exit(margin, step)
             limit = step.t_new if found is None else found[0]
             reached = int(np.searchsorted(pending, limit, side="right"))
