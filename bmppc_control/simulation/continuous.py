@@ -24,6 +24,7 @@ from scipy.integrate import OdeSolver
 from .._warnings import SampledReferenceWarning
 from ..blocks.conditions import merge_params
 from ..blocks.law import FunnelLaw
+from . import _control_api
 from . import compiled as _compiled
 from .diagram import OrderedDiagram, run_copy
 from .driver import Problem, integrate
@@ -93,15 +94,16 @@ class LoopProblem(Problem):
         """(all block inputs, loop outputs) at (t, x, u)."""
         if self.diagram is not None:
             return self.diagram.inputs_and_outputs(t, x, u)
+        out = _control_api.output(self._private)(t, x, u)
         if isinstance(self._private, InterconnectedSystem):
-            return self._private._compute_static_io(t, x, u)[0], self._private._out(t, x, u)
-        return u, self._private._out(t, x, u)
+            return _control_api.block_inputs(self._private, t, x, u), out
+        return u, out
 
     def rhs(self, t, x):
         u = self.ufun(t)
         if self.diagram is not None:
             return self.diagram.dynamics(t, x, u)
-        return np.reshape(self._private._rhs(t, x, u), -1)
+        return np.reshape(_control_api.rhs(self._private)(t, x, u), -1)
 
     def law_inputs(self, t, x) -> np.ndarray:
         """The block inputs at (t, x); those of the funnel laws are the ones that hold."""

@@ -24,6 +24,7 @@ import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
 
 from ..blocks._bound import Bound, BoundBlock
+from . import _control_api
 
 
 def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
@@ -84,7 +85,7 @@ def run_copy(sys: NonlinearIOSystem, params: dict | None = None) -> NonlinearIOS
     control.NonlinearIOSystem
     """
     out = _copies(sys)
-    out._update_params(params)
+    _control_api.bind_params(out, params)
     return out
 
 
@@ -93,9 +94,9 @@ def _functions(sys: NonlinearIOSystem, private: NonlinearIOSystem) -> Bound:
     :meth:`~bmppc_control.blocks._bound.BoundBlock.bind` where its callback is its own,
     else python-control's ``_rhs`` and ``_out`` of the copy (which read them at each call)."""
     own_rate, own_out = _own(sys, sys.updfcn, "_rate"), _own(sys, sys.outfcn, "_output")
-    b = sys.bind(private._current_params) if own_rate or own_out else None
-    update = b.update if own_rate else (private._rhs if sys.nstates else None)
-    output = b.output_or_state() if own_out else private._out
+    b = sys.bind(_control_api.current_params(private)) if own_rate or own_out else None
+    update = b.update if own_rate else (_control_api.rhs(private) if sys.nstates else None)
+    output = b.output_or_state() if own_out else _control_api.output(private)
     return Bound(update, output)
 
 

@@ -18,6 +18,7 @@ from .._signals import vector
 from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from ..blocks.wiring import subsystems
+from . import _control_api
 from .diagram import OrderedDiagram, bound, run_copy
 from .driver import Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
@@ -315,10 +316,10 @@ def _block_functions(plant, eff: dict):
             diagram = OrderedDiagram(plant, eff)
         except ValueError:
             private = run_copy(plant, eff)
-            return private._rhs, private._out
+            return _control_api.rhs(private), _control_api.output(private)
         return diagram.dynamics, diagram.output
     functions = bound(plant, eff)
-    return functions.update or run_copy(plant, eff)._rhs, functions.output
+    return functions.update or _control_api.rhs(run_copy(plant, eff)), functions.output
 
 
 def _controller_step(ctrl, eff: dict):
@@ -331,8 +332,8 @@ def _controller_step(ctrl, eff: dict):
             private = run_copy(ctrl, eff)
 
         def slow(t, x, u):   # an algebraic loop: python-control's repeated passes, on a copy
-            ulist, _ = private._compute_static_io(t, x, u)
-            return private._rhs(t, x, u), private._out(t, x, u), ulist
+            return (_control_api.rhs(private)(t, x, u), _control_api.output(private)(t, x, u),
+                    _control_api.block_inputs(private, t, x, u))
         return slow
 
     rate, output = _block_functions(ctrl, eff)     # one block: its functions bound once
