@@ -326,6 +326,29 @@ def test_a_closure_float_is_lifted_only_where_its_source_is_the_code():
     assert values.tolist() == [2.5] and out(0.0, None, values).shape == (2,)
 
 
+def test_a_def_calling_an_imported_modules_function_is_lifted_on_every_python():
+    """``np.sin(t)`` with ``np`` bound by a module-level import compiles, from 3.13 on,
+    as LOAD_ATTR + PUSH_NULL, not as a method load: the check that the source is the
+    code compiles it below the module's imports, or no such def would be lifted."""
+    import ast
+
+    from bmppc_control.simulation.compiled._user import _imported, lifted
+
+    def make(a, b):
+        def f(t, x):
+            y = np.array([a * x[0],
+                          x[1]])                        # a call split over lines
+            return np.dot(y, y) + np.sin(b * t) + contextlib.__name__.count("x")
+        return f
+
+    out, values = lifted(make(1.5, 2.0))
+    assert values.tolist() == [1.5, 2.0]
+    assert out(0.5, np.array([1.0, 2.0]), values) == make(1.5, 2.0)(0.5, np.array([1.0, 2.0]))
+    tree = ast.parse("from __future__ import annotations\nimport os.path, numpy as np\n"
+                     "from a.b import c as d, e\nfrom f import *\ntry:\n    import g\n"
+                     "except ImportError:\n    pass\ndef h():\n    import i\n")
+    assert _imported(tree) == ("d", "e", "g", "np", "os")
+
 def test_outputs_recorded_by_the_compiled_integrator_are_the_loops_outputs():
     """The compiled Radau records the signals at each output time it passes; they are
     what python-control's own output map gives at the recorded (t, x)."""

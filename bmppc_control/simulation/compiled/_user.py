@@ -280,9 +280,29 @@ def _source_node(fn: types.FunctionType) -> ast.FunctionDef | ast.Lambda | None:
         if isinstance(node, (ast.FunctionDef, ast.Lambda)) \
                 and node.lineno == code.co_firstlineno \
                 and not getattr(node, "decorator_list", None) \
-                and _same_code(node, code):
+                and _same_code(node, code, _imported(tree)):
             return node
     return None
+
+
+@functools.lru_cache(maxsize=32)
+def _imported(tree: ast.Module) -> tuple:
+    """The names the module's own scope binds by ``import`` (not ``*``, not ``__future__``).
+
+    From 3.13 on, the compiler calls an attribute of such a name (``np.sin(t)``) as
+    ``LOAD_ATTR`` + ``PUSH_NULL`` rather than as a method load, so the check
+    compiles the function below the same imports."""
+    out, todo = [], list(tree.body)
+    while todo:
+        node = todo.pop()
+        if isinstance(node, ast.Import):
+            out += [a.asname or a.name.partition(".")[0] for a in node.names]
+        elif isinstance(node, ast.ImportFrom) and node.module != "__future__":
+            out += [a.asname or a.name for a in node.names if a.name != "*"]
+        elif not isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef,
+                                   ast.Lambda, ast.expr)):
+            todo += ast.iter_child_nodes(node)
+    return tuple(sorted(set(out)))
 
 
 @functools.lru_cache(maxsize=32)
@@ -293,14 +313,17 @@ def _parsed(filename: str, text: str) -> ast.Module | None:
         return None
 
 
-def _same_code(node: ast.FunctionDef | ast.Lambda, code: types.CodeType) -> bool:
-    """Whether `node`, compiled with `code`'s free names as enclosing locals, gives
-    `code`'s instructions (jump targets and line markers aside) and names."""
+def _same_code(node: ast.FunctionDef | ast.Lambda, code: types.CodeType,
+               imported: tuple = ()) -> bool:
+    """Whether `node`, compiled with `code`'s free names as enclosing locals (and below
+    its module's `imported` names), gives `code`'s instructions (jump targets and line
+    markers aside) and names."""
     inner = ast.unparse(node) if isinstance(node, ast.FunctionDef) else \
         f"f__ = {ast.unparse(node)}"
     free = "".join(f"    {v} = None\n" for v in code.co_freevars)
     try:
-        outer = compile(f"def outer__():\n{free}{textwrap.indent(inner, '    ')}\n",
+        outer = compile("".join(f"import {v}\n" for v in imported)
+                        + f"def outer__():\n{free}{textwrap.indent(inner, '    ')}\n",
                         "<check>", "exec")
     except SyntaxError:
         return False
