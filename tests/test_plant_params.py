@@ -203,3 +203,28 @@ def test_the_paper_plant_coefficients_are_parameters():
                        t, sc.X0, compiled=False)
     got = bm.simulate(sc.closed_loop, t, sc.X0, params=drawn, compiled=False)
     np.testing.assert_array_equal(got.x, want.x)
+
+
+def test_a_third_argument_with_a_default_is_a_constant_not_params():
+    """``def g(t, x, c=c)`` binds a constant at definition (a common idiom, and the
+    compile cache's own test uses it): it is called as (t, x), its default kept. A third
+    argument without a default, or one named params, is the plant's params."""
+    from bmppc_control.blocks.plants import takes_params
+
+    def const(t, x, c=0.3):
+        return c * np.eye(1)
+
+    def named(t, x, params=None):
+        return params["a"] * np.eye(1)
+
+    def required(t, x, p):
+        return p["a"] * np.eye(1)
+
+    assert not takes_params(const, "g[0]")
+    assert takes_params(named, "g[0]") and takes_params(required, "g[0]")
+    plant = bm.strict_feedback_plant([lambda t, x: -x[:1]], [const], 1)
+    assert plant.reads == (False, False)
+    xdot = plant.bind(plant.params).update(0.0, np.array([0.2]), np.array([1.0]))
+    assert xdot == pytest.approx(-0.2 + 0.3)
+    with pytest.raises(TypeError, match=r"must accept \(t, xbar\)"):
+        takes_params(lambda t: t, "f[0]")

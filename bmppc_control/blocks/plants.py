@@ -144,6 +144,14 @@ def _value(v, key: str):
     return arr
 
 
+def _binds(sig: inspect.Signature, n_args: int) -> bool:
+    try:
+        sig.bind(*range(n_args))
+    except TypeError:
+        return False
+    return True
+
+
 def takes_params(fun, label: str) -> bool:
     """Whether `fun` takes ``(t, xbar, params)`` (True) or ``(t, xbar)`` (False), from
     its signature; TypeError when it takes neither."""
@@ -151,12 +159,13 @@ def takes_params(fun, label: str) -> bool:
         sig = inspect.signature(getattr(fun, "py_func", fun))
     except (TypeError, ValueError):      # no signature to read (a builtin): as it was
         return False
-    for n_args, reads in ((3, True), (2, False)):
-        try:
-            sig.bind(*range(n_args))
-        except TypeError:
-            continue
-        return reads
+    # (t, xbar) when two arguments bind, unless the third is named params: a third with
+    # a default (``def g(t, x, c=c)``, a constant bound at definition) is not params
+    if "params" in sig.parameters and _binds(sig, 3):
+        return True
+    for n_args, reads in ((2, False), (3, True)):
+        if _binds(sig, n_args):
+            return reads
     raise TypeError(f"{label} takes {sig}; it must accept (t, xbar), or (t, xbar, params) to "
                     "read the plant's params")
 
