@@ -10,10 +10,14 @@ median over repeats with its min and max.
    and for CVODE; the errors of e[j] = x1j - ydj and sigma against a tight
    reference (Radau, rtol 1e-12, atol 1e-14); the numpy path too.
 2. ``fresh``: the first call in a fresh process (benchmarks/fresh.py) with
-   empty caches (the package's and numba's), for the paper example and for
-   a two-link arm whose functions read module globals; then the first call
-   of a second fresh process sharing the cache the first one built. Each
-   case has caches of its own; the pair runs ``--repeats`` times.
+   empty caches (the package's and numba's) and the default options, for the
+   paper example and for a two-link arm whose functions read module globals;
+   the same process then calls simulate back to back as a user would (for a
+   minute for the arm), until the background build's compiled form runs;
+   then the first call of a second fresh process sharing the cache the first
+   one built. Each case has caches of its own; the pair runs ``--repeats``
+   times. ``fresh.goals`` holds the issue's figures (python-control and the
+   package imported first) against their goals.
 3. ``sweep``: 64 paper runs from nearby initial states on 2 workers, against
    64 sequential hand-fused runs.
 4. ``fault``: a 20 s paper run with the 40% actuator-effectiveness fault at
@@ -113,35 +117,58 @@ def warm(repeats: int) -> dict:
     return out
 
 
-def _fresh(case: str, cache: Path, numba_cache: Path, wait: bool = False) -> dict:
+def _fresh(case: str, cache: Path, numba_cache: Path, *flags: str) -> dict:
     env = {**os.environ, "BMPPC_CACHE_DIR": str(cache), "NUMBA_CACHE_DIR": str(numba_cache)}
-    cmd = [sys.executable, str(HERE / "fresh.py"), case] + (["--wait"] if wait else [])
+    cmd = [sys.executable, str(HERE / "fresh.py"), case, *flags]
+    load = os.getloadavg()[0]
     out = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1800)
     if out.returncode != 0:
         raise RuntimeError(out.stderr)
-    return json.loads(out.stdout.strip().splitlines()[-1])
+    return {**json.loads(out.stdout.strip().splitlines()[-1]),
+            "load_1min": [load, os.getloadavg()[0]]}
+
+
+#: The issue's figures (issue 28): what each fresh row must reach, as ratios to the
+#: hand-fused run of the same process; python-control and the package imported first.
+GOALS = {"arm_first_call": 3.0, "arm_compiled_within_s": 60.0, "arm_compiled_ratio": 0.2,
+         "arm_second_process": 0.6, "paper_first_call": 2.0}
 
 
 def fresh(repeats: int) -> dict:
-    """Each case's first process (empty caches of its own) and second process (sharing the
-    cache the first built), `repeats` times: medians and spreads of the ratios, and the
-    runs."""
+    """Each case's first process (empty caches of its own; a session that then calls
+    simulate back to back for a minute, and until a call runs compiled from the
+    background build) and a second process sharing the cache the first built,
+    `repeats` times: medians and spreads of the ratios, the issue's figures against
+    their goals, and the runs."""
     runs: dict = {}
     for _ in range(repeats):
         with tempfile.TemporaryDirectory() as tmp:
-            for case in ("paper", "arm"):
+            for case, seconds in (("paper", "0"), ("arm", "60")):
                 cache, numba_cache = Path(tmp) / case / "bmppc", Path(tmp) / case / "numba"
-                # the first process then builds the compiled form (compiled=True, as a
-                # session that goes on would); the second one starts with that cache
                 runs.setdefault(f"{case}_first_call_empty_caches", []).append(
-                    _fresh(case, cache, numba_cache, wait=True))
+                    _fresh(case, cache, numba_cache, "--session", seconds))
                 runs.setdefault(f"{case}_second_process_shared_cache", []).append(
                     _fresh(case, cache, numba_cache))
-    return {key: {**{k: spread([r[k] for r in rs])
-                     for k in ("ratio", "after_control_ratio", "after_import_ratio", "import_s",
-                               "control_import_s", "first_call_s", "hand_fused_radau_s")},
-                  "paths": sorted({r["path"] for r in rs}), "runs": rs}
-            for key, rs in runs.items()}
+    out = {}
+    for key, rs in runs.items():
+        keys = ["ratio", "after_control_ratio", "after_import_ratio", "import_s",
+                "control_import_s", "first_call_s", "hand_fused_radau_s"]
+        keys += [k for k in ("compiled_after_s", "compiled_ratio", "compiled_ratio_max")
+                 if all(r.get(k) is not None for r in rs)]
+        out[key] = {**{k: spread([r[k] for r in rs]) for k in keys},
+                    "paths": sorted({r["path"] for r in rs}), "runs": rs}
+    arm, paper = out["arm_first_call_empty_caches"], out["paper_first_call_empty_caches"]
+    second = out["arm_second_process_shared_cache"]
+    figures = {
+        "arm_first_call": arm["after_import_ratio"]["median"],
+        "arm_compiled_within_s": arm.get("compiled_after_s", {}).get("median"),
+        "arm_compiled_ratio": arm.get("compiled_ratio", {}).get("median"),
+        "arm_second_process": second["after_import_ratio"]["median"],
+        "paper_first_call": paper["after_import_ratio"]["median"]}
+    out["goals"] = {k: {"median": v, "goal": GOALS[k],
+                        "met": v is not None and v <= GOALS[k]} for k, v in figures.items()}
+    out["goals"]["arm_second_process_paths"] = second["paths"]
+    return out
 
 
 def _paper_case(dx):

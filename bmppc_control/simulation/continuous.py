@@ -179,21 +179,22 @@ def _ordered(sys: NonlinearIOSystem, params: dict) -> OrderedDiagram | None:
 
 
 def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float, inputs) -> tuple:
-    """(CompiledLoop or None, why not): the compiled form when it is ready, or when the
-    caller waits for it (compiled=True)."""
+    """(CompiledLoop or None, the run's note): the compiled form when it is ready, or when
+    the caller waits for it (compiled=True); with compiled=None a loop that is not ready
+    is built in the background (:mod:`bmppc_control.simulation.compiled`), and the note
+    says so."""
     if compiled is False or not isinstance(sys, InterconnectedSystem):
         return None, ""
     if not (compiled or _compiled.available()):
         return None, ""
     try:
-        fast = _compiled.compile_loop(sys, eff, wait=bool(compiled), horizon=horizon,
-                                      inputs=inputs)
+        return _compiled.find_loop(sys, eff, wait=bool(compiled), background=compiled is None,
+                                   horizon=horizon, inputs=inputs)
     except _compiled.NotCompilable as exc:
         if compiled:
             raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
                              "Use compiled=None (the numpy path then)") from None
         return None, str(exc)
-    return fast, "" if fast is not None else _compiled.NOT_BUILT
 
 
 def simulate(
@@ -256,9 +257,20 @@ def simulate(
         Evaluate the loop with numba (:mod:`bmppc_control.simulation.compiled`). None
         (default): use the compiled form when it is ready (built earlier in
         this process, or found in the disk cache), else run on numpy, so that
-        no run waits on a compiler. True: build the compiled form if needed,
-        and wait for it (ValueError saying why when the loop has none); later
-        runs then take it. False: never.
+        no run waits on a compiler, and build it meanwhile in the background:
+        on Linux a forked child process, at a lower priority, builds it into
+        the disk cache (once per loop structure, one loop at a time), and a
+        thread of this process loads it when it is done, so that the runs
+        after it, in this process or a new one, take the compiled form.
+        ``resp.solver_stats.path`` says which path ran and
+        ``resp.solver_stats.note`` how the build goes (started, with the
+        child's process id; loading; built; failed, and why, once: it is not
+        tried again) or why there is none (``BMPPC_BACKGROUND_BUILD=0`` in
+        the environment turns the background builds off; no fork on macOS
+        and Windows; a cache directory that is not private). True: build the
+        compiled form if needed, and wait for it (a background build under
+        way is waited for; ValueError saying why when the loop has none);
+        later runs then take it. False: never.
     breakpoints : array_like, optional
         Instants where the loop's right-hand side jumps, added to those the
         blocks declare (a ``breakpoints(t0, t1)`` method or attribute, as

@@ -31,14 +31,16 @@ The parts, one concern each:
 - :mod:`._codegen`: the generated wiring of one loop;
 - :mod:`._cache`: numba's disk cache for it (keys, a private directory,
   verified files);
-- :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`.
+- :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`;
+- :mod:`._background`: a loop's build in a forked child while its first runs take
+  numpy (``simulate``'s default; ``BMPPC_BACKGROUND_BUILD=0`` turns it off).
 """
 
 from ._cache import cache_dir
 from ._kernels import NOT_BUILT, USER_FAULT, NotCompilable, available
-from ._loop import CompiledLoop, compile_loop
+from ._loop import CompiledLoop, compile_loop, find_loop
 
 __all__ = [
-    "available", "cache_dir", "compile_loop", "CompiledLoop", "NOT_BUILT", "NotCompilable",
-    "USER_FAULT",
+    "available", "cache_dir", "compile_loop", "CompiledLoop", "find_loop", "NOT_BUILT",
+    "NotCompilable", "USER_FAULT",
 ]

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+import importlib.metadata
 import os
 import threading
 import types
@@ -17,11 +18,13 @@ from ..._warnings import CacheWarning
 from ...blocks.plants import disturbed_step, strict_feedback_step
 from .. import _radau
 from ..diagram import OrderedDiagram, feedthrough_inputs
-from ._cache import cached_module, mark_built, on_disk, remove_entry
+from . import _background
+from ._cache import cache_key, cached_module, mark_built, on_disk, remove_entry
 from ._codegen import Builder, Site, const, emit, source
 from ._kernels import (
     BLOCK_KERNELS,
     LOCK,
+    NOT_BUILT,
     USER_FAULT,
     NotCompilable,
     available,
@@ -128,6 +131,21 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         With the reason; the numpy path of :func:`~bmppc_control.simulate`
         applies then.
     """
+    return find_loop(sys, params, wait=wait, horizon=horizon, inputs=inputs)[0]
+
+
+def find_loop(sys: InterconnectedSystem, params: dict | None = None, *,
+              wait: bool = True, background: bool = False, horizon: float = 0.0,
+              inputs: tuple[np.ndarray, np.ndarray] | None = None,
+              ) -> tuple[CompiledLoop | None, str]:
+    """:func:`compile_loop`, and the note of the run that takes what it returns.
+
+    With ``wait=False, background=True`` (``simulate``'s default) a loop that is
+    not ready gets a background build (:mod:`._background`): the note says that
+    it started, runs, failed, or why none did; the compiled loop it built has a
+    note saying so. Otherwise the note is "" for a compiled loop and
+    :data:`NOT_BUILT` for None.
+    """
     if not isinstance(sys, InterconnectedSystem):
         raise NotCompilable("only interconnected systems are compiled")
     if not sys.isctime():
@@ -166,22 +184,76 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
            tuple(diagram.order))
     P = b.vector()
+    src = source(b, rhs_gather, nx, ny)
+    if wait:                # a build under way in the background: wait for its entry
+        _background.wait(key)
+    busy = background and _background.busy(key)     # its thread loads the entry
     with _CACHE_LOCK:
         future = _CACHE.get(key)
-        mine = future is None and (wait or on_disk(source(b, rhs_gather, nx, ny), b.names))
+        mine = future is None and (wait or (not busy and on_disk(src, b.names)))
         if mine:
             future = _CACHE[key] = Future()
     if future is None:
-        return None
+        return None, _background_note(key, b, rhs_gather, nx, ny) if background else NOT_BUILT
     if mine:
         _settle(future, b, rhs_gather, nx, ny)
     elif not wait and not future.done():
-        return None
+        return None, (_background.note(key) if background else None) or NOT_BUILT
     compiled = future.result()
     if isinstance(compiled, NotCompilable):
         raise compiled
     core, radau = compiled
-    return CompiledLoop(core, P, b.calls, radau, ny)
+    return CompiledLoop(core, P, b.calls, radau, ny), _background.built_note(key)
+
+
+def _background_note(key, b: Builder, rhs_gather: list, nx: int, ny: int) -> str:
+    """Start the background build of a loop that is not ready (once), or say how it goes
+    or why there is none."""
+    known = _background.note(key)
+    if known is not None:
+        return known
+    try:
+        digest = cache_key(source(b, rhs_gather, nx, ny), b.names,
+                           importlib.metadata.version("numba"))
+    except importlib.metadata.PackageNotFoundError:
+        digest = None
+    if digest is None:
+        return ("the compiled form is not built yet; this run used numpy. It is not built in "
+                "the background: a user function of the loop reads objects other than "
+                "numbers, arrays, modules and functions, so the loop cannot be cached on disk "
+                "(simulate(..., compiled=True) builds it for this process)")
+    name = f"bmppc_core_{digest}"
+    args = (b, rhs_gather, nx, ny)
+    return _background.start(key, name, functools.partial(_build_to_disk, name, *args),
+                             functools.partial(_load, key, *args))
+
+
+def _build_to_disk(name: str, *args) -> str:
+    """In the background build's child: build the loop into the disk cache; "" when its
+    entry is there, else why not."""
+    out = _generate(*args)
+    if isinstance(out, NotCompilable):
+        return str(out)
+    if not on_disk(source(*args), args[0].names):
+        return f"the entry {name} did not reach the disk cache"
+    return ""
+
+
+def _load(key, *args) -> str:
+    """In the parent, once the child built the entry: load it for the runs (NotCompilable
+    when it cannot be loaded; the runs' note then says why). Returns "" when it was
+    loaded from the disk cache, else what happened instead."""
+    with _CACHE_LOCK:
+        if key in _CACHE:
+            return ""
+        future = _CACHE[key] = Future()
+    _settle(future, *args)
+    out = future.result()
+    if isinstance(out, NotCompilable):
+        raise out
+    # numba's own record of the load: a miss is a compile in this thread, not a load
+    missed = [d for d in out if getattr(getattr(d, "stats", None), "cache_misses", None)]
+    return "numba compiled it again here: its disk cache could not be loaded" if missed else ""
 
 
 def _input_table(b: Builder, t: np.ndarray, U: np.ndarray) -> str:
