@@ -185,6 +185,10 @@ class OrderedDiagram:
                        for k in order]
         self._reads = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us] != 0, axis=0))}
                        for _, _, us, _ in blocks]
+        # what a block's outputs read: the sources of its feedthrough inputs only (a block
+        # without feedthrough, such as the plant, gives its outputs from its state)
+        self._feeds = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us][mk] != 0, axis=0))}
+                       for (_, _, us, _), mk in zip(blocks, masks, strict=True)]
         # the right-hand side needs only the blocks with states and those their inputs read
         # (a block feeding only loop outputs, such as the error e = x1 - yd, is left out)
         stateful = [k for k, b in enumerate(blocks) if b[0].nstates]
@@ -199,13 +203,15 @@ class OrderedDiagram:
 
     def order_for(self, targets, *, own: bool = False) -> list:
         """The part of the evaluation order that the inputs of the blocks `targets`
-        (indices in ``sys.syslist``) read, directly or through other blocks, and the
-        targets themselves when `own`: pass it to :meth:`signals` as ``order``."""
+        (indices in ``sys.syslist``) read, directly or through the feedthrough inputs of
+        other blocks, and the targets themselves when `own`: pass it to :meth:`signals` as
+        ``order``. (The funnel laws' inputs, say, read the plant's outputs, its state:
+        not the law and the saturation that feed the plant.)"""
         needed = set(targets) if own else set()
-        grow = set(targets)
+        grow = set().union(*(self._reads[k] for k in targets)) - needed
         while grow:
-            grow = set().union(*(self._reads[k] for k in grow)) - needed
             needed |= grow
+            grow = set().union(*(self._feeds[k] for k in grow)) - needed
         return [entry for entry in self._order if entry[0] in needed]
 
     @property
