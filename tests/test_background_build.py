@@ -95,7 +95,7 @@ stop.set()
 pool.shutdown()
 first = run()
 pid = int(re.search(r"process (\\d+)", first["note"]).group(1))
-mine = os.readlink("/proc/self/fd/1")
+mine, err = os.readlink("/proc/self/fd/1"), os.readlink("/proc/self/fd/2")
 fds = {}
 for _ in range(200):          # until the child has pointed its streams away (bounded)
     try:
@@ -115,7 +115,7 @@ while time.monotonic() < deadline:
     time.sleep(1.0)
 last = run()
 quiet.set()
-print(json.dumps({"with_pool": with_pool, "first": first, "fds": fds, "stdout": mine,
+print(json.dumps({"with_pool": with_pool, "first": first, "fds": fds, "stdout": mine, "stderr": err,
                   "later": later, "last": last}))
 """
 
@@ -134,9 +134,10 @@ def test_a_new_loop_is_built_in_the_background_and_found_by_later_processes(tmp_
         fds = {int(fd): target for fd, target in out["fds"].items()}
         assert fds[0] == os.devnull and fds[1] == fds[2], fds
         assert Path(fds[1]).parent == tmp_path / "bmppc", fds
-        others = [v for k, v in fds.items() if k > 2]
-        assert len(others) == 1 and others[0].startswith("pipe:"), fds
-        assert out["stdout"] not in others
+        # (any file it opened itself, as numba's modules, is a path)
+        pipes = [v for k, v in fds.items() if k > 2 and v.startswith(("pipe:", "socket:"))]
+        assert len(pipes) == 1 and pipes[0].startswith("pipe:"), fds
+        assert out["stdout"] not in pipes and out["stderr"] not in pipes, (out, fds)
     assert stdout.count("\n") == 1, stdout          # nothing but this process's own line
     # a later run of the session takes the compiled form, and says where it came from
     assert out["later"][-1] == "compiled", out["later"]
