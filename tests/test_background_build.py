@@ -125,7 +125,7 @@ def test_a_new_loop_is_built_in_the_background_and_found_by_later_processes(tmp_
     out, stdout = in_new_process(SESSION, tmp_path)
     with_pool, first, last = out["with_pool"], out["first"], out["last"]
     assert with_pool["path"] == "ordered", with_pool
-    assert "no background build while other threads run here" in with_pool["note"], with_pool
+    assert "No background build: none while other threads run here" in with_pool["note"]
     assert first["path"] == "ordered", first
     assert "being built in the background (process" in first["note"], first
     # the child holds none of the parent's descriptors: its streams go to a log in the
@@ -154,8 +154,8 @@ def test_the_switch_turns_background_builds_off(tmp_path):
     body = "import json\nprint(json.dumps(run()))"
     off, _ = in_new_process(body, tmp_path, switch="0")
     assert off["path"] == "ordered", off
-    assert off["note"].startswith(compiled.NOT_BUILT[:40]), off
-    assert f"background builds are off ({_background.ENV}=0)" in off["note"], off
+    assert off["note"] == f"{compiled.NOT_BUILT}. No background build: background builds are " \
+        f"off ({_background.ENV}=0)", off
     assert not list((tmp_path / "bmppc").glob("bmppc_core_*")), "no build was started"
 
 

@@ -104,7 +104,8 @@ def test_a_first_run_never_waits_on_a_compiler(tmp_path):
     """An empty cache: the run takes the numpy path and says so; compiled=True builds it,
     and later runs, in this process or a new one, take it."""
     cold = run_in_new_process(tmp_path / "empty")
-    assert cold["path"] == "ordered" and cold["note"] == compiled.NOT_BUILT, cold
+    # (the suite turns background builds off: the note then says so after NOT_BUILT)
+    assert cold["path"] == "ordered" and cold["note"].startswith(compiled.NOT_BUILT), cold
     np.testing.assert_allclose(cold["x"], numpy_reference(1.0), atol=1e-5)
     code = LOOP.format(gain=1.0) + textwrap.dedent("""
         import json

@@ -158,7 +158,7 @@ def start(key, name: str, build: Callable[[], str], load: Callable[[], str]) -> 
     Returns the run's note (why no build started, when none did)."""
     why = refused() or _cache_refused()
     if why is not None:
-        return f"the compiled form is not built yet; this run used numpy ({why})"
+        return _not_built(why)
     from ._kernels import LOCK
 
     with _BUILDS_LOCK:
@@ -170,26 +170,22 @@ def start(key, name: str, build: Callable[[], str], load: Callable[[], str]) -> 
             return ""
         other = next((b for b in _BUILDS.values() if b.state == "running"), None)
         if other is not None:       # one build at a time: a session of many loops
-            return ("the compiled form is not built yet; this run used numpy (another "
-                    f"loop is being built in the background, process {other.pid}; this "
-                    "one's build starts with a run after it)")
+            return _not_built(f"another loop is being built in the background (process "
+                              f"{other.pid}); this one's build starts with a run after it")
 
         busy_threads = _working_threads()
         if busy_threads:
-            return ("the compiled form is not built yet; this run used numpy (no background "
-                    f"build while other threads run here: {', '.join(busy_threads[:3])}; a "
-                    "fork can hang a BLAS call they make. simulate(..., compiled=True) "
-                    "builds it, or a later run once they have ended)")
+            return _not_built(f"none while other threads run here "
+                              f"({', '.join(busy_threads[:3])}): a fork can hang a BLAS call "
+                              "they make; a later run starts it once they have ended")
         # no other thread may hold a lock the child needs: take them, or try later
         numba_lock = _numba_lock()
         if not LOCK.acquire(blocking=False):
-            return ("the compiled form is not built yet; this run used numpy (another "
-                    "thread is compiling; the background build starts with a later run)")
+            return _not_built("another thread is compiling; it starts with a later run")
         try:
             if numba_lock is not None and not numba_lock._lock.acquire(blocking=False):
-                return ("the compiled form is not built yet; this run used numpy (numba is "
-                        "compiling in another thread; the background build starts with a "
-                        "later run)")
+                return _not_built("numba is compiling in another thread; it starts with "
+                                  "a later run")
             try:
                 read, write = os.pipe()
                 pid = _fork()
@@ -224,6 +220,13 @@ def _working_threads() -> list[str]:
     workers the fork shut down (OpenBLAS's fork handler), so none may run then."""
     me = threading.current_thread()      # this module's threads are daemon threads
     return [t.name for t in threading.enumerate() if t is not me and not t.daemon]
+
+
+def _not_built(why: str) -> str:
+    """The note of a run on numpy whose loop gets no background build now, and why."""
+    from ._kernels import NOT_BUILT
+
+    return f"{NOT_BUILT}. No background build: {why}"
 
 
 def _numba_lock():

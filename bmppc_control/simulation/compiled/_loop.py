@@ -218,10 +218,9 @@ def _background_note(key, b: Builder, rhs_gather: list, nx: int, ny: int) -> str
     except importlib.metadata.PackageNotFoundError:
         digest = None
     if digest is None:
-        return ("the compiled form is not built yet; this run used numpy. It is not built in "
-                "the background: a user function of the loop reads objects other than "
-                "numbers, arrays, modules and functions, so the loop cannot be cached on disk "
-                "(simulate(..., compiled=True) builds it for this process)")
+        return (f"{NOT_BUILT}. No background build: a user function of the loop reads "
+                "objects other than numbers, arrays, modules and functions, so the loop "
+                "cannot be cached on disk")
     name = f"bmppc_core_{digest}"
     args = (b, rhs_gather, nx, ny)
     return _background.start(key, name, functools.partial(_build_to_disk, name, *args),
