@@ -52,8 +52,11 @@ from ._cache import _private, cache_dir
 
 #: The environment variable that turns background builds off ("0", "false", "no", "off").
 ENV = "BMPPC_BACKGROUND_BUILD"
-#: How much the child lowers its priority (``os.nice``): below the session's own runs.
-NICE = 5
+#: How much the child lowers its priority (``os.nice``): the lowest, so that it takes the
+#: CPU time no one else wants. At 5 it took a share of a busy 2-core machine from the
+#: session's first run (the paper example's 2.2-2.4x its hand-fused run became 3.0-3.4x);
+#: at 19, 2.6x against 2.4x, and on an idle core it builds as fast.
+NICE = 19
 
 
 @dataclass
@@ -188,7 +191,12 @@ def start(key, name: str, build: Callable[[], str], load: Callable[[], str]) -> 
                                   "a later run")
             try:
                 read, write = os.pipe()
-                pid = _fork()
+                try:
+                    pid = _fork()
+                except OSError as exc:                            # no memory, no pids
+                    os.close(read)
+                    os.close(write)
+                    return _not_built(f"os.fork failed ({exc})")
                 if pid == 0:                                      # the child
                     _child(read, write, name, build)              # never returns
                 os.close(write)

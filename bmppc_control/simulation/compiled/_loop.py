@@ -247,7 +247,12 @@ def _load(key, *args) -> str:
             return ""
         future = _CACHE[key] = Future()
     _settle(future, *args)
-    out = future.result()
+    try:
+        out = future.result()
+    except BaseException:
+        with _CACHE_LOCK:   # not the runs' error: they go on without it (numpy, or a build)
+            _CACHE.pop(key, None)
+        raise
     if isinstance(out, NotCompilable):
         raise out
     # numba's own record of the load: a miss is a compile in this thread, not a load
