@@ -150,6 +150,10 @@ def fresh(repeats: int) -> dict:
                 runs.setdefault(f"{case}_second_process_shared_cache", []).append(
                     _fresh(case, cache, numba_cache))
     out = {}
+    for rs in runs.values():
+        for r in rs:
+            if "session" in r:
+                r["session_summary"] = _session_summary(r.pop("session"))
     for key, rs in runs.items():
         keys = ["ratio", "after_control_ratio", "after_import_ratio", "import_s",
                 "control_import_s", "first_call_s", "hand_fused_radau_s"]
@@ -169,6 +173,20 @@ def fresh(repeats: int) -> dict:
                         "met": v is not None and v <= GOALS[k]} for k, v in figures.items()}
     out["goals"]["arm_second_process_paths"] = second["paths"]
     return out
+
+
+def _session_summary(calls: list) -> dict:
+    """A session's calls (benchmarks/fresh.py --session) in a few figures."""
+    slow = [c["ratio"] for c in calls if c["path"] != "compiled"]
+    fast = [c["ratio"] for c in calls if c["path"] == "compiled"]
+    first = next((c["note"] for c in calls if c["path"] == "compiled"), None)
+    return {"numpy_calls": len(slow),
+            "numpy_ratio_median": statistics.median(slow) if slow else None,
+            "compiled_calls": len(fast),
+            "compiled_ratio_min_median_max": [min(fast), statistics.median(fast), max(fast)]
+            if fast else None,
+            "first_compiled_ratios": fast[:3], "first_compiled_note": first,
+            "last_call_at_s": calls[-1]["at_s"]}
 
 
 def _paper_case(dx):
