@@ -330,3 +330,17 @@ def test_an_entry_built_with_numbas_index_elsewhere_is_not_waited_for(tmp_path, 
     assert not disk_cache.on_disk(src, names)
     disk_cache.mark_built(directory, name)               # built again, for that location
     assert disk_cache.on_disk(src, names)
+
+
+def test_removing_an_entry_removes_its_files_and_its_build_log(tmp_path):
+    from bmppc_control.simulation.compiled._cache import remove_entry
+
+    name = "bmppc_core_0123456789abcdef01234567"
+    (tmp_path / "__pycache__").mkdir()
+    files = [tmp_path / f"{name}{ext}" for ext in (".py", ".built", ".log")]
+    files.append(tmp_path / "__pycache__" / f"{name}.core-1.py311.nbi")
+    other = tmp_path / "bmppc_core_ffffffffffffffffffffffff.py"
+    for f in [*files, other]:
+        f.write_text("x")
+    remove_entry(tmp_path, name)
+    assert not any(f.exists() for f in files) and other.exists()

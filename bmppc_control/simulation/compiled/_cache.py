@@ -106,8 +106,10 @@ def _read_exact(path: Path, text: bytes) -> bool | None:
 
 
 def remove_entry(directory: Path, name: str) -> None:
-    """Delete a cached module and numba's files for it (links are removed, not followed)."""
+    """Delete a cached module, numba's files for it and its background build's log (links
+    are removed, not followed)."""
     for victim in [directory / f"{name}.py", directory / f"{name}.built",
+                   directory / f"{name}.log",
                    *(directory / "__pycache__").glob(f"{name}.*")]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(victim)
