@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from user_loop import LOOP as USER_LOOP
 
 from bmppc_control.simulation import compiled
 from bmppc_control.simulation.compiled import _background
@@ -25,27 +26,8 @@ pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux") or not hasa
 
 ROOT = Path(__file__).resolve().parents[1]
 
-# test_compile_cache's small loop (one channel, one step), and its grid
-LOOP = """
-import numpy as np
-import bmppc_control as bm
-
-def f(t, x):
-    return -x[:1] + 0.1 * np.sin(t) * np.ones(1)
-
-def g(t, x):
-    return 1.5 * np.eye(1)
-
-def yd(t):
-    return np.array([0.5 * np.sin(t)])
-
-def loop():
-    rho = bm.ExponentialPerformance(1.0, 0.05, 1.0)
-    return bm.closed_loop(bm.strict_feedback_plant([f], [g], 1),
-                          bm.ppc_law(1.0, 0.5, 2.0, [rho], m=1),
-                          bm.saturation(2.0, m=1), bm.sigma_generator(1, 5.0, 2.0, 0.0, 1.0),
-                          reference=yd)
-
+# the compile-cache tests' small loop (one channel, one step; g = 1.5), and its grid
+LOOP = USER_LOOP.format(gain=1.5) + """
 T = np.linspace(0.0, 2.0, 21)
 
 def run(**kw):

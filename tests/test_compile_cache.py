@@ -16,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from user_loop import LOOP
 
 import bmppc_control as bm
 from bmppc_control import CacheWarning
@@ -30,30 +31,7 @@ pytestmark = pytest.mark.slow
 ROOT = Path(__file__).resolve().parents[1]
 T = np.linspace(0.0, 1.0, 11)
 
-# A one-channel, one-step loop: the cheapest thing to compile. Its g reads a
-# module global `gain`; `make_loop(src)` builds it from the given plant source.
-LOOP = """
-import numpy as np
-import bmppc_control as bm
-
-gain = {gain}
-
-def f(t, x):
-    return -x[:1] + 0.1 * np.sin(t) * np.ones(1)
-
-def g(t, x):
-    return gain * np.eye(1)
-
-def yd(t):
-    return np.array([0.5 * np.sin(t)])
-
-def loop():
-    rho = bm.ExponentialPerformance(1.0, 0.05, 1.0)
-    return bm.closed_loop(bm.strict_feedback_plant([f], [g], 1),
-                          bm.ppc_law(1.0, 0.5, 2.0, [rho], m=1),
-                          bm.saturation(2.0, m=1), bm.sigma_generator(1, 5.0, 2.0, 0.0, 1.0),
-                          reference=yd)
-"""
+# A one-channel, one-step loop (tests/user_loop.py): the cheapest thing to compile.
 
 
 def process_env(cache: Path, extra_env: dict | None = None) -> dict:
