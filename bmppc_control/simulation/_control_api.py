@@ -26,8 +26,6 @@ SUPPORTED = ((0, 10, 2), (0, 11, 0))       # >= first, < second
 #: The private methods used, by the class that must have them.
 USED = {NonlinearIOSystem: ("_update_params", "_rhs", "_out"),
         InterconnectedSystem: ("_compute_static_io",)}
-#: ... and the attribute ``_update_params`` sets on an instance.
-SET = ("_current_params",)
 
 
 def version_tuple(text: str) -> tuple[int, int, int]:
@@ -82,5 +80,5 @@ def block_inputs(sys: InterconnectedSystem, t: float, x: np.ndarray, u: np.ndarr
     return sys._compute_static_io(t, x, u)[0]
 
 
-__all__ = ["SET", "SUPPORTED", "USED", "block_inputs", "bind_params", "check", "current_params",
+__all__ = ["SUPPORTED", "USED", "block_inputs", "bind_params", "check", "current_params",
            "output", "rhs", "version_tuple"]
