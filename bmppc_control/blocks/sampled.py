@@ -100,13 +100,49 @@ def sampled(block: NonlinearIOSystem, dt: float) -> NonlinearIOSystem:
         beta_key = block.keys["beta"]
 
         def updfcn(t, x, u, params):
-            beta = real_scalar(params[beta_key], beta_key)
-            return x + (-np.expm1(-beta * dt) / beta) * rate(t, x, u, params)   # exact zoh
+            # exact zoh: x + (1 - e^{-beta dt}) / beta * rate
+            return x + zoh_factor(real_scalar(params[beta_key], beta_key), dt) * \
+                rate(t, x, u, params)
+        updfcn.discretization = ("zoh", beta_key)
     else:
         def updfcn(t, x, u, params):
             return x + dt * np.asarray(rate(t, x, u, params), dtype=float)      # forward Euler
+        updfcn.discretization = ("euler", None)
     out.updfcn = updfcn
     return out
+
+
+def zoh_factor(beta: float, dt: float) -> float:
+    """``(1 - e^{-beta dt}) / beta``: the factor of a sigma-generator's rate in its exact
+    zero-order-hold step ``sigma_{k+1} = sigma_k + factor * sigma'(t_k)`` (:func:`sampled`)."""
+    return -np.expm1(-beta * dt) / beta
+
+
+def update_factor(block: NonlinearIOSystem, params: dict | None = None) -> float | None:
+    """The factor c of a block's discrete step ``x_{k+1} = x_k + c f(t_k, x_k, u_k)`` when
+    :func:`sampled` made the step from the block's rate f: :func:`zoh_factor` for a
+    sigma-generator (beta under `params`, the run's parameters, over the block's own), the
+    period dt for forward Euler; None for any other discrete block (one whose update
+    :func:`sampled` did not write).
+
+    Parameters
+    ----------
+    block : NonlinearIOSystem
+        A block of a sampled controller.
+    params : dict, optional
+        The run's parameters.
+
+    Returns
+    -------
+    float or None
+    """
+    kind = getattr(block.updfcn, "discretization", None)
+    if kind is None or block.nstates == 0:
+        return None
+    if kind[0] == "euler":
+        return float(block.dt)
+    values = {**block.params, **(params or {})}
+    return float(zoh_factor(real_scalar(values[kind[1]], kind[1]), float(block.dt)))
 
 
 def sampled_controller(
@@ -277,5 +313,6 @@ def sampled_loop(
 
 
 __all__ = [
-    "check_dt", "sampled", "sampled_controller", "sampled_loop", "SampledLoop",
+    "check_dt", "sampled", "sampled_controller", "sampled_loop", "SampledLoop", "update_factor",
+    "zoh_factor",
 ]

@@ -19,11 +19,14 @@ from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
 from ..blocks.wiring import subsystems
 from . import _control_api
+from . import compiled as _compiled
+from .compiled import _sampled
 from .diagram import OrderedDiagram, bound, run_copy
 from .driver import Problem, integrate
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
 from .status import Status
+from .steppers import select
 from .watch import FunnelWatch
 
 
@@ -41,12 +44,19 @@ class SampledStats:
         Seconds.
     method : str
         Plant integration method.
+    path : str
+        What evaluated the loop: "compiled" (its numba form,
+        :mod:`bmppc_control.simulation.compiled`) or "numpy" (the blocks' own functions).
+    note : str
+        Why the compiled form did not run, when it was asked about ("" otherwise).
     """
 
     samples: int
     nfev: int
     wall_time: float
     method: str
+    path: str = "numpy"
+    note: str = ""
 
 
 #: Methods of :func:`simulate_sampled` for the plant between samples.
@@ -168,6 +178,7 @@ def simulate_sampled(
     max_steps: int | None = None, max_wall_time: float | None = None,
     breakpoints: ArrayLike | None = None, max_step: float | None = None,
     first_step: float | None = None, return_x: bool | None = None, squeeze: bool | None = None,
+    compiled: bool | None = None,
 ) -> SimulationResponse:
     """Simulate a :class:`SampledLoop`, watching every funnel between the samples too.
 
@@ -222,6 +233,15 @@ def simulate_sampled(
         `first_step` (its steps are equal).
     return_x, squeeze : bool, optional
         As for :func:`~bmppc_control.simulate`.
+    compiled : bool or None, optional
+        Run the loop's numba form (method "rk4" only: the plant's rate under the
+        held command, the controller's step and the loop over the sample periods,
+        generated from the blocks' own compiled forms; the same RK4 steps as the
+        numpy path, through the same driver). None (default): when it is ready
+        (built earlier in this process, or found in the disk cache), else numpy;
+        a run does not build it (``resp.solver_stats.note`` then says so). True:
+        build it if needed and wait (ValueError saying why when the loop or the
+        method has none). False: never. ``resp.solver_stats.path`` says which ran.
 
     Returns
     -------
@@ -268,32 +288,68 @@ def simulate_sampled(
     first = SampledProblem(loop, eff, samples)
     if first.watched:
         first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
-    problem = SampledProblem(loop, eff, samples)
+    select(method, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step,
+           substeps=substeps)       # the options checked as the numpy path checks them
+    fast, note = _compiled_form(loop, eff, compiled, method, float(t[-1]))
+    if fast is None:
+        problem, z0, cuts, how = (SampledProblem(loop, eff, samples), x0,
+                                  np.union1d(samples[1:], declared), method)
+    else:
+        problem = _sampled.CompiledSampledProblem(fast, loop, samples, first.watch,
+                                                  first.error_labels, error_outputs(loop)[1])
+        z0, cuts, how = problem.start(x0), problem.cuts(declared), \
+            problem.choice(substeps, max_step)
     start = _time.perf_counter()
-    traj = integrate(problem, t, x0, cuts=np.union1d(samples[1:], declared), method=method,
-                     rtol=rtol, atol=atol, max_step=max_step, first_step=first_step,
-                     substeps=substeps, max_steps=max_steps, max_wall_time=max_wall_time)
+    traj = integrate(problem, t, z0, cuts=cuts, method=how, rtol=rtol, atol=atol,
+                     max_step=max_step, first_step=first_step, substeps=substeps,
+                     max_steps=max_steps, max_wall_time=max_wall_time)
     wall = _time.perf_counter() - start
+    states = traj.x[:x0.size]
     exit_, message = outcome(
         traj, problem.watch, problem.law_inputs,
         f"plant integration stopped after t = {traj.t[-1]:.6g}: {traj.message}"
         if traj.t.size else traj.message)
     updates = int(np.searchsorted(samples, traj.t[-1], side="right")) if traj.t.size else 0
     out = SimulationResponse(
-        traj.t, traj.y, traj.x, np.zeros((0, traj.t.size)), issiso=False,
+        traj.t, traj.y, states, np.zeros((0, traj.t.size)), issiso=False,
         output_labels=list(plant.output_labels) + list(ctrl.output_labels)
         + problem.error_labels,
         state_labels=list(plant.state_labels) + list(ctrl.state_labels), input_labels=[],
         title=f"sampled-data response, dt = {dt:g} s", sysname=f"{plant.name}+{ctrl.name}",
         params=eff, success=traj.status is Status.FINISHED, message=message, plot_inputs=False,
         return_x=bool(return_x), squeeze=squeeze, funnel_exit=exit_,
-        solver_stats=SampledStats(updates, traj.nfev, wall, method), dt=dt,
+        solver_stats=SampledStats(updates, traj.nfev, wall, method,
+                                  "numpy" if fast is None else "compiled", note), dt=dt,
         margin=traj.margin, status=traj.status)
     if traj.error is not None:
         traj.error.response = out
         raise traj.error
     no_failure = traj.status is Status.FINISHED or exit_ is not None
     return finish(out, on_exit, None if no_failure else message)
+
+
+def _compiled_form(loop: SampledLoop, eff: dict, compiled: bool | None, method: str,
+                   horizon: float) -> tuple:
+    """``(SampledForm or None, note)``: the loop's compiled form when `compiled` asks for it
+    and it is ready (None) or built now (True); ValueError with compiled=True when there is
+    none, and the reason as the note with None."""
+    if compiled is False:
+        return None, ""
+    try:
+        if method != "rk4":
+            raise _compiled.NotCompilable(f"method={method!r} runs on numpy; the compiled "
+                                          "form takes method='rk4'")
+        fast = _sampled.find_sampled(loop, eff, wait=bool(compiled), horizon=horizon)
+    except _compiled.NotCompilable as exc:
+        if compiled:
+            raise ValueError(f"compiled=True, but this sampled loop has no compiled form: "
+                             f"{exc}. Use compiled=None (the numpy path then)") from None
+        return None, str(exc)
+    if fast is None:
+        return None, ("the compiled form is not built yet; this run used numpy. "
+                      "simulate_sampled(..., compiled=True) builds it, and later runs, in "
+                      "this process or a new one, take it")
+    return fast, ""
 
 
 def _state(X0, sys, label) -> np.ndarray:

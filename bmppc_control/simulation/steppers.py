@@ -331,8 +331,10 @@ def select(method, radau_loop=None, *, rtol: float = 1e-6, atol: float = 1e-8,
 
     Parameters
     ----------
-    method : str or OdeSolver subclass
-        "CVODE", "rk4", one of :data:`SCIPY_METHODS`, or a scipy solver class.
+    method : str, OdeSolver subclass or Choice
+        "CVODE", "rk4", one of :data:`SCIPY_METHODS`, or a scipy solver class; a
+        :class:`Choice` a problem's backend made is taken as it is (a compiled sampled
+        loop's stepper).
     radau_loop : CompiledLoop, optional
         A compiled loop with its Radau (``loop.radau``): "Radau" (the name) then runs
         compiled with it; the class ``scipy.integrate.Radau`` keeps scipy's.
@@ -340,6 +342,8 @@ def select(method, radau_loop=None, *, rtol: float = 1e-6, atol: float = 1e-8,
         The stepper's options (`substeps` and `max_step` for "rk4", which takes no
         `first_step`: a ValueError).
     """
+    if isinstance(method, Choice):
+        return method
     tol = dict(rtol=rtol, atol=atol, max_step=max_step, first_step=first_step)
     if isinstance(method, str):
         if method == CVODE:
