@@ -285,7 +285,7 @@ def simulate_sampled(
     samples = t[0] + dt * np.arange(n_samples)      # t_0 and the sample instants before t_end
     samples = samples[samples < t[-1]]
     declared = breakpoint_cuts(subsystems(plant) + subsystems(ctrl), eff, t[0], t[-1], breakpoints)
-    first = SampledProblem(loop, eff, samples)
+    first = SampledProblem(loop, eff, samples[:1])    # the update at t_0 only
     if first.watched:
         first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
     select(method, rtol=rtol, atol=atol, max_step=max_step, first_step=first_step,

@@ -92,52 +92,53 @@ def _record(K, z, t, GX, GY, GM, m, n_p, u0, u1, P):
 def sampled_advance(S, K, z, z_old, edges, tops, grid, GX, GY, GM, sub0, max_step, mtop,
                     n_p, u0, u1, limit, watched, P):
     # S: t, t_old, top of the last step; K: part, next equal node, next output time, steps,
-    # rhs calls, part started, output times recorded. The parts are [edges[p], edges[p+1]],
-    # a sample instant at each inner edge; each takes `sub` equal steps (RK4Stepper's
-    # linspace) and a node at each output time inside it (their union).
+    # rhs calls, update pending at t, output times recorded. The parts are
+    # [edges[p], edges[p+1]], a sample instant at each inner edge, where the controller
+    # updates as soon as the part before it is done (so that a pause there, like the
+    # numpy path's budget check after its cut, leaves the state after the update); each
+    # part takes `sub` equal steps (RK4Stepper's linspace) and a node at each output time
+    # inside it (their union). One RK4 step per pass of the loop.
     taken = 0
     n_parts = edges.size - 1
     ng = grid.size
     while K[0] < n_parts:
         p = K[0]
         pa, pb, top = edges[p], edges[p + 1], tops[p]
-        if K[5] == 0:
-            K[5], K[1] = 1, 1
-            if p > 0:          # a sample instant: the controller's update, then its check
-                z[:] = update(pa, z, P)
-                m = margin_fn(pa, z, P) if watched else np.inf
-                if K[2] < ng and grid[K[2]] == pa:
-                    _record(K, z, pa, GX, GY, GM, m, n_p, u0, u1, P)
-                if not m > 0:
-                    return 2
-        sub = max(sub0, int(np.ceil((pb - pa) / max_step)))
-        step = (pb - pa) / sub
-        t = S[0]
-        while t < pb:
-            li = K[1]
-            nl = pb if li >= sub else li * step + pa
-            nxt = nl
-            gi = K[2]
-            if gi < ng and grid[gi] < nxt:
-                nxt = grid[gi]
-            z_old[:] = z
-            z[:] = rk4_step(t, z_old, nxt - t, top, n_p, u0, u1, P)
-            S[1], S[0], S[2] = t, nxt, top
-            K[3] += 1
-            K[4] += 4
-            taken += 1
-            if nxt == nl:
-                K[1] = li + 1
-            t = nxt
-            m = margin_fn(min(t, mtop), z, P) if watched else np.inf
-            if gi < ng and grid[gi] == t and (t < pb or p == n_parts - 1):
-                _record(K, z, t, GX, GY, GM, m, n_p, u0, u1, P)
+        if K[5] == 1:          # a sample instant: the controller's update, then its check
+            K[5] = 0
+            znew, m = update(pa, z, P)
+            z[:] = znew
+            if K[2] < ng and grid[K[2]] == pa:
+                _record(K, z, pa, GX, GY, GM, m, n_p, u0, u1, P)
             if not m > 0:
-                return 1
+                return 2
             if taken >= limit:
                 return 3
-        K[0] = p + 1
-        K[5] = 0
+        sub = max(sub0, int(np.ceil((pb - pa) / max_step)))
+        li, gi, t = K[1], K[2], S[0]
+        nl = pb if li >= sub else li * ((pb - pa) / sub) + pa
+        nxt = nl
+        if gi < ng and grid[gi] < nxt:
+            nxt = grid[gi]
+        z_old[:] = z
+        z[:] = rk4_step(t, z_old, nxt - t, top, n_p, u0, u1, P)
+        S[1], S[0], S[2] = t, nxt, top
+        K[3] += 1
+        K[4] += 4
+        taken += 1
+        if nxt == nl:
+            K[1] = li + 1
+        t = nxt
+        if t >= pb:
+            K[0], K[1] = p + 1, 1
+            K[5] = 1 if p + 1 < n_parts else 0
+        m = margin_fn(min(t, mtop), z, P) if watched else np.inf
+        if gi < ng and grid[gi] == t and (t < pb or p == n_parts - 1):
+            _record(K, z, t, GX, GY, GM, m, n_p, u0, u1, P)
+        if not m > 0:
+            return 1
+        if K[5] == 0 and taken >= limit:
+            return 3
     return 0
 '''
 
@@ -290,7 +291,8 @@ def _controller_step(b: Builder, d: _Diagram, params: dict, laws: list[int]) -> 
     body.append(f"yc = {d.output}")
     held = ", ".join(f"u{k}" for k in laws)
     body.append(f"held = np.concatenate(({held},))" if laws else "held = np.zeros(0)")
-    return _function("ctrl_step", "t, z, ue, P", body, "zn, yc, held")
+    body += ["mg = np.inf"] + _lines(d, 3)
+    return _function("ctrl_step", "t, z, ue, P", body, "zn, yc, held, mg")
 
 
 def _law_functions(loop: SampledLoop, d: _Diagram, lay: Layout, laws: list[int]) -> str:
@@ -326,7 +328,9 @@ def _law_functions(loop: SampledLoop, d: _Diagram, lay: Layout, laws: list[int])
 
 
 def _update(b: Builder, loop: SampledLoop, lay: Layout) -> str:
-    """``update``: the controller's update at a sample instant, on the driver's state."""
+    """``update``: the controller's update at a sample instant, on the driver's state, and
+    the funnel margin after it: the laws' own at t_k, whose inputs are then exactly what
+    ``law_in`` reads (x(t_k) and y_d(t_k) live, the rest just computed)."""
     c_in = np.array([loop.plant.output_labels.index(s) for s in loop.controller.input_labels],
                     dtype=np.int64)
     p_in = np.array([loop.controller.output_labels.index(s) for s in loop.plant.input_labels],
@@ -335,11 +339,11 @@ def _update(b: Builder, loop: SampledLoop, lay: Layout) -> str:
     body = ["out = z.copy()", f"out[{_sl(xc)}] = z[{_sl(nxt)}]",
             f"yp = plant_out(t, np.ascontiguousarray(z[0:{lay.n_p}]), "
             f"np.ascontiguousarray(z[{_sl(up)}]), P)",
-            f"zn, yc, held = ctrl_step(t, np.ascontiguousarray(out[{_sl(xc)}]), "
+            f"zn, yc, held, mg = ctrl_step(t, np.ascontiguousarray(out[{_sl(xc)}]), "
             f"yp[{b.name('I', c_in)}], P)",
             f"out[{_sl(up)}] = yc[{b.name('I', p_in)}]", f"out[{_sl(yc)}] = yc",
             f"out[{_sl(h)}] = held", f"out[{_sl(nxt)}] = zn"]
-    return _function("update", "t, z, P", body, "out")
+    return _function("update", "t, z, P", body, "out, mg")
 
 
 def generate(loop: SampledLoop, params: dict, horizon: float) -> tuple[Builder, str, Layout]:
@@ -541,7 +545,7 @@ class CompiledSampledStepper(Stepper):
         n, lay = self._grid.size, form.layout
         self._rows = (np.zeros((n, lay.size)), np.zeros((n, lay.ny_p)), np.zeros(n))
         self._S = np.array([t0, t0, tops[0]])
-        self._K = np.zeros(7, dtype=np.int64)
+        self._K = np.array([0, 1, 0, 0, 0, 0, 0], dtype=np.int64)
         self._z = np.array(x0, dtype=float)
         self._z_old = self._z.copy()
         self._sub0 = int(substeps)
@@ -591,7 +595,6 @@ class CompiledSampledProblem(Problem):
         self.form, self.loop, self.watch = form, loop, watch
         self.watched = bool(watch)
         self.samples = np.asarray(samples, dtype=float)
-        self._sample_set = frozenset(float(v) for v in self.samples)
         self.nx = form.layout.size
         self.error_labels, self._x1 = error_labels, x1
 
@@ -620,9 +623,10 @@ class CompiledSampledProblem(Problem):
                                                    max_step=max_step), "rk4", takes_grid=True)
 
     def cut(self, t, x):
-        if float(t) not in self._sample_set:
+        k = int(np.searchsorted(self.samples, float(t)))
+        if k == self.samples.size or self.samples[k] != float(t):     # a breakpoint
             return x
-        return self.form.call("update", t, x)
+        return self.form.call("update", t, x)[0]
 
     def rhs(self, t, x):
         lay = self.form.layout
