@@ -60,7 +60,7 @@ from ._loop import CompiledLoop
 from ._user import jitted
 
 #: Return codes of ``sampled_advance``.
-TARGET, EXIT, CUT_EXIT, PAUSE = 0, 1, 2, 3
+TARGET, EXIT, CUT_EXIT, PAUSE, DIVERGED = 0, 1, 2, 3, 4
 #: The generated functions, in the order they are compiled.
 FUNCTIONS = ("plant_out", "plant_core", "ctrl_step", "law_in", "margin_fn", "update",
              "rk4_step", "sampled_advance")
@@ -89,8 +89,16 @@ def _record(K, z, t, GX, GY, GM, m, n_p, u0, u1, P):
     K[2] += 1
 
 
+def _record_before(K, z, t, grid, GX, GY, GM, m, n_p, u0, u1, P):
+    # an advance that returns at a sample instant before its update records the output
+    # time there, if it is one, with the state before the update (the driver asks for
+    # every output time up to the advance's end)
+    if K[5] == 1 and K[2] < grid.size and grid[K[2]] == t:
+        _record(K, z, t, GX, GY, GM, m, n_p, u0, u1, P)
+
+
 def sampled_advance(S, K, z, z_old, edges, tops, grid, GX, GY, GM, sub0, max_step, mtop,
-                    n_p, u0, u1, limit, watched, P):
+                    n_p, n_run, u0, u1, limit, watched, P):
     # S: t, t_old, top of the last step; K: part, next equal node, next output time, steps,
     # rhs calls, update pending at t, output times recorded. The parts are
     # [edges[p], edges[p+1]], a sample instant at each inner edge, where the controller
@@ -105,8 +113,16 @@ def sampled_advance(S, K, z, z_old, edges, tops, grid, GX, GY, GM, sub0, max_ste
         p = K[0]
         pa, pb, top = edges[p], edges[p + 1], tops[p]
         if K[5] == 1:          # a sample instant: the controller's update, then its check
-            K[5] = 0
             znew, m = update(pa, z, P)
+            if not np.all(np.isfinite(znew[0:n_run])):
+                # the state diverged at the update (what the driver checks at a cut): a
+                # failure, at the state before it, after this advance's records up to it
+                if taken == 0:
+                    return 4
+                _record_before(K, z, pa, grid, GX, GY, GM,
+                               margin_fn(pa, z, P) if watched else np.inf, n_p, u0, u1, P)
+                return 3
+            K[5] = 0
             z[:] = znew
             if K[2] < ng and grid[K[2]] == pa:
                 _record(K, z, pa, GX, GY, GM, m, n_p, u0, u1, P)
@@ -136,6 +152,7 @@ def sampled_advance(S, K, z, z_old, edges, tops, grid, GX, GY, GM, sub0, max_ste
         if gi < ng and grid[gi] == t and (t < pb or p == n_parts - 1):
             _record(K, z, t, GX, GY, GM, m, n_p, u0, u1, P)
         if not m > 0:
+            _record_before(K, z, t, grid, GX, GY, GM, m, n_p, u0, u1, P)
             return 1
         if K[5] == 0 and taken >= limit:
             return 3
@@ -392,8 +409,8 @@ def _warm_up(fns: dict, lay: Layout, P: np.ndarray) -> None:
         fns["sampled_advance"](
             np.zeros(3), np.zeros(7, dtype=np.int64), z.copy(), z.copy(),
             np.array([0.0, 1e-9]), np.array([1e-9]), np.zeros(0), np.zeros((0, lay.size)),
-            np.zeros((0, lay.ny_p)), np.zeros(0), 1, np.inf, 1e-9, lay.n_p, up.start,
-            up.stop, 1, True, P)
+            np.zeros((0, lay.ny_p)), np.zeros(0), 1, np.inf, 1e-9, lay.n_p, lay.n_p + lay.n_c,
+            up.start, up.stop, 1, True, P)
     except ValueError as exc:   # a user function's value at the zero state: compiled all the same
         if not str(exc).startswith(USER_FAULT):
             raise
@@ -422,7 +439,8 @@ def _build(b: Builder, src: str, lay: Layout):
             space = vars(module)
             space.update(ns)
             jit = functools.partial(jit_cached, numba)
-        for name in ("_record",) + FUNCTIONS:       # callees by name: all dispatchers first
+        # callees by name: all dispatchers before any compiles
+        for name in ("_record", "_record_before") + FUNCTIONS:
             space[name] = jit(space[name])
         fns = {name: space[name] for name in FUNCTIONS}
         with LOCK:
@@ -558,13 +576,18 @@ class CompiledSampledStepper(Stepper):
         try:
             code = form.fns["sampled_advance"](
                 S, K, self._z, self._z_old, self._edges, self._tops, self._grid, *self._rows,
-                self._sub0, self._max_step, self._mtop, lay.n_p, up.start, up.stop,
+                self._sub0, self._max_step, self._mtop, lay.n_p, lay.n_p + lay.n_c, up.start,
+                up.stop,
                 int(min(self.PAUSE, steps_left)), self._watched, form.P)
         except ValueError as exc:
             form.raise_user_fault(exc, float(S[0]), self._z)
         work = dict(nsteps=int(K[3] - before[3]), nfev=int(K[4] - before[4]),
                     recorded=self._recorded(int(before[6]), int(K[6])))
         t_new = float(S[0])
+        if code == DIVERGED:        # the driver's own message for a cut that diverged
+            return Step(t_new, t_new, self._z.copy(), failure=(
+                f"the state is not finite at t = {t_new:.6g} s: a block diverged at its "
+                "update (a sampled controller unstable at its period, for example)"), **work)
         if code == CUT_EXIT:        # left at an update: the state after it, no interpolant
             return Step(t_new, t_new, self._z.copy(), **work)
         t_old = float(S[1])
