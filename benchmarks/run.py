@@ -23,13 +23,18 @@ median over repeats with its min and max.
 4. ``fault``: a 20 s paper run with the 40% actuator-effectiveness fault at
    5 s and seeded sensor noise (std 1e-6, held 0.01 s), against the paper
    example's hand-fused run.
-5. ``scaling`` (not run by default): wall time per simulated second for n in
+5. ``sampled``: the sampled-data paper run (held command, dt = 2e-4 s, where the
+   paper's design holds), 20 s, method "rk4" with one step a period, once its
+   compiled form is ready (the second call in a process whose cache holds it),
+   against the hand-fused run of the same process; the numpy path's run once, and
+   the largest difference of the compiled run's states from it.
+6. ``scaling`` (not run by default): wall time per simulated second for n in
    {1, 2, 4, 8} and m in {1, 2, 4} on a generic coupled chain whose stages are
    fast enough to track (``lag_chain``), each with a ``ppc_design`` design
    (actuator at 1.5x the ideal peak), compiled, over 20 s; each row also gives
    the design's time, its 3T verification and its band against the floor.
 
-Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault scaling]
+Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault sampled scaling]
 [--rows 8x4]``;
 results go to benchmarks/results.json.
 """
@@ -233,6 +238,29 @@ def fault(repeats: int) -> dict:
             "held": bool(resp.success), "nsteps": resp.solver_stats.nsteps}
 
 
+def sampled(repeats: int) -> dict:
+    """The sampled paper run (dt = 2e-4 s, 20 s, rk4, substeps 1), compiled and warm,
+    against the hand-fused run; the numpy path's run once; the machine's load."""
+    sc = bm.paper_example()
+    loop = bm.sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=2e-4)
+    load = os.getloadavg()[0]
+    start = time.perf_counter()
+    first = bm.simulate_sampled(loop, T, sc.X0, compiled=True)     # built, or loaded
+    first_s = time.perf_counter() - start
+    base = anchor(repeats)
+    resp, t = timed(lambda: bm.simulate_sampled(loop, T, sc.X0), repeats)
+    slow, t_numpy = timed(lambda: bm.simulate_sampled(loop, T, sc.X0, compiled=False), 1)
+    st = resp.solver_stats
+    return {"hand_fused_radau_s": base, "s": t, "ratio": ratio(t, base),
+            "first_call_s": first_s, "first_call_path": first.solver_stats.path,
+            "path": st.path, "method": st.method, "samples": st.samples, "nfev": st.nfev,
+            "held": bool(resp.success and resp.funnel_exit is None),
+            "numpy_path": {"s": t_numpy, "ratio": ratio(t_numpy, base),
+                           "path": slow.solver_stats.path, "nfev": slow.solver_stats.nfev},
+            "max_state_difference_vs_numpy": float(np.max(np.abs(resp.x - slow.x))),
+            "load_1min": [load, os.getloadavg()[0]]}
+
+
 def _compilable(loop) -> bool:
     try:
         bm.simulation.compiled.compile_loop(loop, wait=False)
@@ -307,7 +335,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--json", type=Path, default=HERE / "results.json")
-    p.add_argument("--only", nargs="*", default=["warm", "fresh", "sweep", "fault"])
+    p.add_argument("--only", nargs="*", default=["warm", "fresh", "sweep", "fault", "sampled"])
     p.add_argument("--rows", nargs="*", default=None, metavar="NxM",
                    help="scaling: only these (n, m) rows, e.g. 8x4, merged into the "
                         "results' table (default: every row)")
@@ -324,6 +352,8 @@ def main(argv=None) -> int:
         res["sweep"] = sweep(64, 2)
     if "fault" in a.only:
         res["fault"] = fault(a.repeats)
+    if "sampled" in a.only:
+        res["sampled"] = sampled(a.repeats)
     old = json.loads(a.json.read_text()) if a.json.exists() else {}
     old = old if "warm" in old or "fresh" in old else {}
     if "scaling" in a.only and a.rows is None:

@@ -154,3 +154,51 @@ def test_a_forward_euler_block_compiles_too():
     # held outputs differ (the numpy path's are the diverged update's)
     a.y, b.y = a.y[:, :-1], b.y[:, :-1]
     same(a, b)
+
+
+SESSION = """
+import json, time
+import numpy as np
+import bmppc_control as bm
+sc = bm.paper_example()
+loop = bm.sampled_loop(sc.plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=1e-3)
+T = np.linspace(0.0, 0.2, 21)
+def run():
+    s = bm.simulate_sampled(loop, T, sc.X0).solver_stats
+    return {"path": s.path, "note": s.note}
+calls = [run()]
+deadline = time.monotonic() + WAIT
+while calls[-1]["path"] != "compiled" and time.monotonic() < deadline:
+    time.sleep(1.0)
+    calls.append(run())
+print(json.dumps({"first": calls[0], "last": calls[-1], "calls": len(calls)}))
+"""
+
+
+def _session(tmp_path, wait: float) -> dict:
+    import json
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, "BMPPC_BACKGROUND_BUILD": "1",
+           "BMPPC_CACHE_DIR": str(tmp_path / "bmppc"), "NUMBA_CACHE_DIR": str(tmp_path / "numba")}
+    out = subprocess.run([sys.executable, "-c", SESSION.replace("WAIT", str(wait))],
+                         capture_output=True, text=True, env=env, timeout=wait + 300)
+    assert out.returncode == 0, out.stderr
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="background builds fork")
+def test_the_default_builds_in_the_background_and_later_processes_take_it(tmp_path):
+    """compiled=None in a fresh process with empty caches: the first run takes numpy and
+    starts the build; a later run of the session takes the compiled form, and so does a
+    second process's first run (from the disk cache)."""
+    first = _session(tmp_path, 600.0)
+    assert first["first"]["path"] == "numpy"
+    assert "being built in the background" in first["first"]["note"]
+    assert first["last"]["path"] == "compiled", first
+    assert "built in the background" in first["last"]["note"]
+    second = _session(tmp_path, 0.0)
+    assert second["first"]["path"] == "compiled" and second["first"]["note"] == ""

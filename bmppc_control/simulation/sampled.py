@@ -238,8 +238,10 @@ def simulate_sampled(
         held command, the controller's step and the loop over the sample periods,
         generated from the blocks' own compiled forms; the same RK4 steps as the
         numpy path, through the same driver). None (default): when it is ready
-        (built earlier in this process, or found in the disk cache), else numpy;
-        a run does not build it (``resp.solver_stats.note`` then says so). True:
+        (built earlier in this process, or found in the disk cache), else numpy,
+        and the form is built meanwhile in the background as :func:`simulate`'s
+        (a forked child builds it into the disk cache, a thread loads it; the
+        runs after it take it; ``resp.solver_stats.note`` says how it goes). True:
         build it if needed and wait (ValueError saying why when the loop or the
         method has none). False: never. ``resp.solver_stats.path`` says which ran.
 
@@ -331,25 +333,22 @@ def simulate_sampled(
 def _compiled_form(loop: SampledLoop, eff: dict, compiled: bool | None, method: str,
                    horizon: float) -> tuple:
     """``(SampledForm or None, note)``: the loop's compiled form when `compiled` asks for it
-    and it is ready (None) or built now (True); ValueError with compiled=True when there is
-    none, and the reason as the note with None."""
+    and it is ready (None: else a background build starts, as ``simulate``'s) or built now
+    (True); ValueError with compiled=True when there is none, and the reason as the note
+    with None."""
     if compiled is False:
         return None, ""
     try:
         if method != "rk4":
             raise _compiled.NotCompilable(f"method={method!r} runs on numpy; the compiled "
                                           "form takes method='rk4'")
-        fast = _sampled.find_sampled(loop, eff, wait=bool(compiled), horizon=horizon)
+        return _sampled.find_sampled(loop, eff, wait=bool(compiled),
+                                     background=compiled is None, horizon=horizon)
     except _compiled.NotCompilable as exc:
         if compiled:
             raise ValueError(f"compiled=True, but this sampled loop has no compiled form: "
                              f"{exc}. Use compiled=None (the numpy path then)") from None
         return None, str(exc)
-    if fast is None:
-        return None, ("the compiled form is not built yet; this run used numpy. "
-                      "simulate_sampled(..., compiled=True) builds it, and later runs, in "
-                      "this process or a new one, take it")
-    return fast, ""
 
 
 def _state(X0, sys, label) -> np.ndarray:

@@ -29,6 +29,7 @@ event finder on the record's RK4 interpolant.
 from __future__ import annotations
 
 import functools
+import importlib.metadata
 import os
 import threading
 import types
@@ -45,7 +46,8 @@ from ...blocks.wiring import subsystems
 from ..diagram import OrderedDiagram, feedthrough_inputs
 from ..driver import Problem
 from ..steppers import Choice, Step, Stepper
-from ._cache import cached_module, mark_built, on_disk
+from . import _background
+from ._cache import cache_key, cached_module, mark_built, on_disk
 from ._codegen import Builder, Site, const, emit
 from ._kernels import (
     BLOCK_KERNELS,
@@ -490,10 +492,12 @@ class SampledForm:
         CompiledLoop(None, self.P, self.calls).raise_user_fault(exc, float(t), z)
 
 
-def find_sampled(loop: SampledLoop, params: dict, *, wait: bool, horizon: float = 0.0
-                 ) -> SampledForm | None:
-    """The compiled form of `loop` under `params` (the run's parameters): built now when
-    `wait`, else only when it is ready (built in this process, or in the disk cache).
+def find_sampled(loop: SampledLoop, params: dict, *, wait: bool, background: bool = False,
+                 horizon: float = 0.0) -> tuple[SampledForm | None, str]:
+    """The compiled form of `loop` under `params` (the run's parameters), and the run's
+    note: built now when `wait`, else only when it is ready (built in this process, or in
+    the disk cache); with `background` a form that is not ready gets a background build
+    (:mod:`._background`, as ``simulate``'s loops do), which the note reports.
 
     Raises
     ------
@@ -504,17 +508,65 @@ def find_sampled(loop: SampledLoop, params: dict, *, wait: bool, horizon: float 
         raise NotCompilable('numba is not installed (pip install "bmppc_control[compiled]")')
     b, src, lay = generate(loop, params, horizon)
     key = _structure_key(b, src)
+    if wait:                # a build under way in the background: wait for its entry
+        _background.wait(key)
     with _CACHE_LOCK:
         fns = _CACHE.get(key)
     if fns is None:
-        if not (wait or on_disk(src, b.names)):
-            return None
+        busy = background and _background.busy(key)     # its thread loads the entry
+        if busy or not (wait or on_disk(src, b.names)):
+            note = _background_note(key, b, src, lay) if background else None
+            return None, note or NOT_BUILT_SAMPLED
         fns = _build(b, src, lay)
         with _CACHE_LOCK:
             fns = _CACHE.setdefault(key, fns)
     if isinstance(fns, NotCompilable):
         raise fns
-    return SampledForm(fns, b.vector(), lay, list(b.calls))
+    return SampledForm(fns, b.vector(), lay, list(b.calls)), _background.built_note(key)
+
+
+#: The note of a run on numpy whose compiled form is not built.
+NOT_BUILT_SAMPLED = ("the compiled form is not built yet; this run used numpy. "
+                     "simulate_sampled(..., compiled=True) builds it, and later runs, in "
+                     "this process or a new one, take it")
+
+
+def _background_note(key, b: Builder, src: str, lay: Layout) -> str:
+    """Start the background build of a form that is not ready (once), or say how it goes
+    or why there is none."""
+    known = _background.note(key)
+    if known is not None:
+        return known
+    try:
+        digest = cache_key(src, b.names, importlib.metadata.version("numba"))
+    except importlib.metadata.PackageNotFoundError:
+        digest = None
+    if digest is None:
+        return (f"{NOT_BUILT_SAMPLED}. No background build: a user function of the loop "
+                "reads objects other than numbers, arrays, modules and functions, so the "
+                "loop cannot be cached on disk")
+    return _background.start(key, f"bmppc_core_{digest}",
+                             functools.partial(_build_to_disk, b, src, lay),
+                             functools.partial(_load, key, b, src, lay))
+
+
+def _build_to_disk(b: Builder, src: str, lay: Layout) -> str:
+    """In the background build's child: "" once the form is in the disk cache, else why
+    not."""
+    out = _build(b, src, lay)
+    if isinstance(out, NotCompilable):
+        return str(out)
+    return "" if on_disk(src, b.names) else "the entry did not reach the disk cache"
+
+
+def _load(key, b: Builder, src: str, lay: Layout) -> str:
+    """In the parent, once the child built the entry: load it for the runs."""
+    fns = _build(b, src, lay)
+    if isinstance(fns, NotCompilable):
+        raise fns
+    with _CACHE_LOCK:
+        _CACHE.setdefault(key, fns)
+    return ""
 
 
 def _dense(form: SampledForm, t_old: float, z_old: np.ndarray, top: float,
