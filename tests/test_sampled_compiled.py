@@ -146,7 +146,8 @@ def test_a_forward_euler_block_compiles_too():
     fast = bm.sampled_loop(bm.paper_plant(), bm.pid_controller(25.0, 27.0, 8.0, m=2, tt=1e-5),
                            bm.saturation(5.0, m=2), None, bm.paper_example().reference,
                            dt=0.05)
-    a = bm.simulate_sampled(fast, T, x0, compiled=False, on_exit="quiet")
+    with np.errstate(over="ignore", invalid="ignore"):     # numpy overflows on the way
+        a = bm.simulate_sampled(fast, T, x0, compiled=False, on_exit="quiet")
     b = bm.simulate_sampled(fast, T, x0, compiled=True, on_exit="quiet")
     assert a.status == b.status == "failed" and "not finite" in b.message
     assert a.message == b.message
