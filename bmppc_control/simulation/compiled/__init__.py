@@ -34,6 +34,9 @@ The parts, one concern each:
 - :mod:`._cache`: numba's disk cache for it (keys, a private directory,
   verified files);
 - :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`;
+- :mod:`._sampled`: a sampled-data loop's compiled form (the plant under the held
+  command, the controller's step, the RK4 loop over the periods), its stepper and
+  problem (``simulate_sampled(..., compiled=...)``);
 - :mod:`._background`: a loop's build in a forked child while its first runs take
   numpy (``simulate``'s default; ``BMPPC_BACKGROUND_BUILD=0`` turns it off).
 """

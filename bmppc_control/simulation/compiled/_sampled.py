@@ -587,13 +587,21 @@ class CompiledSampledStepper(Stepper):
     The segment [t0, t_bound] is cut at the sample instants into parts, each taking
     `substeps` equal RK4 steps (more where they would be longer than `max_step`) and a
     node at each output time, as the numpy path's :class:`~..steppers.RK4Stepper` takes
-    them on each of its segments. At the start of each part after the first the
-    controller updates (the driver made the first part's update at its cut). An advance
-    stops at the first node whose funnel margin is not > 0, at the first update after
-    which it is not (a record of length zero, no interpolant), at `steps_left` or
+    them on each of its segments. At each sample instant the controller updates as soon
+    as the part before it is done (the driver made the first part's update at its cut).
+    An advance stops at the first node whose funnel margin is not > 0, at the first
+    update after which it is not (a record of length zero, no interpolant), at an update
+    that diverges (a failure, as the driver's cut reports one), at `steps_left` or
     :attr:`PAUSE` steps, or at t_bound; its :class:`~..steppers.Step` holds the last
     step, its RK4 interpolant, and the output times passed (recorded by the compiled
-    loop: states, plant outputs and margins).
+    loop: states, plant outputs and margins). A user function's fault is raised as its
+    UserFunctionError at the last node (the driver records the run's error).
+
+    Why a stepper of many periods, and not the numpy path's cut at every sample: a
+    driver segment costs tens of microseconds of Python, and the paper's run has 100,000
+    periods; so the driver's cuts are the breakpoints only, and this stepper's records
+    give the driver what it checks (the boundary rule at each record's end, its event
+    finder on the record's interpolant, the output rows).
     """
 
     #: RK4 steps per advance at most (the driver checks its budgets between advances).
