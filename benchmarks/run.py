@@ -258,7 +258,7 @@ def sampled(repeats: int) -> dict:
             "numpy_path": {"s": t_numpy, "ratio": ratio(t_numpy, base),
                            "path": slow.solver_stats.path, "nfev": slow.solver_stats.nfev},
             "max_state_difference_vs_numpy": float(np.max(np.abs(resp.x - slow.x))),
-            "load_1min": [load, os.getloadavg()[0]]}
+            "load_1min": [load, os.getloadavg()[0]], "date": time.strftime("%F")}
 
 
 def _compilable(loop) -> bool:
