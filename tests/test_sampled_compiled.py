@@ -157,6 +157,46 @@ def test_a_forward_euler_block_compiles_too():
     same(a, b)
 
 
+@pytest.mark.slow
+def test_a_plant_diagram_with_a_declared_breakpoint_compiles_too():
+    """The plant an interconnection (an actuator fault at 0.0501 s, between two samples,
+    which it declares as a breakpoint): the same run on both paths."""
+    import control as ct
+
+    from bmppc_control.blocks.faults import actuator_effectiveness, step_change
+
+    sc = bm.paper_example()
+    act = actuator_effectiveness(step_change(0.0501, 1.0, 0.6), 2)
+    plant = ct.interconnect([bm.paper_plant(input="ua"), act], inputs=act.input_labels,
+                            outputs=sc.plant.output_labels, name="faulty")
+    loop = bm.sampled_loop(plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=2e-4)
+    T = np.linspace(0.0, 0.2, 21)
+    a = bm.simulate_sampled(loop, T, sc.X0, compiled=False, on_exit="quiet")
+    b = bm.simulate_sampled(loop, T, sc.X0, compiled=True, on_exit="quiet")
+    same(a, b)
+
+
+@pytest.mark.slow
+def test_a_user_function_fault_is_reported_as_on_the_numpy_path():
+    """A plant function that returns NaN after t = 0.1: the compiled step's fault is
+    replayed on the plant's own functions, so the error names the same call."""
+    sc = bm.paper_example()
+
+    def f_bad(t, x):
+        return np.array([np.nan if t > 0.1 else 0.0, 0.0]) - x[:2]
+
+    plant = bm.strict_feedback_plant([lambda t, x: np.zeros(2), f_bad],
+                                     [lambda t, x: np.eye(2), lambda t, x: np.eye(2)], 2)
+    loop = bm.sampled_loop(plant, sc.law, sc.saturation, sc.sigma, sc.reference, dt=2e-4)
+    errors = []
+    for compiled in (False, True):
+        with pytest.raises(bm.UserFunctionError) as info:
+            bm.simulate_sampled(loop, np.linspace(0.0, 0.2, 21), sc.X0, compiled=compiled)
+        errors.append(info.value)
+    assert str(errors[0]) == str(errors[1]) and "f[1]" in str(errors[1])
+    assert errors[1].response.solver_stats.path == "compiled"
+
+
 SESSION = """
 import json, time
 import numpy as np

@@ -127,8 +127,12 @@ class SampledProblem(Problem):
 
     def rhs(self, t, x):
         dx = np.zeros(self.nx)
-        dx[:self.n_plant] = np.reshape(self._plant_rate(t, x[:self.n_plant], self.up), -1)
+        dx[:self.n_plant] = self.plant_rate(t, x[:self.n_plant], self.up)
         return dx
+
+    def plant_rate(self, t: float, xp: np.ndarray, up: np.ndarray) -> np.ndarray:
+        """The plant's rate at (t, xp) under the held input `up`, by its own functions."""
+        return np.reshape(self._plant_rate(t, xp, up), -1)
 
     def law_inputs(self, t, x) -> np.ndarray:
         """The laws' inputs at (t, x): x(t) and y_d(t) live, the rest held since t_k."""
@@ -297,8 +301,8 @@ def simulate_sampled(
         problem, z0, cuts, how = (SampledProblem(loop, eff, samples), x0,
                                   np.union1d(samples[1:], declared), method)
     else:
-        problem = _sampled.CompiledSampledProblem(fast, loop, samples, first.watch,
-                                                  first.error_labels, error_outputs(loop)[1])
+        problem = _sampled.CompiledSampledProblem(fast, loop, samples, first,
+                                                  error_outputs(loop)[1])
         z0, cuts, how = problem.start(x0), problem.cuts(declared), \
             problem.choice(substeps, max_step)
     start = _time.perf_counter()

@@ -45,7 +45,7 @@ from ...blocks.sampled import SampledLoop, update_factor
 from ...blocks.wiring import subsystems
 from ..diagram import OrderedDiagram, feedthrough_inputs
 from ..driver import Problem
-from ..steppers import Choice, Step, Stepper
+from ..steppers import Choice, RK4Stepper, Step, Stepper
 from . import _background
 from ._cache import cache_key, cached_module, mark_built, on_disk
 from ._codegen import Builder, Site, const, emit
@@ -609,10 +609,10 @@ class CompiledSampledStepper(Stepper):
 
     def __init__(self, rhs, t0: float, x0: np.ndarray, t_bound: float, *, form: SampledForm,
                  samples: np.ndarray, watched: bool, substeps: int = 1,
-                 max_step: float | None = None, grid: np.ndarray | None = None,
+                 max_step: float | None = None, replay=None, grid: np.ndarray | None = None,
                  top: float | None = None) -> None:
         t0, t_bound = float(t0), float(t_bound)
-        self._form, self._watched = form, bool(watched)
+        self._form, self._watched, self._replay = form, bool(watched), replay
         inner = samples[(samples > t0) & (samples < t_bound)]
         self._edges = np.ascontiguousarray(np.concatenate([[t0], inner, [t_bound]]))
         tops = np.nextafter(self._edges[1:], -np.inf)
@@ -640,7 +640,10 @@ class CompiledSampledStepper(Stepper):
                 up.stop,
                 int(min(self.PAUSE, steps_left)), self._watched, form.P)
         except ValueError as exc:
-            form.raise_user_fault(exc, float(S[0]), self._z)
+            t, z = float(S[0]), self._z.copy()
+            if self._replay is not None and K[5] == 0 and str(exc).startswith(USER_FAULT):
+                self._replay(t, z, *self._next_node())       # the fault, said exactly
+            form.raise_user_fault(exc, t, z)
         work = dict(nsteps=int(K[3] - before[3]), nfev=int(K[4] - before[4]),
                     recorded=self._recorded(int(before[6]), int(K[6])))
         t_new = float(S[0])
@@ -653,6 +656,17 @@ class CompiledSampledStepper(Stepper):
         t_old = float(S[1])
         dense = functools.partial(_dense, form, t_old, self._z_old.copy(), float(S[2]))
         return Step(t_old, t_new, self._z.copy(), dense, dense_nfev=4, **work)
+
+    def _next_node(self) -> tuple[float, float]:
+        """``(next node, top)`` of the step the compiled loop takes from where it is (its
+        choice of node, in Python)."""
+        K, p = self._K, int(self._K[0])
+        pa, pb = float(self._edges[p]), float(self._edges[p + 1])
+        sub = max(self._sub0, int(np.ceil((pb - pa) / self._max_step)))
+        nxt = pb if K[1] >= sub else K[1] * ((pb - pa) / sub) + pa
+        if K[2] < self._grid.size and self._grid[K[2]] < nxt:
+            nxt = float(self._grid[K[2]])
+        return nxt, float(self._tops[p])
 
     def _recorded(self, k0: int, k1: int) -> tuple | None:
         if k1 <= k0:
@@ -673,13 +687,24 @@ class CompiledSampledProblem(Problem):
 
     path = "compiled"
 
-    def __init__(self, form: SampledForm, loop: SampledLoop, samples: np.ndarray, watch,
-                 error_labels: list[str], x1: list[int]) -> None:
-        self.form, self.loop, self.watch = form, loop, watch
-        self.watched = bool(watch)
+    def __init__(self, form: SampledForm, loop: SampledLoop, samples: np.ndarray,
+                 numpy_problem, x1: list[int]) -> None:
+        self.form, self.loop, self.numpy_problem = form, loop, numpy_problem
+        self.watch = numpy_problem.watch
+        self.watched = bool(self.watch)
         self.samples = np.asarray(samples, dtype=float)
         self.nx = form.layout.size
-        self.error_labels, self._x1 = error_labels, x1
+        self.error_labels, self._x1 = numpy_problem.error_labels, x1
+
+    def replay(self, t: float, z: np.ndarray, t_next: float, top: float) -> None:
+        """The RK4 step from (t, z) to `t_next` on the plant's own functions (the numpy
+        path's), under the held input in z: where a user function faulted in the
+        compiled step, this raises its UserFunctionError at the stage that faulted."""
+        lay = self.form.layout
+        up = np.array(z[lay.part("up")])
+        rate = self.numpy_problem.plant_rate
+        RK4Stepper(lambda tt, xx: rate(tt, xx, up), t, np.array(z[:lay.n_p]), t_next,
+                   top=top).advance(1)
 
     def start(self, x0: np.ndarray) -> np.ndarray:
         """The driver's initial state from the plant's and controller's (the held values
@@ -703,7 +728,8 @@ class CompiledSampledProblem(Problem):
         """The driver's stepper for this problem (``method="rk4"``, compiled)."""
         return Choice(CompiledSampledStepper, dict(form=self.form, samples=self.samples,
                                                    watched=self.watched, substeps=substeps,
-                                                   max_step=max_step), "rk4", takes_grid=True)
+                                                   max_step=max_step, replay=self.replay),
+                      "rk4", takes_grid=True)
 
     def cut(self, t, x):
         k = int(np.searchsorted(self.samples, float(t)))
