@@ -50,3 +50,7 @@ def pytest_collection_modifyitems(config, items):
         path = Path(str(item.path))
         if path.suffix == ".ipynb" and notebook_is_slow(path):
             item.add_marker(pytest.mark.slow)
+    # the notebooks first: each is one long item (up to a minute and more), and with
+    # -n auto a long item taken last keeps one worker busy while the others idle (the
+    # rest keep their order, so a module's tests stay together)
+    items.sort(key=lambda item: Path(str(item.path)).suffix != ".ipynb")

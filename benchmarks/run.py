@@ -195,23 +195,27 @@ def _paper_case(dx):
     return sc.closed_loop, sc.X0
 
 
-def sweep(n_runs: int, n_jobs: int) -> dict:
+def sweep(n_runs: int, n_jobs: int, horizon: float = 20.0) -> dict:
+    """`n_runs` paper runs of `horizon` s from perturbed initial states on `n_jobs` workers,
+    against the same runs made one after the other with the hand-fused right-hand side."""
     rng = np.random.default_rng(0)
     cases = [tuple(d) for d in rng.uniform(-0.05, 0.05, (n_runs, 4))]
+    grid = T[T <= horizon]
     start = time.perf_counter()
-    fused = [solve_ivp(monolithic_rhs, (0, 20), np.append(Z0[:4] + np.asarray(d), 0.0),
-                       method="Radau", t_eval=T, rtol=1e-6, atol=1e-8) for d in cases]
+    fused = [solve_ivp(monolithic_rhs, (0, horizon), np.append(Z0[:4] + np.asarray(d), 0.0),
+                       method="Radau", t_eval=grid, rtol=1e-6, atol=1e-8) for d in cases]
     t_fused = time.perf_counter() - start
+    load = os.getloadavg()[0]
     start = time.perf_counter()
-    res = bm.sweep(_paper_case, cases, T, n_jobs=n_jobs, progress=False)
+    res = bm.sweep(_paper_case, cases, grid, n_jobs=n_jobs, progress=False)
     t_sweep = time.perf_counter() - start
     diff = max(float(np.max(np.abs(r.x[0:2] - f.y[0:2])))
                for r, f in zip(res.runs, fused, strict=True))
-    return {"runs": n_runs, "n_jobs": n_jobs, "hand_fused_sequential_s": t_fused,
-            "sweep_s": t_sweep, "ratio": t_sweep / t_fused,
+    return {"runs": n_runs, "horizon_s": horizon, "n_jobs": n_jobs,
+            "hand_fused_sequential_s": t_fused, "sweep_s": t_sweep, "ratio": t_sweep / t_fused,
             "all_success": all(res.column("success")),
             "paths": sorted({r.solver_stats.path for r in res.runs}),
-            "max_x1_difference_vs_hand_fused": diff}
+            "max_x1_difference_vs_hand_fused": diff, "load_1min": [load, os.getloadavg()[0]]}
 
 
 def fault(repeats: int) -> dict:
@@ -322,6 +326,7 @@ def main(argv=None) -> int:
         res["fresh"] = fresh(a.repeats)
     if "sweep" in a.only:
         res["sweep"] = sweep(64, 2)
+        res["sweep_10s"] = sweep(64, 2, 10.0)
     if "fault" in a.only:
         res["fault"] = fault(a.repeats)
     old = json.loads(a.json.read_text()) if a.json.exists() else {}

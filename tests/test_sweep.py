@@ -231,3 +231,56 @@ def test_a_dying_dask_worker_does_not_hang_the_sweep():
     assert res.column("status") == ["held", "failed", "held"]
     assert "KilledWorker" in res.rows[1]["message"]
     assert res.runs[0] is not None and res.runs[1] is None and res.runs[2] is not None
+
+
+_FORK_CHECK = r"""
+import json, os, sys, threading
+import numpy as np
+from bmppc_control import paper_example, sweep
+from bmppc_control.paper.example import PAPER_X0
+
+sys.modules["json"].bmppc_mark = "set before the sweep"    # a fork keeps it, a new interpreter not
+parent, offset = os.getpid(), 0.01                          # build is a closure over offset
+
+def where(case):
+    sc = paper_example(X0=PAPER_X0 + offset * case)
+    return sc.closed_loop, sc.X0
+
+def run(label):
+    log = []
+    build = lambda case: (print(json.dumps([os.getpid(), getattr(json, "bmppc_mark", None)]),
+                                file=open(sys.argv[1], "a")), where(case))[1]
+    res = sweep(build, [0.0, 1.0, -1.0, 2.0], [0.0, 0.5], n_jobs=2, progress=False,
+                compiled=False)
+    seen = [json.loads(line) for line in open(sys.argv[1])]
+    os.remove(sys.argv[1])
+    return {"label": label, "held": res.column("held"), "seen": seen, "parent": parent}
+
+out = [run("alone")]
+stop = threading.Event()
+threading.Thread(target=stop.wait, daemon=True).start()     # another thread: no fork
+out.append(run("with a thread"))
+stop.set()
+print(json.dumps(out))
+"""
+
+
+def test_local_workers_are_forks_unless_another_thread_runs(tmp_path):
+    """backend=None on Linux in a process with no other thread: the workers are forks (they
+    keep what this process set, and a closure `build` runs there unpickled); with another
+    thread running, they are loky's new interpreters (a fork could inherit a held lock)."""
+    import json
+    import subprocess
+    import sys
+
+    if not sys.platform.startswith("linux"):
+        pytest.skip("forked workers are used on Linux only")
+    out = subprocess.run([sys.executable, "-c", _FORK_CHECK, str(tmp_path / "log.txt")],
+                         capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr
+    alone, threaded = json.loads(out.stdout.strip().splitlines()[-1])
+    for res in (alone, threaded):
+        assert res["held"] == [True] * 4
+        assert len(res["seen"]) == 4 and all(pid != res["parent"] for pid, _ in res["seen"])
+    assert all(mark == "set before the sweep" for _, mark in alone["seen"])
+    assert all(mark is None for _, mark in threaded["seen"])

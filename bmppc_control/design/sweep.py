@@ -27,6 +27,7 @@ from ..blocks.modification import SigmaGenerator
 from ..blocks.wiring import subsystems
 from ..simulation import simulate, simulate_keywords
 from ..simulation.status import Status
+from . import _forked
 
 
 @dataclass
@@ -224,30 +225,43 @@ def _prebuild(build, case) -> None:
         pass
 
 
-def _prebuild_all(build, cases: list, n_jobs: int, backend: str | None) -> None:
-    """:func:`_prebuild` each case: several at once, one per worker process, when the
-    runs go to local worker processes (joblib's loky); else here, one after the other.
-
-    Each worker writes the disk cache every run then loads from (in about a second),
-    and keeps the form it built for the runs it takes. The loop-independent kernels
-    compile in each worker too, so two structures take about the time of the longer
-    build rather than of both (the Monte Carlo study's take 61 s and 22 s one after
-    the other on a slow 2-core machine; the whole study took 127-129 s with them side
-    by side, 152-161 s before). A worker that dies here leaves the building to this
-    process.
-    """
-    import joblib
+def _local(backend: str | None) -> bool:
+    """Whether the runs go to local worker processes: joblib's loky, by name or as the
+    active default."""
     from joblib.parallel import get_active_backend
 
-    workers = min(len(cases), joblib.effective_n_jobs(n_jobs))
-    local = backend in (None, "loky") and type(get_active_backend()[0]).__name__ == "LokyBackend"
-    if workers > 1 and local:
-        try:
+    return backend in (None, "loky") and \
+        type(get_active_backend()[0]).__name__ == "LokyBackend"
+
+
+def _prebuild_all(build, cases: list, workers: int, backend: str | None, forked: bool
+                  ) -> None:
+    """:func:`_prebuild` each case: several at once, one per worker process, when the
+    runs go to local worker processes; else here, one after the other.
+
+    With forked workers (:mod:`._forked`) a single case builds here, so that every
+    worker is forked with its compiled form loaded. Otherwise each worker writes the
+    disk cache every run then loads from (in about a second), and keeps the form it
+    built for the runs it takes. The loop-independent kernels compile in each worker
+    too, so two structures take about the time of the longer build rather than of
+    both (the Monte Carlo study's take 61 s and 22 s one after the other on a slow
+    2-core machine; the whole study took 127-129 s with them side by side, 152-161 s
+    before). A worker that dies here leaves the building to this process.
+    """
+    import joblib
+
+    workers = min(len(cases), workers)
+    try:
+        if forked and workers > 1:
+            list(_forked.start(lambda k: _prebuild(build, cases[k]), range(len(cases)),
+                               workers))
+            return
+        if workers > 1 and _local(backend) and not forked:
             joblib.Parallel(n_jobs=workers, backend="loky")(
                 joblib.delayed(_prebuild)(build, case) for case in cases)
             return
-        except _worker_deaths():
-            pass
+    except _worker_deaths():
+        pass
     for case in cases:
         _prebuild(build, case)
 
@@ -279,10 +293,15 @@ def sweep(
     progress : bool, optional
         Show a tqdm progress bar (terminal or Jupyter).
     backend : str, optional
-        A joblib backend name: None for local processes ("loky"), "threading",
+        A joblib backend name: None for local processes, "loky", "threading",
         or "dask" for a Dask cluster (needs ``bmppc_control[distributed]`` and
         an active ``dask.distributed.Client``). A backend set with
-        ``joblib.parallel_config`` is honoured when `backend` is None.
+        ``joblib.parallel_config`` is honoured when `backend` is None. With
+        None, on Linux, in a process that runs no other thread, the workers
+        are forks of this process: they start at once with its imports and
+        with the compiled form the sweep built here (a new interpreter, as
+        "loky" starts, takes a few seconds to import and load it), and
+        `build` need not be picklable. Elsewhere None means "loky".
     case_timeout : float, optional
         Wall-time limit (s) of one case, `build` and the simulation together;
         a case past it is a failed row (:class:`CaseTimeout`). Enforced by a
@@ -351,20 +370,32 @@ def sweep(
     cases = list(cases)
     if prebuild is None:
         prebuild = cases[:1] if case_timeout is None else []
+    workers = min(len(cases), joblib.effective_n_jobs(n_jobs)) if cases else 1
+    # local workers are forks of this process where that is safe (._forked)
+    forked = backend is None and _local(None) and _forked.usable(workers)
     if simulate_options.get("compiled") is not False:
-        _prebuild_all(build, list(prebuild), n_jobs, backend)
+        _prebuild_all(build, list(prebuild), workers, backend, forked)
     runs: list = [None] * len(cases)
     rows: list = [None] * len(cases)
     bar = None
-    if progress:
-        from tqdm.auto import tqdm
 
-        bar = tqdm(total=len(cases), desc="sweep", unit="run")
-    def run(indices, workers):
-        jobs = (joblib.delayed(_indexed)(k, build, cases[k], T, simulate_options, case_timeout)
+    def open_bar():
+        nonlocal bar
+        if progress and bar is None:     # after a fork: its monitor thread is not forked
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=len(cases), desc="sweep", unit="run")
+
+    def run(indices, n):
+        if forked and _forked.usable(n):
+            done = _forked.start(lambda k: _indexed(k, build, cases[k], T, simulate_options,
+                                                    case_timeout), indices, n)
+        else:
+            done = joblib.Parallel(n_jobs=n, return_as="generator_unordered")(
+                joblib.delayed(_indexed)(k, build, cases[k], T, simulate_options, case_timeout)
                 for k in indices)
-        for k, resp, row in joblib.Parallel(n_jobs=workers, return_as="generator_unordered")(
-                jobs):
+        open_bar()
+        for k, resp, row in done:
             runs[k], rows[k] = resp, row
             if bar is not None:
                 bar.update(1)
@@ -382,6 +413,7 @@ def sweep(
                              "(e.g. Client(LocalCluster()))") from None
         futures = {client.submit(_indexed, k, build, c, T, simulate_options, case_timeout,
                                  pure=False): k for k, c in enumerate(cases)}
+        open_bar()
         try:
             for fut in as_completed(futures):
                 k = futures[fut]
@@ -404,7 +436,7 @@ def sweep(
         deaths = _worker_deaths()
         with joblib.parallel_config(backend=backend) if backend is not None else nullcontext():
             try:
-                run(range(len(cases)), n_jobs)
+                run(range(len(cases)), workers)
             except deaths:
                 # a case killed its worker: run the unfinished ones one at a time, each in
                 # a worker of its own, so that only the case that kills is lost
