@@ -174,11 +174,7 @@ def g_untyped(t, x):            # numba does not compile getattr
     return getattr(np, "eye")(1)
 
 def bad_loop():
-    rho = bm.ExponentialPerformance(1.0, 0.05, 1.0)
-    return bm.closed_loop(bm.strict_feedback_plant([f], [g_untyped], 1),
-                          bm.ppc_law(1.0, 0.5, 2.0, [rho], m=1),
-                          bm.saturation(2.0, m=1), bm.sigma_generator(1, 5.0, 2.0, 0.0, 1.0),
-                          reference=yd)
+    return loop(g_untyped)
 
 notes = [bm.simulate(bad_loop(), [0.0, 0.01], [0.2]).solver_stats.note]
 deadline = time.monotonic() + 600

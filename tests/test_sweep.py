@@ -256,19 +256,21 @@ def run(label):
     os.remove(sys.argv[1])
     return {"label": label, "held": res.column("held"), "seen": seen, "parent": parent}
 
-out = [run("alone")]
 stop = threading.Event()
-threading.Thread(target=stop.wait, daemon=True).start()     # another thread: no fork
-out.append(run("with a thread"))
+threading.Thread(target=stop.wait, daemon=True).start()     # as a Jupyter kernel's: forks
+out = [run("with a daemon thread")]
+threading.Thread(target=stop.wait).start()                  # may be in a BLAS call: no fork
+out.append(run("with another thread"))
 stop.set()
 print(json.dumps(out))
 """
 
 
 def test_local_workers_are_forks_unless_another_thread_runs(tmp_path):
-    """backend=None on Linux in a process with no other thread: the workers are forks (they
-    keep what this process set, and a closure `build` runs there unpickled); with another
-    thread running, they are loky's new interpreters (a fork could inherit a held lock)."""
+    """backend=None on Linux, with only daemon threads besides this one (a Jupyter
+    kernel's): the workers are forks (they keep what this process set, and a closure
+    `build` runs there unpickled); with another thread running, which may be inside a
+    threaded BLAS call a fork would leave hanging, they are loky's new interpreters."""
     import json
     import subprocess
     import sys

@@ -230,6 +230,37 @@ def _working_threads() -> list[str]:
     return [t.name for t in threading.enumerate() if t is not me and not t.daemon]
 
 
+def fork_hazards() -> list[str]:
+    """The threads of this process that forbid a fork (see the module's text): empty when
+    a fork is safe as far as threads go. The one rule for every fork the package makes
+    (this module's builds, :func:`~bmppc_control.sweep`'s workers)."""
+    return _working_threads()
+
+
+@contextlib.contextmanager
+def fork_locks():
+    """Hold, for a fork made inside, the locks a child may need: the package's compile
+    lock and numba's compiler lock, waiting for them (a thread loading a compiled loop
+    holds them for about a second), so that no other thread holds either in the child;
+    Python's warning on any fork of a process with threads is silenced meanwhile."""
+    import warnings
+
+    from ._kernels import LOCK
+
+    numba_lock = _numba_lock()
+    with LOCK:
+        if numba_lock is not None:
+            numba_lock._lock.acquire()
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=r".*fork\(\)",
+                                        category=DeprecationWarning)
+                yield
+        finally:
+            if numba_lock is not None:
+                numba_lock._lock.release()
+
+
 def _not_built(why: str) -> str:
     """The note of a run on numpy whose loop gets no background build now, and why."""
     from ._kernels import NOT_BUILT
