@@ -1,4 +1,5 @@
-"""The compiled loop's Radau IIA integrator (bmppc_control.simulation._radau), checked on its own.
+"""The compiled loop's Radau IIA integrator (bmppc_control.simulation.compiled._radau), checked
+on its own.
 
 The method's constants against the Butcher tableau written here, and the
 integrator itself (run as plain Python on a hand-written ``core``: the same
@@ -10,7 +11,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from bmppc_control.simulation import _radau
+from bmppc_control.simulation.compiled import _radau
 
 S6 = np.sqrt(6.0)
 # Radau IIA, three stages (Hairer and Wanner, Table IV.5.6)

@@ -1,7 +1,7 @@
 """The simulation layer: one driver for every kind of run.
 
 - :mod:`.steppers`: scipy's solvers, SUNDIALS CVODE and fixed-step RK4, and
-  the Radau IIA compiled with a loop (:mod:`._radau`), each advance returning
+  the Radau IIA compiled with a loop (:mod:`.compiled._radau`), each advance returning
   an immutable record of what it did; :func:`~.steppers.select` chooses one;
 - :mod:`.driver`: the integration loop over the segments between cut instants:
   work counters, budgets, the output grid, the funnel watch (one boundary rule,

@@ -26,6 +26,7 @@ from ..blocks.conditions import merge_params
 from ..blocks.law import FunnelLaw
 from . import _control_api
 from . import compiled as _compiled
+from .compiled._problem import CompiledProblem
 from .diagram import OrderedDiagram, run_copy
 from .driver import Problem, integrate
 from .options import (
@@ -118,52 +119,6 @@ class LoopProblem(Problem):
         u = self.ufun(t)
         ulist, y = self._signals(t, x, u)
         return y, u, (self.watch.worst(t, ulist)[0] if self.watched else np.inf)
-
-
-class CompiledProblem(Problem):
-    """The same loop evaluated by its compiled form (right-hand side, outputs, margin in
-    one call); the exit's details come from the blocks' own functions."""
-
-    path = "compiled"
-
-    def __init__(self, fast: _compiled.CompiledLoop, numpy_loop: LoopProblem) -> None:
-        self.fast, self.numpy_loop = fast, numpy_loop
-        # "Radau" on a compiled loop: the same method compiled with it (steppers.select)
-        self.radau_loop = fast
-        self.nx, self.watched = numpy_loop.nx, numpy_loop.watched
-        d = numpy_loop.diagram
-        # the loop's outputs read [block outputs y; block inputs C y + B u]
-        self._out = d._out_map @ np.vstack([np.eye(d._ny), d._C])
-        self._out_u = d._out_map @ np.vstack([np.zeros((d._ny, d._B.shape[1])), d._B])
-        self._ufun = numpy_loop.ufun
-
-    def rhs(self, t, x):
-        return self.fast.rhs(t, x)
-
-    def law_inputs(self, t, x) -> np.ndarray:
-        return self.numpy_loop.law_inputs(t, x)
-
-    def margin(self, t, x) -> float:
-        return self.fast.margin(t, x)
-
-
-    def observe(self, t, x):
-        _, yb, mg = self.fast._eval(t, x)
-        u = self._ufun(t)
-        return self._out @ yb + self._out_u @ u, u, mg
-
-    def observe_many(self, ts, X, recorded=None):
-        if recorded is None:          # not from the compiled integrator: one call each
-            return super().observe_many(ts, X)
-        Yb, M = recorded              # what the compiled core gave at those times
-        n = M.size
-        if self.watched:
-            bad = np.flatnonzero(~(M > 0))
-            n = int(bad[0]) + 1 if bad.size else n
-        ni = self._out_u.shape[1]
-        U = np.array([self._ufun(float(tt)) for tt in ts[:n]]).reshape(n, ni) if ni else \
-            np.zeros((n, 0))
-        return Yb[:n] @ self._out.T + U @ self._out_u.T, U, M[:n].copy()
 
 
 def _ordered(sys: NonlinearIOSystem, params: dict) -> OrderedDiagram | None:

@@ -35,9 +35,10 @@ from typing import NoReturn
 import numpy as np
 
 from .._errors import UserFunctionError
-from . import _radau
+from .compiled import _radau
 from .status import RUN_STATUSES, Status
-from .steppers import Choice, Step, Stepper, clipped, select
+from .step import Step, Stepper, clipped
+from .steppers import Choice, select
 
 #: A solver that fails where the funnel margin is below this has stalled at a funnel
 #: boundary (Status.STALLED): it could not advance, and no crossing was located. Above

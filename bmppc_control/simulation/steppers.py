@@ -1,4 +1,4 @@
-"""Steppers: each advance returns an immutable record of what it did.
+"""Steppers: each advance returns an immutable record of what it did (:mod:`.step`).
 
 The driver (:mod:`bmppc_control.simulation.driver`) owns the rest: it adds up
 the counters, checks the budgets, records the output times, watches the funnel
@@ -9,11 +9,12 @@ integrates ``rhs(t, x)``:
   internal step per advance, its own interpolant over that step;
 - :class:`ScipyStepper`: any ``scipy.integrate.OdeSolver``, one step per
   advance, its dense output;
-- :class:`CompiledRadauStepper`: Radau IIA compiled with a compiled loop
-  (:mod:`bmppc_control.simulation._radau`), which takes up to 256 steps in one
-  advance, records the output times they pass from their dense output, stops
-  at the first step that ends outside a funnel and bisects the crossing on it
-  (its own crossing, which the driver checks by the one boundary rule);
+- :class:`~.compiled._stepper.CompiledRadauStepper` (in :mod:`.compiled`, with the
+  integrator it runs, :mod:`bmppc_control.simulation.compiled._radau`): Radau IIA
+  compiled with a loop, which takes up to 256 steps in one advance, records the
+  output times they pass from their dense output, stops at the first step that
+  ends outside a funnel and bisects the crossing on it (its own crossing, which
+  the driver checks by the one boundary rule);
 - :class:`RK4Stepper`: classical fixed-step RK4 through the output times
   (the sampled-data default); its interpolant re-steps from the step's start.
 
@@ -22,17 +23,13 @@ integrates ``rhs(t, x)``:
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, OdeSolver, Radau
 
-from . import _radau
-
-Rhs = Callable[[float, np.ndarray], np.ndarray]
-Margin = Callable[[float, np.ndarray], float]
-Dense = Callable[[float], np.ndarray]
+from .compiled._stepper import CompiledRadauStepper, RadauDense
+from .step import Dense, Margin, Rhs, Step, Stepper, clipped
 
 #: scipy's solvers, selectable by name.
 SCIPY_METHODS: dict[str, type[OdeSolver]] = {
@@ -40,72 +37,6 @@ SCIPY_METHODS: dict[str, type[OdeSolver]] = {
 }
 #: The name of SUNDIALS CVODE (BDF, variable order 1-5) in ``method=``.
 CVODE = "CVODE"
-
-
-@dataclass(frozen=True)
-class Step:
-    """What one advance of a stepper did.
-
-    Attributes
-    ----------
-    t_old, t_new : float
-        The advance's last step spans [t_old, t_new] (an advance of several steps
-        passed its earlier ones).
-    y : ndarray
-        The state at `t_new`.
-    dense : callable or None
-        ``dense(t)``, the state at t in [t_old, t_new], valid until the next advance
-        (None: the stepper has none).
-    nsteps, nfev, njev, nlu : int
-        Accepted steps and work done by this advance.
-    dense_nfev : int
-        Right-hand-side calls per call of `dense` (RK4 re-steps; 0 for a polynomial).
-    crossing : float or None
-        Where the integrator located a margin crossing by itself, within its last
-        step (the driver checks it by its boundary rule).
-    recorded : tuple or None
-        ``(ts, X, evaluated)``: output times the advance recorded itself, the states
-        there (rows) and what it evaluated there (the signal vectors and margins).
-    failure : str or None
-        The integrator's message when it failed (no step was accepted then).
-    fault : Exception or None
-        A user function's fault inside compiled code (the driver replays it).
-    """
-
-    t_old: float
-    t_new: float
-    y: np.ndarray
-    dense: Dense | None = None
-    nsteps: int = 0
-    nfev: int = 0
-    njev: int = 0
-    nlu: int = 0
-    dense_nfev: int = 0
-    crossing: float | None = None
-    recorded: tuple | None = None
-    failure: str | None = None
-    fault: Exception | None = None
-
-
-def clipped(fn, top: float | None):
-    """`fn(t, x)` reading time at most `top` (None: as it is)."""
-    if fn is None or top is None:
-        return fn
-    return lambda tt, xx: fn(min(tt, top), xx)
-
-
-class Stepper:
-    """One integration segment [t0, t_bound], advanced by :meth:`advance`.
-
-    Every stepper takes ``rhs(t, x)`` and ``top``, the latest time it evaluates
-    it at: one bit before a cut, where the blocks jump, so a stage at
-    ``t_bound`` reads the values held before the jump (:func:`clipped`). It keeps
-    its integrator; what an advance did comes back as a :class:`Step`.
-    """
-
-    def advance(self, steps_left: int) -> Step:
-        """Take at least one step (at most `steps_left` where the stepper batches)."""
-        raise NotImplementedError
 
 
 class CvodeStepper(Stepper):
@@ -178,89 +109,6 @@ class ScipyStepper(Stepper):
             return Step(float(s.t), float(s.t), np.array(s.y), failure=str(message), **counts)
         return Step(float(s.t_old), float(s.t), np.array(s.y), s.dense_output(), nsteps=1,
                     **counts)
-
-
-@dataclass(frozen=True)
-class RadauDense:
-    """The compiled Radau's dense output over one step, copied out of its state:
-    ``y(t_old + s h) = y_old + s Q[0] + s^2 Q[1] + s^3 Q[2]``."""
-
-    t_old: float
-    h: float
-    y_old: np.ndarray
-    Q: np.ndarray = field(repr=False)
-
-    def __call__(self, tq: float) -> np.ndarray:
-        s = (tq - self.t_old) / self.h
-        Q = self.Q
-        return self.y_old + s * (Q[0] + s * (Q[1] + s * Q[2]))
-
-
-class CompiledRadauStepper(Stepper):
-    """Radau IIA compiled with the loop: up to :attr:`PAUSE` accepted steps an advance.
-
-    The integrator's state lives in arrays this stepper owns and the compiled
-    code updates at each accepted step, so a user function's fault inside a
-    step leaves the last accepted step in place: the advance then returns it
-    with the fault, which the driver replays (:func:`select`'s ``replay``).
-    The output times the steps of an advance pass are recorded by the compiled
-    code from each step's dense output (:attr:`Step.recorded`).
-    """
-
-    #: Accepted steps per advance at most (the driver checks its budgets between them).
-    PAUSE = 256
-    #: What the kernel's return codes mean (:mod:`._radau`): the one place they are read.
-    FAILURE = {_radau.RADAU_FAILED: "Radau: required step size is less than spacing "
-                                    "between numbers"}
-
-    def __init__(self, rhs: Rhs, t0: float, x0: np.ndarray, t_bound: float, *, loop,
-                 watched: bool, rtol: float, atol: float, max_step: float | None = None,
-                 first_step: float | None = None, grid: np.ndarray | None = None,
-                 top: float | None = None) -> None:
-        self._loop, self._watched = loop, watched
-        self.t_bound = float(t_bound)
-        self._top = self.t_bound if top is None else float(top)
-        self._tol = (float(rtol), float(atol), np.inf if max_step is None else float(max_step))
-        grid = np.zeros(0) if grid is None else np.asarray(grid, dtype=float)
-        self._grid = np.ascontiguousarray(grid[(grid > t0) & (grid <= self.t_bound)])
-        self._rows = _radau.grid_arrays(self._grid, np.size(x0), loop.ny)
-        self._state = _radau.radau_state(float(t0), np.array(x0, dtype=float),
-                                         float(first_step or 0.0))
-
-    def advance(self, steps_left: int) -> Step:
-        S, K = self._state[0], self._state[1]
-        rtol, atol, max_step = self._tol
-        before = K.copy()
-        fault = None
-        code = _radau.RADAU_TARGET
-        try:
-            code = self._loop.radau(*self._state, self._loop.P, self._grid, *self._rows,
-                                    self.t_bound, self._top, rtol, atol, max_step,
-                                    min(self.PAUSE, steps_left), self._watched)
-        except Exception as exc:  # noqa: BLE001 - a user function's fault: replayed
-            fault = exc
-        work = K - before
-        y, y_old, Q = self._state[2], self._state[3], self._state[6]
-        t_old, t_new = float(S[1]), float(S[0])
-        failure = self.FAILURE.get(code)
-        return Step(
-            t_old, t_new, y.copy(),
-            RadauDense(t_old, float(S[8]), y_old.copy(), Q.copy()) if K[5] == 1 else None,
-            nsteps=int(work[0]), nfev=int(work[1]), njev=int(work[2]), nlu=int(work[3]),
-            crossing=float(S[6]) if code == _radau.RADAU_EXIT else None,
-            recorded=self._recorded(int(before[6]), int(K[6])),
-            failure=None if failure is None else f"{failure} (t = {t_new:.9g} s)",
-            fault=fault)
-
-    def _recorded(self, k0: int, k1: int) -> tuple | None:
-        if k1 <= k0:
-            return None
-        X, YG, MG = self._rows
-        return self._grid[k0:k1].copy(), X[k0:k1].copy(), (YG[k0:k1].copy(), MG[k0:k1].copy())
-
-    def raise_fault(self, exc: Exception, t: float, x: np.ndarray):
-        """Raise the user's error of `exc`, a fault of the compiled code, at (t, x)."""
-        self._loop.raise_user_fault(exc, t, x)
 
 
 def _rk4_step(f: Rhs, t: float, x: np.ndarray, h: float) -> np.ndarray:

@@ -34,6 +34,12 @@ The parts, one concern each:
 - :mod:`._cache`: numba's disk cache for it (keys, a private directory,
   verified files);
 - :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`;
+- :mod:`._radau`: the Radau IIA integrator compiled with each loop (its loop-dependent
+  part is text appended to the generated module);
+- :mod:`._stepper`: :class:`~._stepper.CompiledRadauStepper`, that integrator as the
+  driver advances it (chosen by :func:`~bmppc_control.simulation.steppers.select`);
+- :mod:`._problem`: :class:`~._problem.CompiledProblem`, a compiled loop as the driver
+  integrates it (:func:`~bmppc_control.simulate` makes it);
 - :mod:`._background`: a loop's build in a forked child while its first runs take
   numpy (``simulate``'s default; ``BMPPC_BACKGROUND_BUILD=0`` turns it off).
 """

@@ -41,7 +41,7 @@ from ._user import stable
 _SOURCES = ("blocks/law.py", "blocks/mappings.py", "blocks/performance.py",
             "blocks/baselines.py", "blocks/linear.py", "blocks/saturation.py",
             "blocks/modification.py", "blocks/plants.py", "blocks/faults.py",
-            "simulation/_radau.py", "simulation/compiled/_cache.py",
+            "simulation/compiled/_radau.py", "simulation/compiled/_cache.py",
             "simulation/compiled/_codegen.py", "simulation/compiled/_kernels.py",
             "simulation/compiled/_loop.py", "simulation/compiled/_user.py",
             "simulation/compiled/_params.py",

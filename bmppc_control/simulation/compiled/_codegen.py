@@ -30,7 +30,7 @@ from ...blocks.performance import ExponentialPerformance
 from ...blocks.plants import StrictFeedbackPlant
 from ...blocks.reference import ReferenceSignal
 from ...blocks.saturation import Saturation
-from .. import _radau
+from . import _radau
 from ._kernels import USER_FAULT, NotCompilable
 from ._params import CONSTRUCTOR, layout
 from ._user import UserFunction, described

@@ -32,9 +32,8 @@ from ...blocks.modification import (
 from ...blocks.performance import exponential_rho
 from ...blocks.plants import disturbed_step, strict_feedback_step
 from ...blocks.saturation import saturate
-from .. import _radau
 from ..options import interpolated_inputs
-from . import _params
+from . import _params, _radau
 
 #: Prefix of the error the generated wiring raises for a bad value of a user function.
 USER_FAULT = "bmppc-user-function:"

@@ -16,9 +16,8 @@ from control import InterconnectedSystem
 from ..._errors import UserFunctionError, checked_call
 from ..._warnings import CacheWarning
 from ...blocks.plants import disturbed_step, strict_feedback_step
-from .. import _radau
 from ..diagram import OrderedDiagram, feedthrough_inputs
-from . import _background
+from . import _background, _radau
 from ._cache import cache_key, cached_module, mark_built, on_disk, remove_entry
 from ._codegen import Builder, Site, const, emit, source
 from ._kernels import (
@@ -55,7 +54,8 @@ class CompiledLoop:
         #: Length of the signal vector ``y`` (``core``'s second value).
         self.ny = int(ny)
 
-    def _eval(self, t: float, z: np.ndarray):
+    def evaluate(self, t: float, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
+        """``(dz/dt, block outputs y, margin)`` at (t, z), from one call of the core."""
         # one signature only (C-contiguous float64), so the disk cache always applies
         z = np.ascontiguousarray(z, dtype=float)
         try:
@@ -79,18 +79,18 @@ class CompiledLoop:
 
     def rhs(self, t: float, z: np.ndarray) -> np.ndarray:
         """dz/dt at (t, z)."""
-        return self._eval(t, z)[0]
+        return self.evaluate(t, z)[0]
 
     def margin(self, t: float, z: np.ndarray) -> float:
         """Funnel margin at (t, z)."""
-        return self._eval(t, z)[2]
+        return self.evaluate(t, z)[2]
 
     def grid(self, ts: np.ndarray, Z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Block outputs (rows) and margins at the columns of Z."""
         Y = np.empty((0, ts.size))
         M = np.empty(ts.size)
         for j in range(ts.size):
-            _, y, M[j] = self._eval(ts[j], Z[:, j])
+            _, y, M[j] = self.evaluate(ts[j], Z[:, j])
             if j == 0:
                 Y = np.empty((y.size, ts.size))
             Y[:, j] = y
