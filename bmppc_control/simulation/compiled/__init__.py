@@ -27,12 +27,15 @@ Install with ``pip install "bmppc_control[compiled]"`` (numba).
 
 The parts, one concern each:
 
-- :mod:`._kernels`: the block kernels and their registration with numba;
+- :mod:`._kernels`: the registry of compiled forms (:func:`~._kernels.compiled_form`,
+  dispatched by block class) and numba's registration of what they call;
+- :mod:`._forms`: each block kind's compiled form, in one place: its kernels, the
+  writer of its lines, and what they call;
 - :mod:`._user`: the user's functions, described stably and compiled as they are;
 - :mod:`._params`: a plant's parameters as its compiled functions read them;
 - :mod:`._codegen`: the generated wiring of one loop;
-- :mod:`._cache`: numba's disk cache for it (keys, a private directory,
-  verified files);
+- :mod:`._cache`: numba's disk cache for it (keys derived from what is registered,
+  a private directory, verified files);
 - :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`;
 - :mod:`._radau`: the Radau IIA integrator compiled with each loop (its loop-dependent
   part is text appended to the generated module);
@@ -44,6 +47,7 @@ The parts, one concern each:
   numpy (``simulate``'s default; ``BMPPC_BACKGROUND_BUILD=0`` turns it off).
 """
 
+from . import _forms  # noqa: F401 - registers every block kind's compiled form, first
 from ._cache import cache_dir
 from ._kernels import NOT_BUILT, USER_FAULT, NotCompilable, available
 from ._loop import CompiledLoop, compile_loop, find_loop

@@ -1,38 +1,32 @@
-"""The block kernels compiled code calls, and numba's registration of them.
+"""The registry of compiled forms, and numba's registration of what they call.
 
-The blocks' own functions (:data:`KERNELS`) are registered with numba as
-they are; the block kernels wire one block's functions to the run-time
-parameter vector P and are compiled once per machine (numba's disk cache).
+Each block kind's compiled form is registered once, in :mod:`._forms`, with
+:func:`compiled_form`: the function that writes the block's lines of the
+generated wiring, and the functions those lines need, declared beside it:
+
+- ``uses``: the blocks' own functions (the equations, in ``blocks/``) and the
+  helpers the kernels call, registered with numba as they are
+  (``register_jitable``); those the generated lines call by name are bound in
+  the generated module too;
+- ``kernels``: the block kernels, which wire one block's functions to the
+  run-time parameter vector P; the generated lines call them by name, and they
+  are compiled once per machine (numba's disk cache).
+
+:func:`emit` dispatches on the block's class (``functools.singledispatch``:
+the most specific registered class wins, so a subclass of a registered kind
+gets its parent's form unless it registers one of its own); :func:`forms` is
+what is registered, read by :func:`numba_module` and by the cache key
+(:func:`._cache.key_files`).
 """
 
 from __future__ import annotations
 
-import importlib.metadata
+import functools
 import importlib.util
 import threading
+from collections.abc import Callable
+from dataclasses import dataclass
 
-import numpy as np
-
-from ...blocks.baselines import refmod_rate, refmod_states
-from ...blocks.faults import (
-    effective_input,
-    hold_index,
-    measured,
-    step_value,
-)
-from ...blocks.law import funnel_margin, recursion, split_law_input, step_margins
-from ...blocks.linear import pid_command, pid_inputs, pid_rate
-from ...blocks.mappings import LOG, TAN, guarded, log_value, tan_value
-from ...blocks.modification import (
-    enhancement_term,
-    input_norm,
-    saturation_deficiency,
-    sigma_rate,
-)
-from ...blocks.performance import exponential_rho
-from ...blocks.plants import disturbed_step, strict_feedback_step
-from ...blocks.saturation import saturate
-from ..options import interpolated_inputs
 from . import _params, _radau
 
 #: Prefix of the error the generated wiring raises for a bad value of a user function.
@@ -54,153 +48,111 @@ NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
              "simulate(..., compiled=True) builds it (15-35 s) and later runs, in this "
              "process or a new one, take it")
 
-#: The blocks' own functions that compiled code calls (registered with numba as they are).
-_KERNELS = (guarded, log_value, tan_value, exponential_rho, recursion, split_law_input,
-            step_margins, funnel_margin, saturate, input_norm, saturation_deficiency,
-            enhancement_term, sigma_rate, strict_feedback_step, step_value, effective_input,
-            hold_index, measured, refmod_rate, refmod_states, pid_command, pid_inputs, pid_rate,
-            interpolated_inputs, disturbed_step)
 
-# Block kernels: the wiring of one block's functions to the run-time parameter
-# vector P (its slice starts at o). They are compiled once per machine (numba's
-# disk cache); the generated per-loop code only calls them.
-_LOG_SC = LOG.guard
-_TAN_SC = TAN.guard
+@dataclass(frozen=True)
+class Form:
+    """One block kind's compiled form (see :func:`compiled_form`).
 
+    Attributes
+    ----------
+    write : callable
+        ``write(b, block, at)``: appends the block's lines to the builder `b`
+        (:class:`._codegen.Builder`) for the block at the site `at`
+        (:class:`._codegen.Site`); raises NotCompilable when this block has none.
+    label : str
+        The kind's word in the comment that heads the block's lines
+        (``# plant 'plant'``).
+    uses : tuple of callable
+        Functions registered with numba as they are (``register_jitable``).
+    kernels : tuple of callable
+        Block kernels, compiled once (numba's disk cache) and called by name.
+    """
 
-def _map_log(s):
-    return guarded(s, log_value, _LOG_SC)
+    write: Callable
+    label: str
+    uses: tuple = ()
+    kernels: tuple = ()
 
-
-def _map_tan(s):
-    return guarded(s, tan_value, _TAN_SC)
-
-
-def _law_parts(t, u, P, o, n, m):
-    nm = n * m
-    x, yd, sigma = split_law_input(u, n, m)
-    base = exponential_rho(t, P[o:o + nm].reshape(n, m), P[o + nm:o + 2 * nm].reshape(n, m),
-                           P[o + 2 * nm:o + 3 * nm].reshape(n, m))
-    k = P[o + 3 * nm:o + 3 * nm + n]
-    eta = P[o + 3 * nm + n:o + 4 * nm + n].reshape(n, m)
-    return np.ascontiguousarray(x), yd.copy(), base, sigma, k, eta
-
-
-def _law_log(t, u, P, o, n, m):
-    x, yd, base, sigma, k, eta = _law_parts(t, u, P, o, n, m)
-    xi, alpha, funnel = recursion(x, yd, base, sigma, k, eta, _map_log)
-    return alpha[n - 1].copy(), funnel_margin(xi, funnel)
+    def __call__(self, block, b, at) -> None:
+        marks = b.mark()
+        if at.gather is not None:
+            b.out.append(f"{at.u} = {at.gather}")
+        self.write(b, block, at)
+        b.head(marks, f"# {self.label} {block.name!r}", at.k)
 
 
-def _law_tan(t, u, P, o, n, m):
-    x, yd, base, sigma, k, eta = _law_parts(t, u, P, o, n, m)
-    xi, alpha, funnel = recursion(x, yd, base, sigma, k, eta, _map_tan)
-    return alpha[n - 1].copy(), funnel_margin(xi, funnel)
+@functools.singledispatch
+def emit(block, b, at) -> None:
+    """Write the lines of `block` at the site `at` into the builder `b`, by the compiled
+    form registered for its class (:func:`compiled_form`), or raise NotCompilable saying
+    why not."""
+    raise NotCompilable(f"block {block.name!r} ({type(block).__name__}) has no compiled form")
 
 
-def _standard_input(u, n, m):
-    """A sigma-free law's input ``[x, yd]`` laid out as BM-PPC's, with sigma = 0 (its
-    eta are zeros in P): the standard PPC law is (12)-(18) with sigma = 0."""
-    out = np.zeros(n * m + m + 1)
-    out[:n * m + m] = u[:n * m + m]
+def forms() -> list[Form]:
+    """The registered compiled forms, each once, in the order they were registered."""
+    seen: list[Form] = []
+    for fn in emit.registry.values():
+        if isinstance(fn, Form) and fn not in seen:
+            seen.append(fn)
+    return seen
+
+
+def registered_functions() -> list[Callable]:
+    """Every function a registered form names: its writer, its uses and its kernels."""
+    out: list[Callable] = []
+    for form in forms():
+        for fn in (form.write, *form.uses, *form.kernels):
+            if fn not in out:
+                out.append(fn)
     return out
 
 
-def _refmod_input(u, n, m):
-    """The reference-modified law's input as BM-PPC's: x - sigma_i, yd, and sigma = 0."""
-    x, yd, _ = refmod_states(u, n, m)
-    out = np.zeros(n * m + m + 1)
-    out[:n * m] = x.reshape(n * m)
-    out[n * m:n * m + m] = yd
-    return out
+def compiled_form(*kinds: type, label: str, uses: tuple = (), kernels: tuple = ()):
+    """Register the decorated ``write(b, block, at)`` as the compiled form of the block
+    classes `kinds` (and their subclasses without a form of their own), with the
+    functions it needs: `uses` (registered with numba as they are) and `kernels`
+    (block kernels, called by name from the generated lines; one name, one function).
+
+    Returns the decorator; it returns ``write`` unchanged.
+    """
+    def register(write: Callable) -> Callable:
+        form = Form(write, label, tuple(uses), tuple(kernels))
+        named = {fn.__name__: fn for other in forms() for fn in other.kernels}
+        for fn in form.kernels:
+            if named.get(fn.__name__, fn) is not fn:
+                raise ValueError(f"the kernel name {fn.__name__!r} is taken by another form")
+        for kind in kinds:
+            emit.register(kind, form)
+        return write
+    return register
 
 
-def _refmod(z, u, P, o, n, m):
-    return refmod_rate(np.ascontiguousarray(z).reshape(n, m), u[:m], u[m:2 * m],
-                       P[o]).reshape(n * m)
-
-
-def _pid_parts(z, u, P, o, m, d, rd):
-    # P[o:]: kp, ki, kd, tt (m each); inputs x1, (x2 when d), yd, (yd_d1 when rd), usat
-    x1, x2, yd, ydd, usat = pid_inputs(u, m, d, rd)
-    e, v = pid_command(x1, x2, yd, ydd, z, P[o:o + m], P[o + 2 * m:o + 3 * m])
-    return e, v, usat
-
-
-def _pid_out(z, u, P, o, m, d, rd, aw):
-    return _pid_parts(z, u, P, o, m, d, rd)[1]
-
-
-def _pid(z, u, P, o, m, d, rd, aw):
-    e, v, usat = _pid_parts(z, u, P, o, m, d, rd)
-    return pid_rate(e, v, usat, P[o + m:o + 2 * m], P[o + 3 * m:o + 4 * m], aw)
-
-
-def _inputs(t, P, o, ni):
-    # P[o]: where the table starts in P, P[o + 1]: its times; then one row per input
-    start, rows = int(P[o]), int(P[o + 1])
-    return interpolated_inputs(t, P[start:start + rows],
-                               P[start + rows:start + rows * (1 + ni)].reshape(ni, rows))
-
-
-def _schedule(t, P, o, k):
-    # a step change in P (Builder.steps): P[o] its instant, then the k values before it
-    # and the k after it
-    return step_value(t, P[o], P[o + 1:o + 1 + k], P[o + 1 + k:o + 1 + 2 * k])
-
-
-def _sat_step(t, u, P, o, m):
-    return saturate(u, _schedule(t, P, o, m))
-
-
-def _sigma(s, u, P, o, m, norm):
-    return sigma_rate(s, u[:m], u[m:], P[o], P[o + 1], P[o + 2], P[o + 3], norm)
-
-
-def _sat(u, P, o, m):
-    return saturate(u, P[o:o + m])
-
-
-def _matvec(M, v):
-    return M @ v
-
-
-def _effect(t, u, P, o, m):
-    return effective_input(_schedule(t, P, o, m), u)
-
-
-def _noise(t, u, P, o, nm):
-    # P[o]: dt, then std; then where the table of samples starts in P and its rows
-    start, rows = int(P[o + 1 + nm]), int(P[o + 2 + nm])
-    k = min(hold_index(t, P[o]), rows - 1)
-    return measured(u, P[o + 1:o + 1 + nm], P[start + k * nm:start + (k + 1) * nm])
-
-
-BLOCK_KERNELS = {}
-_registered = False
+#: The compiled kernels by name (bound in each generated module), filled by numba_module.
+BLOCK_KERNELS: dict = {}
+_base_registered = False
+#: The functions registered with numba so far (a form registered later is added then).
+_JITABLE: set = set()
 #: Compiling is serialized (threads of a Dask cluster may build the same loop at once).
 LOCK = threading.RLock()
 
 
 def numba_module():
+    """numba, with every registered form's functions registered (NotCompilable without
+    numba)."""
     with LOCK:
         return _numba_locked()
 
 
 def _numba_locked():
-    global _registered
     try:
         import numba
         from numba.extending import register_jitable
     except ImportError:
         raise NotCompilable(
             'numba is not installed (pip install "bmppc_control[compiled]")') from None
-    if not _registered:
-        for fn in _KERNELS + (_law_parts, _map_log, _map_tan, _pid_parts, _schedule):
-            register_jitable(fn)
-        for fn in (_law_log, _law_tan, _sigma, _sat, _matvec, _effect, _noise, _standard_input,
-                   _refmod_input, _refmod, _pid_out, _pid, _sat_step, _inputs, _schedule):
-            BLOCK_KERNELS[fn.__name__] = jit_cached(numba, fn)
+    global _base_registered
+    if not _base_registered:
         # the integrator's loop-independent helpers: compiled once, cached by numba
         for name, fn in _radau.helpers().items():
             register_jitable(fn)          # for the helpers that call each other
@@ -209,8 +161,27 @@ def _numba_locked():
         # a plant's params as its functions read them (params["mass"], at run time)
         _params.register(numba)
         BLOCK_KERNELS[_params.CONSTRUCTOR] = _params.constructor()
-        _registered = True
+        _base_registered = True
+    registered = forms()
+    for form in registered:           # first every function the kernels call
+        for fn in form.uses:
+            if fn not in _JITABLE:
+                register_jitable(fn)
+                _JITABLE.add(fn)
+    for form in registered:
+        for fn in form.kernels:
+            if fn.__name__ not in BLOCK_KERNELS:
+                BLOCK_KERNELS[fn.__name__] = jit_cached(numba, fn)
     return numba
+
+
+def bound_names() -> dict:
+    """The names the generated module binds: the forms' uses, then the compiled kernels
+    (after :func:`numba_module`)."""
+    names = {fn.__name__: fn for form in forms() for fn in form.uses}
+    names.update(BLOCK_KERNELS)
+    return names
+
 
 def is_typing_error(numba, exc: Exception) -> bool:
     """numba's own compile errors (a function it cannot type), as opposed to a cache fault."""
@@ -226,3 +197,10 @@ def jit_cached(numba, fn):
         if "cannot cache" not in str(exc):
             raise
         return numba.njit(fn)
+
+
+__all__ = [
+    "available", "BLOCK_KERNELS", "bound_names", "compiled_form", "emit", "Form", "forms",
+    "is_typing_error", "jit_cached", "LOCK", "NOT_BUILT", "NotCompilable", "numba_module",
+    "registered_functions", "USER_FAULT",
+]

@@ -15,18 +15,19 @@ from control import InterconnectedSystem
 
 from ..._errors import UserFunctionError, checked_call
 from ..._warnings import CacheWarning
-from ...blocks.plants import disturbed_step, strict_feedback_step
 from ..diagram import OrderedDiagram, feedthrough_inputs
 from . import _background, _radau
 from ._cache import cache_key, cached_module, mark_built, on_disk, remove_entry
-from ._codegen import Builder, Site, const, emit, source
+from ._codegen import Builder, Site, const, source
+from ._forms import LoopInputs
 from ._kernels import (
-    BLOCK_KERNELS,
     LOCK,
     NOT_BUILT,
     USER_FAULT,
     NotCompilable,
     available,
+    bound_names,
+    emit,
     is_typing_error,
     jit_cached,
     numba_module,
@@ -156,33 +157,8 @@ def find_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         raise NotCompilable(str(exc)) from None
     if not available():
         raise NotCompilable('numba is not installed (pip install "bmppc_control[compiled]")')
-    C, B = diagram._C, diagram._B
-    b = Builder()
-    if sys.ninputs:     # the loop inputs ue at t: the run's table, interpolated
-        t_in, U = inputs if inputs is not None else (np.array([0.0, max(horizon, 1.0)]),
-                                                      np.zeros((sys.ninputs, 2)))
-        b.out.append(f"ue = _inputs(t, P, {_input_table(b, t_in, U)}, {b.offset(sys.ninputs)})")
-    gathers = {}
-    for k, (sub, _, us, _) in enumerate(diagram._blocks):
-        rows = C[us]
-        if sub.ninputs == 0:
-            gathers[k] = None
-        elif np.any(B[us]):    # from the loop inputs too
-            gathers[k] = f"{b.name('M', const(rows))} @ y + {b.name('B', const(B[us]))} @ ue"
-        elif np.all(np.count_nonzero(rows, axis=1) == 1) and np.all(rows[rows != 0] == 1):
-            gathers[k] = f"y[{b.name('I', np.argmax(rows != 0, axis=1).astype(np.int64))}]"
-        else:
-            gathers[k] = f"{b.name('M', const(rows))} @ y"
-    for k in diagram.order:
-        sub, xs, _, ys = diagram._blocks[k]
-        if gathers[k] is not None and np.any(feedthrough_inputs(sub)):
-            b.out.append(f"u{k} = {gathers[k]}")
-        emit(b, sub, Site(k, xs, ys, f"u{k}", params, horizon))
-    rhs_gather = [f"u{k} = {gathers[k]}" for k, blk in enumerate(diagram._blocks)
-                  if blk[0].nstates and gathers[k] is not None]
+    b, rhs_gather, key = _wiring(sys, diagram, params, horizon, inputs)
     nx, ny = sys.nstates, diagram._ny
-    key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
-           tuple(diagram.order))
     P = b.vector()
     src = source(b, rhs_gather, nx, ny)
     if wait:                # a build under way in the background: wait for its entry
@@ -204,6 +180,39 @@ def find_loop(sys: InterconnectedSystem, params: dict | None = None, *,
         raise compiled
     core, radau = compiled
     return CompiledLoop(core, P, b.calls, radau, ny), _background.built_note(key)
+
+
+def _wiring(sys, diagram, params, horizon: float, inputs) -> tuple[Builder, list, tuple]:
+    """The generated wiring of `sys`: the builder with every block's lines (in evaluation
+    order), the gathers of the stateful blocks' inputs for the rates, and the loop's
+    structural key (one compiled loop per key)."""
+    C, B = diagram._C, diagram._B
+    b = Builder()
+    if sys.ninputs:     # the loop inputs ue at t: the run's table, interpolated
+        t_in, U = inputs if inputs is not None else (np.array([0.0, max(horizon, 1.0)]),
+                                                      np.zeros((sys.ninputs, 2)))
+        emit(LoopInputs(t_in, U), b, Site(-1, slice(0, 0), slice(0, 0), "ue", params, horizon))
+    gathers = {}
+    for k, (sub, _, us, _) in enumerate(diagram._blocks):
+        rows = C[us]
+        if sub.ninputs == 0:
+            gathers[k] = None
+        elif np.any(B[us]):    # from the loop inputs too
+            gathers[k] = f"{b.name('M', const(rows))} @ y + {b.name('B', const(B[us]))} @ ue"
+        elif np.all(np.count_nonzero(rows, axis=1) == 1) and np.all(rows[rows != 0] == 1):
+            gathers[k] = f"y[{b.name('I', np.argmax(rows != 0, axis=1).astype(np.int64))}]"
+        else:
+            gathers[k] = f"{b.name('M', const(rows))} @ y"
+    for k in diagram.order:
+        sub, xs, _, ys = diagram._blocks[k]
+        gather = gathers[k] if np.any(feedthrough_inputs(sub)) else None
+        emit(sub, b, Site(k, xs, ys, f"u{k}", params, horizon, gather))
+    rhs_gather = [line for k, blk in enumerate(diagram._blocks)
+                  if blk[0].nstates and gathers[k] is not None
+                  for line in (b.heads[k], f"u{k} = {gathers[k]}")]
+    key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
+           tuple(diagram.order))
+    return b, rhs_gather, key
 
 
 def _background_note(key, b: Builder, rhs_gather: list, nx: int, ny: int) -> str:
@@ -260,16 +269,6 @@ def _load(key, *args) -> str:
     return "numba compiled it again here: its disk cache could not be loaded" if missed else ""
 
 
-def _input_table(b: Builder, t: np.ndarray, U: np.ndarray) -> str:
-    """Put the loop inputs' table in P's tail (times, then each input's row); return the
-    offset of its start and length."""
-    t, U = np.asarray(t, dtype=float).reshape(-1), np.asarray(U, dtype=float)
-    o = b.size
-    b.param([0.0, t.size])
-    b.tails.append((o, np.concatenate([t, U.reshape(-1)])))
-    return b.offset(o)
-
-
 def _settle(future: Future, *args) -> None:
     """Build a loop into `future` (the core, or the NotCompilable saying why not)."""
     try:
@@ -288,9 +287,7 @@ def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
                      for k, v in b.names.items()}
     except NotCompilable as exc:
         return exc
-    ns = {"np": np, "strict_feedback_step": strict_feedback_step,
-          "disturbed_step": disturbed_step, **BLOCK_KERNELS,
-          **names, "O": np.array(b.ints, dtype=np.int64)}
+    ns = {"np": np, **bound_names(), **names, "O": np.array(b.ints, dtype=np.int64)}
     src = source(b, rhs_gather, nx, ny)
     P = b.vector()
     for attempt in (0, 1):
