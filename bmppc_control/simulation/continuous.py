@@ -14,7 +14,6 @@ from __future__ import annotations
 import inspect
 import time as _time
 import warnings
-from dataclasses import dataclass
 
 import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem
@@ -23,12 +22,12 @@ from scipy.integrate import OdeSolver
 
 from .._warnings import SampledReferenceWarning
 from ..blocks.conditions import merge_params
-from ..blocks.law import FunnelLaw
 from . import _control_api
 from . import compiled as _compiled
 from .compiled._problem import CompiledProblem
 from .diagram import OrderedDiagram, run_copy
 from .driver import Problem, integrate
+from .model import LoopModel
 from .options import (
     ALIASES,
     breakpoint_cuts,
@@ -45,51 +44,39 @@ from .steppers import select
 from .watch import FunnelWatch
 
 
-@dataclass
-class _Block:
-    sys: NonlinearIOSystem
-    states: slice
-    inputs: slice
-
-
-def _blocks(sys: NonlinearIOSystem) -> list[_Block]:
-    if not isinstance(sys, InterconnectedSystem):
-        return [_Block(sys, slice(0, sys.nstates), slice(0, sys.ninputs))]
-    out, xi, ui = [], 0, 0
-    for sub in sys.syslist:
-        if isinstance(sub, InterconnectedSystem) and any(
-                isinstance(b.sys, FunnelLaw) for b in _blocks(sub)):
-            raise ValueError(
-                f"subsystem {sub.name!r} nests a funnel law inside another interconnect; "
-                "flatten it (pass its blocks to control.interconnect directly) so that "
-                "simulate can watch the funnels")
-        out.append(_Block(sub, slice(xi, xi + sub.nstates), slice(ui, ui + sub.ninputs)))
-        xi += sub.nstates
-        ui += sub.ninputs
-    return out
+def _model(sys: NonlinearIOSystem) -> LoopModel:
+    """The loop's structure, refused when a funnel law is nested where the watch cannot
+    see its inputs."""
+    model = LoopModel.of(sys)
+    if model.nested_laws:
+        raise ValueError(
+            f"subsystem {model.nested_laws[0]!r} nests a funnel law inside another "
+            "interconnect; flatten it (pass its blocks to control.interconnect directly) so "
+            "that simulate can watch the funnels")
+    return model
 
 
 class LoopProblem(Problem):
     """A loop evaluated by its blocks' own numpy functions, under one run's parameters.
 
-    One dependency-ordered pass (:class:`~bmppc_control.simulation.diagram.OrderedDiagram`)
+    The loop is given by its structure (`model`, :class:`~.model.LoopModel`). One
+    dependency-ordered pass (:class:`~bmppc_control.simulation.diagram.OrderedDiagram`)
     where the diagram allows it, else python-control's repeated passes for a
     diagram with an algebraic loop, or the system itself when it is one block,
     both on a private copy (:func:`~bmppc_control.simulation.diagram.run_copy`):
     `sys` is never changed.
     """
 
-    def __init__(self, sys: NonlinearIOSystem, params: dict, watch: FunnelWatch,
-                 ufun) -> None:
-        self.sys, self.watch, self.ufun = sys, watch, ufun
+    def __init__(self, model: LoopModel, params: dict, watch: FunnelWatch, ufun) -> None:
+        sys = model.sys
+        self.sys, self.model, self.watch, self.ufun = sys, model, watch, ufun
         self.nx, self.watched = sys.nstates, bool(watch)
-        self.diagram = _ordered(sys, params)
+        self.diagram = OrderedDiagram(sys, params, model) if model.order is not None else None
         self.path = "ordered" if self.diagram is not None else "python-control"
         # python-control's own passes evaluate a copy of sys with the run's parameters
         self._private = run_copy(sys, params) if self.diagram is None else None
         # the margin reads the laws' inputs only: the blocks upstream of them
-        self._law_order = None if self.diagram is None else self.diagram.order_for(
-            [k for k, sub in enumerate(sys.syslist) if isinstance(sub, FunnelLaw)])
+        self._law_order = None if self.diagram is None else self.diagram.order_for(model.laws)
 
     def _signals(self, t, x, u):
         """(all block inputs, loop outputs) at (t, x, u)."""
@@ -121,29 +108,20 @@ class LoopProblem(Problem):
         return y, u, (self.watch.worst(t, ulist)[0] if self.watched else np.inf)
 
 
-def _ordered(sys: NonlinearIOSystem, params: dict) -> OrderedDiagram | None:
-    """The dependency-ordered pass over `sys` under `params`, or None for a single block or
-    a diagram with an algebraic loop (python-control's passes then)."""
-    if not isinstance(sys, InterconnectedSystem):
-        return None
-    try:
-        return OrderedDiagram(sys, params)
-    except ValueError:
-        return None
-
-
-def _fast_loop(sys, eff: dict, compiled: bool | None, horizon: float, inputs) -> tuple:
+def _fast_loop(model: LoopModel, eff: dict, compiled: bool | None, horizon: float,
+               inputs) -> tuple:
     """(CompiledLoop or None, the run's note): the compiled form when it is ready, or when
     the caller waits for it (compiled=True); with compiled=None a loop that is not ready
     is built in the background (:mod:`bmppc_control.simulation.compiled`), and the note
     says so."""
+    sys = model.sys
     if compiled is False or not isinstance(sys, InterconnectedSystem):
         return None, ""
     if not (compiled or _compiled.available()):
         return None, ""
     try:
         return _compiled.find_loop(sys, eff, wait=bool(compiled), background=compiled is None,
-                                   horizon=horizon, inputs=inputs)
+                                   horizon=horizon, inputs=inputs, model=model)
     except _compiled.NotCompilable as exc:
         if compiled:
             raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
@@ -278,12 +256,12 @@ def simulate(
                       opts["max_step"], opts["first_step"])
     t = time_grid(T)
     method_name = select(opts["method"]).name
-    blocks = _blocks(sys)
-    eff = merge_params([b.sys for b in blocks], sys.params, params)
-    laws = [b for b in blocks if isinstance(b.sys, FunnelLaw)]
-    x0 = initial_state(sys, blocks, X0)
+    model = _model(sys)
+    blocks = [slot.sys for slot in model.blocks]
+    eff = merge_params(blocks, sys.params, params)
+    x0 = initial_state(sys, model.blocks, X0)
     U = input_array(sys, opts["inputs"], t)
-    cuts = breakpoint_cuts([b.sys for b in blocks], eff, t[0], t[-1], breakpoints)
+    cuts = breakpoint_cuts(blocks, eff, t[0], t[-1], breakpoints)
     if U.size and np.any(np.ptp(U, axis=1) > 0):
         warnings.warn(
             f"the inputs {sys.input_labels} vary over T and are interpolated linearly between "
@@ -297,11 +275,12 @@ def simulate(
         return interpolated_inputs(tt, t, U)
 
     # ---- what evaluates the loop: eff, given to it (sys is never changed) --------------
-    watch = FunnelWatch([b.sys for b in laws], [b.inputs for b in laws], eff)
-    problem: LoopProblem | CompiledProblem = LoopProblem(sys, eff, watch, ufun)
+    watch = FunnelWatch([s.sys for s in model.law_blocks], [s.inputs for s in model.law_blocks],
+                        eff)
+    problem: LoopProblem | CompiledProblem = LoopProblem(model, eff, watch, ufun)
     if watch:
         watch.check_initial(t[0], problem.law_inputs(t[0], x0))
-    fast, note = _fast_loop(sys, eff, compiled, float(t[-1]), (t, U))
+    fast, note = _fast_loop(model, eff, compiled, float(t[-1]), (t, U))
     if fast is not None:
         problem = CompiledProblem(fast, problem)
 

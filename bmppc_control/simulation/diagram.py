@@ -21,28 +21,11 @@ from __future__ import annotations
 import copy
 
 import numpy as np
-from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
+from control import InterconnectedSystem, NonlinearIOSystem
 
 from ..blocks._bound import Bound, BoundBlock
 from . import _control_api
-
-
-def feedthrough_inputs(sys: NonlinearIOSystem) -> np.ndarray:
-    """Which inputs of `sys` its outputs may depend on directly, as a boolean mask.
-
-    Blocks of this package declare it in a ``feedthrough`` attribute (a bool,
-    or the names of the inputs that feed through); an LTI block feeds through
-    the inputs with a nonzero column of D; a block whose output is its state
-    feeds through none; any other block is assumed to feed through all.
-    """
-    declared = getattr(sys, "feedthrough", None)
-    if isinstance(declared, bool):
-        return np.full(sys.ninputs, declared)
-    if declared is not None:
-        return np.array([name in declared for name in sys.input_labels], dtype=bool)
-    if isinstance(sys, StateSpace):
-        return np.any(np.asarray(sys.D) != 0, axis=0).reshape(-1)
-    return np.full(sys.ninputs, sys.outfcn is not None)
+from .model import LoopModel, feedthrough_inputs
 
 
 def _own(sys: NonlinearIOSystem, fn, name: str) -> bool:
@@ -132,6 +115,8 @@ class OrderedDiagram:
         them (a run's merged parameters; None for the system's own). Each
         block's functions are bound to them once, here; `sys` and its blocks
         are not changed.
+    model : LoopModel, optional
+        The structure of `sys` when it was read already (:meth:`LoopModel.of`).
 
     Raises
     ------
@@ -151,74 +136,39 @@ class OrderedDiagram:
     True
     """
 
-    def __init__(self, sys: InterconnectedSystem, params: dict | None = None) -> None:
+    def __init__(self, sys: InterconnectedSystem, params: dict | None = None,
+                 model: LoopModel | None = None) -> None:
         if not isinstance(sys, InterconnectedSystem):
             raise TypeError("OrderedDiagram needs a control.InterconnectedSystem")
         self.sys = sys
-        C, B = np.asarray(sys.connect_map), np.asarray(sys.input_map)
-        blocks, xi, ui, yi = [], 0, 0, 0
-        for sub in sys.syslist:
-            blocks.append((sub, slice(xi, xi + sub.nstates), slice(ui, ui + sub.ninputs),
-                           slice(yi, yi + sub.noutputs)))
-            xi, ui, yi = xi + sub.nstates, ui + sub.ninputs, yi + sub.noutputs
-        owner = np.concatenate([np.full(b[0].noutputs, k, dtype=int)
-                                for k, b in enumerate(blocks)] or [np.zeros(0, int)])
-        masks = [feedthrough_inputs(b[0]) for b in blocks]
-        through = [bool(np.any(mk)) for mk in masks]
-        deps = []
-        for (sub, _, us, _), mk in zip(blocks, masks, strict=True):
-            rows = C[us][mk] if sub.ninputs else C[:0]
-            src = np.flatnonzero(np.any(rows != 0, axis=0))
-            deps.append({int(owner[s]) for s in src if through[owner[s]]})
-        order = [k for k in range(len(blocks)) if not through[k]]
-        pending = [k for k in range(len(blocks)) if through[k]]
-        done = set(order)
-        while pending:
-            ready = [k for k in pending if deps[k] <= done]
-            if not ready:
-                names = [blocks[k][0].name for k in pending]
-                raise ValueError(f"algebraic loop among the blocks {names}")
-            for k in ready:
-                order.append(k)
-                done.add(k)
-                pending.remove(k)
-        self._order = [(k, blocks[k][1], blocks[k][3], _gather(C[blocks[k][2]], B[blocks[k][2]]))
-                       for k in order]
-        self._reads = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us] != 0, axis=0))}
-                       for _, _, us, _ in blocks]
-        # what a block's outputs read: the sources of its feedthrough inputs only (a block
-        # without feedthrough, such as the plant, gives its outputs from its state)
-        self._feeds = [{int(owner[s]) for s in np.flatnonzero(np.any(C[us][mk] != 0, axis=0))}
-                       for (_, _, us, _), mk in zip(blocks, masks, strict=True)]
+        #: The loop's structure (:class:`~.model.LoopModel`), read once.
+        self.model = model = LoopModel.of(sys) if model is None else model
+        if model.order is None:
+            raise ValueError(model.why_unordered)
+        C, B = model.C, model.B
+        self._order = [(k, model.blocks[k].states, model.blocks[k].outputs,
+                        _gather(C[model.blocks[k].inputs], B[model.blocks[k].inputs]))
+                       for k in model.order]
         # the right-hand side needs only the blocks with states and those their inputs read
         # (a block feeding only loop outputs, such as the error e = x1 - yd, is left out)
-        stateful = [k for k, b in enumerate(blocks) if b[0].nstates]
-        self._dyn_order = self.order_for(stateful, own=True)
-        self._blocks = blocks
+        self._dyn_order = self.order_for([s.index for s in model.blocks if s.sys.nstates],
+                                         own=True)
         private = run_copy(sys, params)     # each block's parameters, as python-control sets them
         self._forms = [_functions(sub, mine) for sub, mine in zip(sys.syslist, private.syslist,
                                                                  strict=True)]
-        self._C, self._B = C, B
-        self._ny = yi
-        self._out_map = np.asarray(sys.output_map)
 
     def order_for(self, targets, *, own: bool = False) -> list:
         """The part of the evaluation order that the inputs of the blocks `targets`
         (indices in ``sys.syslist``) read, directly or through the feedthrough inputs of
-        other blocks, and the targets themselves when `own`: pass it to :meth:`signals` as
-        ``order``. (The funnel laws' inputs, say, read the plant's outputs, its state:
-        not the law and the saturation that feed the plant.)"""
-        needed = set(targets) if own else set()
-        grow = set().union(*(self._reads[k] for k in targets)) - needed
-        while grow:
-            needed |= grow
-            grow = set().union(*(self._feeds[k] for k in grow)) - needed
+        other blocks, and the targets themselves when `own`
+        (:meth:`~.model.LoopModel.order_for`): pass it to :meth:`signals` as ``order``."""
+        needed = set(self.model.order_for(targets, own=own))
         return [entry for entry in self._order if entry[0] in needed]
 
     @property
     def order(self) -> list[int]:
         """The blocks' indices in ``sys.syslist``, in evaluation order."""
-        return [entry[0] for entry in self._order]
+        return list(self.model.order)
 
     def signals(self, t: float, x: np.ndarray, u: np.ndarray, order: list | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -231,16 +181,17 @@ class OrderedDiagram:
                              np.asarray(u, dtype=float).reshape(-1), order)
 
     def _signals(self, forms, t, x, u, order=None):
-        y = np.zeros(self._ny)
+        C, B = self.model.C, self.model.B
+        y = np.zeros(self.model.ny)
         for k, xs, ys, gather in self._order if order is None else order:
             y[ys] = forms[k].output(t, x[xs], gather(y, u))     # each output 1-D
-        return (self._C @ y + self._B @ u if u.size else self._C @ y), y
+        return (C @ y + B @ u if u.size else C @ y), y
 
     def _blocks_rhs(self, forms, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         dx = np.empty(x.size)
-        for (sub, xs, us, _), form in zip(self._blocks, forms, strict=True):
-            if sub.nstates:
-                dx[xs] = form.update(t, x[xs], ulist[us])          # each update 1-D
+        for slot, form in zip(self.model.blocks, forms, strict=True):
+            if slot.sys.nstates:
+                dx[slot.states] = form.update(t, x[slot.states], ulist[slot.inputs])  # 1-D
         return dx
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -261,7 +212,7 @@ class OrderedDiagram:
 
     def _outputs(self, y: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         # the diagram's output map reads the block outputs, then the block inputs
-        return self._out_map @ np.concatenate([y, ulist])
+        return self.model.out_map @ np.concatenate([y, ulist])
 
     def inputs_and_outputs(self, t: float, x: np.ndarray, u: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:

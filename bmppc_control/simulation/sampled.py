@@ -21,6 +21,7 @@ from ..blocks.wiring import subsystems
 from . import _control_api
 from .diagram import OrderedDiagram, bound, run_copy
 from .driver import Problem, integrate
+from .model import LoopModel
 from .options import DEFAULT_ATOL, DEFAULT_RTOL, breakpoint_cuts, check_run_options, time_grid
 from .results import SimulationResponse, finish, outcome
 from .status import Status
@@ -65,14 +66,18 @@ class SampledProblem(Problem):
     held sigma_k, at every node: the stricter reading, since the law itself
     sees only the samples. The held values are this object's own, replaced
     at each sample. Plant and controller are evaluated under `eff`, the run's
-    parameters, and are never changed.
+    parameters, and are never changed. `model` is an interconnected
+    controller's structure (:class:`~.model.LoopModel`), read here when not given.
     """
 
-    def __init__(self, loop: SampledLoop, eff: dict, samples: np.ndarray) -> None:
+    def __init__(self, loop: SampledLoop, eff: dict, samples: np.ndarray,
+                 model: LoopModel | None = None) -> None:
         self.loop, self.plant, self.ctrl = loop, loop.plant, loop.controller
         self._samples = frozenset(float(v) for v in samples)
         self.n_plant, self.nx = loop.plant.nstates, loop.plant.nstates + loop.controller.nstates
-        self._step = _controller_step(self.ctrl, eff)
+        if model is None and isinstance(self.ctrl, InterconnectedSystem):
+            model = LoopModel.of(self.ctrl)
+        self._step = _controller_step(self.ctrl, eff, model)
         self._plant_rate, self._plant_out = _block_functions(self.plant, eff)
         self._c_in = [self.plant.output_labels.index(s) for s in self.ctrl.input_labels]
         self._p_in = [self.ctrl.output_labels.index(s) for s in self.plant.input_labels]
@@ -82,13 +87,9 @@ class SampledProblem(Problem):
             pos += law.ninputs
         self.watch = FunnelWatch(loop.laws, slices, eff)
         self.watched = bool(self.watch)
-        self._ctrl_slices = None       # each law's inputs among the controller's block inputs
-        if isinstance(self.ctrl, InterconnectedSystem):
-            where, at = {}, 0
-            for sub in self.ctrl.syslist:
-                where[id(sub)] = slice(at, at + sub.ninputs)
-                at += sub.ninputs
-            self._ctrl_slices = [where[id(law)] for law in loop.laws]
+        # each law's inputs among the controller's block inputs (its LoopModel's slots)
+        self._ctrl_slices = None if model is None else \
+            [model.slot_of(law).inputs for law in loop.laws]
         outs = self.plant.output_labels
         self._live = [[(q, outs.index(s)) for q, s in enumerate(law.input_labels) if s in outs]
                       for law in loop.laws]
@@ -265,10 +266,11 @@ def simulate_sampled(
     samples = t[0] + dt * np.arange(n_samples)      # t_0 and the sample instants before t_end
     samples = samples[samples < t[-1]]
     declared = breakpoint_cuts(subsystems(plant) + subsystems(ctrl), eff, t[0], t[-1], breakpoints)
-    first = SampledProblem(loop, eff, samples)
+    model = LoopModel.of(ctrl) if isinstance(ctrl, InterconnectedSystem) else None
+    first = SampledProblem(loop, eff, samples, model)
     if first.watched:
         first.watch.check_initial(t[0], first.law_inputs(t[0], first.cut(t[0], x0)))
-    problem = SampledProblem(loop, eff, samples)
+    problem = SampledProblem(loop, eff, samples, model)
     start = _time.perf_counter()
     traj = integrate(problem, t, x0, cuts=np.union1d(samples[1:], declared), method=method,
                      rtol=rtol, atol=atol, max_step=max_step, first_step=first_step,
@@ -322,12 +324,12 @@ def _block_functions(plant, eff: dict):
     return functions.update or _control_api.rhs(run_copy(plant, eff)), functions.output
 
 
-def _controller_step(ctrl, eff: dict):
+def _controller_step(ctrl, eff: dict, model: LoopModel | None = None):
     """``(t, x, u) -> (x_next, outputs, block inputs)`` from one pass over the controller
-    under `eff`."""
+    under `eff` (`model`: its structure, for an interconnected controller)."""
     if isinstance(ctrl, InterconnectedSystem):
         try:
-            return OrderedDiagram(ctrl, eff).evaluate
+            return OrderedDiagram(ctrl, eff, model).evaluate
         except ValueError:
             private = run_copy(ctrl, eff)
 

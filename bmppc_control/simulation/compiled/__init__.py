@@ -9,7 +9,7 @@ The equations stay where they are: :func:`~bmppc_control.blocks.law.recursion`,
 that the blocks call, and this module registers the very same functions with
 numba (``register_jitable``). What it writes itself is only the wiring of
 one closed loop: which slice of the signal vector feeds which block, in the
-order of :class:`~bmppc_control.simulation.diagram.OrderedDiagram`. The user's plant
+order of :class:`~bmppc_control.simulation.model.LoopModel`. The user's plant
 functions f_i, g_i and reference yd are compiled with ``numba.njit`` as
 they are; a loop that cannot be compiled (a block of another kind, a plant
 function numba cannot type) is reported by :class:`NotCompilable` and

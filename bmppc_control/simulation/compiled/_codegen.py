@@ -1,5 +1,5 @@
 """The generated wiring of one closed loop: which slice of the signal vector feeds
-which block, in the order of :class:`~bmppc_control.simulation.diagram.OrderedDiagram`.
+which block, in the order of :class:`~bmppc_control.simulation.model.LoopModel`.
 
 :class:`Builder` collects the lines, constants and run-time parameters; each block's
 lines are written by its compiled form (:mod:`._forms`, dispatched by

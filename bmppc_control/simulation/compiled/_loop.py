@@ -15,7 +15,7 @@ from control import InterconnectedSystem
 
 from ..._errors import UserFunctionError, checked_call
 from ..._warnings import CacheWarning
-from ..diagram import OrderedDiagram, feedthrough_inputs
+from ..model import LoopModel
 from . import _background, _radau
 from ._cache import cache_key, cached_module, mark_built, on_disk, remove_entry
 from ._codegen import Builder, Site, const, source
@@ -138,27 +138,27 @@ def compile_loop(sys: InterconnectedSystem, params: dict | None = None, *,
 def find_loop(sys: InterconnectedSystem, params: dict | None = None, *,
               wait: bool = True, background: bool = False, horizon: float = 0.0,
               inputs: tuple[np.ndarray, np.ndarray] | None = None,
-              ) -> tuple[CompiledLoop | None, str]:
+              model: LoopModel | None = None) -> tuple[CompiledLoop | None, str]:
     """:func:`compile_loop`, and the note of the run that takes what it returns.
 
     With ``wait=False, background=True`` (``simulate``'s default) a loop that is
     not ready gets a background build (:mod:`._background`): the note says that
     it started, runs, failed, or why none did; the compiled loop it built has a
     note saying so. Otherwise the note is "" for a compiled loop and
-    :data:`NOT_BUILT` for None.
+    :data:`NOT_BUILT` for None. `model` is the structure of `sys` when it was read
+    already (:meth:`~bmppc_control.simulation.model.LoopModel.of`).
     """
     if not isinstance(sys, InterconnectedSystem):
         raise NotCompilable("only interconnected systems are compiled")
     if not sys.isctime():
         raise NotCompilable("the loop is not continuous-time")
-    try:
-        diagram = OrderedDiagram(sys)
-    except ValueError as exc:
-        raise NotCompilable(str(exc)) from None
+    model = LoopModel.of(sys) if model is None else model
+    if model.order is None:
+        raise NotCompilable(model.why_unordered)
     if not available():
         raise NotCompilable('numba is not installed (pip install "bmppc_control[compiled]")')
-    b, rhs_gather, key = _wiring(sys, diagram, params, horizon, inputs)
-    nx, ny = sys.nstates, diagram._ny
+    b, rhs_gather, key = _wiring(model, params, horizon, inputs)
+    nx, ny = sys.nstates, model.ny
     P = b.vector()
     src = source(b, rhs_gather, nx, ny)
     if wait:                # a build under way in the background: wait for its entry
@@ -182,36 +182,37 @@ def find_loop(sys: InterconnectedSystem, params: dict | None = None, *,
     return CompiledLoop(core, P, b.calls, radau, ny), _background.built_note(key)
 
 
-def _wiring(sys, diagram, params, horizon: float, inputs) -> tuple[Builder, list, tuple]:
-    """The generated wiring of `sys`: the builder with every block's lines (in evaluation
-    order), the gathers of the stateful blocks' inputs for the rates, and the loop's
-    structural key (one compiled loop per key)."""
-    C, B = diagram._C, diagram._B
+def _wiring(model: LoopModel, params, horizon: float, inputs) -> tuple[Builder, list, tuple]:
+    """The generated wiring of the loop of `model`: the builder with every block's lines
+    (in evaluation order), the gathers of the stateful blocks' inputs for the rates, and
+    the loop's structural key (one compiled loop per key)."""
+    sys, C, B = model.sys, model.C, model.B
     b = Builder()
     if sys.ninputs:     # the loop inputs ue at t: the run's table, interpolated
         t_in, U = inputs if inputs is not None else (np.array([0.0, max(horizon, 1.0)]),
                                                       np.zeros((sys.ninputs, 2)))
         emit(LoopInputs(t_in, U), b, Site(-1, slice(0, 0), slice(0, 0), "ue", params, horizon))
     gathers = {}
-    for k, (sub, _, us, _) in enumerate(diagram._blocks):
-        rows = C[us]
-        if sub.ninputs == 0:
-            gathers[k] = None
-        elif np.any(B[us]):    # from the loop inputs too
-            gathers[k] = f"{b.name('M', const(rows))} @ y + {b.name('B', const(B[us]))} @ ue"
+    for slot in model.blocks:
+        rows = C[slot.inputs]
+        if slot.sys.ninputs == 0:
+            gathers[slot.index] = None
+        elif np.any(B[slot.inputs]):    # from the loop inputs too
+            gathers[slot.index] = (f"{b.name('M', const(rows))} @ y + "
+                                   f"{b.name('B', const(B[slot.inputs]))} @ ue")
         elif np.all(np.count_nonzero(rows, axis=1) == 1) and np.all(rows[rows != 0] == 1):
-            gathers[k] = f"y[{b.name('I', np.argmax(rows != 0, axis=1).astype(np.int64))}]"
+            picks = np.argmax(rows != 0, axis=1).astype(np.int64)
+            gathers[slot.index] = f"y[{b.name('I', picks)}]"
         else:
-            gathers[k] = f"{b.name('M', const(rows))} @ y"
-    for k in diagram.order:
-        sub, xs, _, ys = diagram._blocks[k]
-        gather = gathers[k] if np.any(feedthrough_inputs(sub)) else None
-        emit(sub, b, Site(k, xs, ys, f"u{k}", params, horizon, gather))
-    rhs_gather = [line for k, blk in enumerate(diagram._blocks)
-                  if blk[0].nstates and gathers[k] is not None
-                  for line in (b.heads[k], f"u{k} = {gathers[k]}")]
-    key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(),
-           tuple(diagram.order))
+            gathers[slot.index] = f"{b.name('M', const(rows))} @ y"
+    for k in model.order:
+        slot = model.blocks[k]
+        gather = gathers[k] if np.any(slot.feedthrough) else None
+        emit(slot.sys, b, Site(k, slot.states, slot.outputs, f"u{k}", params, horizon, gather))
+    rhs_gather = [line for slot in model.blocks
+                  if slot.sys.nstates and gathers[slot.index] is not None
+                  for line in (b.heads[slot.index], f"u{slot.index} = {gathers[slot.index]}")]
+    key = (tuple(b.keys), C.shape, C.tobytes(), B.shape, B.tobytes(), model.order)
     return b, rhs_gather, key
 
 

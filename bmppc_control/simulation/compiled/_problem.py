@@ -18,7 +18,8 @@ class CompiledProblem(Problem):
     fast : CompiledLoop
     numpy_loop : Problem
         The loop's numpy problem (:class:`~bmppc_control.simulation.continuous.LoopProblem`)
-        under the same parameters: the laws' inputs at an exit are its own.
+        under the same parameters, with its ``model`` and ``ufun``: the laws' inputs at an
+        exit are its own.
     """
 
     path = "compiled"
@@ -28,10 +29,8 @@ class CompiledProblem(Problem):
         # "Radau" on a compiled loop: the same method compiled with it (steppers.select)
         self.radau_loop = fast
         self.nx, self.watched = numpy_loop.nx, numpy_loop.watched
-        d = numpy_loop.diagram
         # the loop's outputs read [block outputs y; block inputs C y + B u]
-        self._out = d._out_map @ np.vstack([np.eye(d._ny), d._C])
-        self._out_u = d._out_map @ np.vstack([np.zeros((d._ny, d._B.shape[1])), d._B])
+        self._out, self._out_u = numpy_loop.model.output_matrices()
         self._ufun = numpy_loop.ufun
 
     def rhs(self, t, x):
