@@ -160,6 +160,9 @@ class MPCController(NonlinearIOSystem):
         (seconds, total), measured at each solve; :meth:`reset_stats`.
     """
 
+    #: The last plan, by the sample it was solved at (set by :meth:`plan`).
+    _cache: tuple | None = None
+
     def reset_stats(self) -> None:
         """Set ``stats`` to zero."""
         self.stats = {"solves": 0, "failures": 0, "solve_time": 0.0}
@@ -454,7 +457,6 @@ def mpc_controller(
     self_.Q, self_.R, self_.ueq, self_.ubar, self_.horizon = Q, R, ueq, ub, N
     self_.m, self_.nx, self_.constraint = m, nx, constraint
     self_.x0 = np.zeros(len(states))
-    self_._cache = None
     self_.reset_stats()
     return self_
 

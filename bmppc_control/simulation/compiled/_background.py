@@ -48,7 +48,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ._cache import _private, cache_dir
+from ._cache import cache_dir, untrusted
 
 #: The environment variable that turns background builds off ("0", "false", "no", "off").
 ENV = "BMPPC_BACKGROUND_BUILD"
@@ -103,7 +103,7 @@ def _cache_refused() -> str | None:
     directory = cache_dir()
     try:
         directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        why = _private(directory, "it")
+        why = untrusted(directory, "it")
         if why is None and not os.access(directory, os.W_OK):
             why = "it is not writable"
     except OSError as exc:

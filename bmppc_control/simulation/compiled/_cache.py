@@ -65,7 +65,7 @@ def _refuse(directory: Path, why: str) -> None:
     return None
 
 
-def _private(path: Path, what: str) -> str | None:
+def untrusted(path: Path, what: str) -> str | None:
     """Why `path` (an existing directory) may not be trusted, or None."""
     st = os.lstat(path)
     if stat.S_ISLNK(st.st_mode):
@@ -85,10 +85,10 @@ def private_dir() -> Path | None:
     directory = cache_dir()
     try:
         directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        why = _private(directory, "it")
+        why = untrusted(directory, "it")
         pyc = directory / "__pycache__"
         if why is None and os.path.lexists(pyc):
-            why = _private(pyc, "its __pycache__")
+            why = untrusted(pyc, "its __pycache__")
     except OSError as exc:
         why = f"it cannot be created or read ({exc.strerror or exc})"
     return _refuse(directory, why) if why else directory
