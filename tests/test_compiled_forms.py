@@ -47,14 +47,14 @@ def test_the_laws_share_one_form_and_a_block_without_one_is_refused():
         _kernels.emit(other, Builder(), Site(0, slice(0, 1), slice(0, 1), "u0", None, 1.0))
 
 
-def test_a_blocks_lines_are_headed_by_its_kind_and_name():
+def test_a_blocks_lines_are_headed_by_its_kind_and_place_in_the_loop():
     sc = bm.paper_example()
     sigma = next(s for s in sc.closed_loop.syslist if s.name == "sigma")
     b = Builder()
     _kernels.emit(sigma, b, Site(3, slice(4, 5), slice(6, 7), "u3", None, 1.0, "y[I1]"))
-    assert b.out == ["# sigma 'sigma'", "u3 = y[I1]", "y[6:7] = z[4:5]"]
-    assert b.rhs[0] == "# sigma 'sigma'" and b.rhs[1].startswith("dz[4] = _sigma(")
-    assert b.margin == [] and b.heads == {3: "# sigma 'sigma'"}
+    assert b.out == ["# sigma: loop.syslist[3]", "u3 = y[I1]", "y[6:7] = z[4:5]"]
+    assert b.rhs[0] == "# sigma: loop.syslist[3]" and b.rhs[1].startswith("dz[4] = _sigma(")
+    assert b.margin == [] and b.heads == {3: "# sigma: loop.syslist[3]"}
 
 
 def test_the_cache_key_reads_every_registered_function_and_the_compiled_package():

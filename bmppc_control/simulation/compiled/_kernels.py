@@ -61,7 +61,7 @@ class Form:
         (:class:`._codegen.Site`); raises NotCompilable when this block has none.
     label : str
         The kind's word in the comment that heads the block's lines
-        (``# plant 'plant'``).
+        (``# plant: loop.syslist[0]``).
     uses : tuple of callable
         Functions registered with numba as they are (``register_jitable``).
     kernels : tuple of callable
@@ -78,7 +78,9 @@ class Form:
         if at.gather is not None:
             b.out.append(f"{at.u} = {at.gather}")
         self.write(b, block, at)
-        b.head(marks, f"# {self.label} {block.name!r}", at.k)
+        # the block by its place in the loop, not its name: names do not change the
+        # compiled code, so they must not change its disk-cache entry either
+        b.head(marks, f"# {self.label}: loop.syslist[{at.k}]", at.k)
 
 
 @functools.singledispatch
