@@ -9,7 +9,7 @@ The equations stay where they are: :func:`~bmppc_control.blocks.law.recursion`,
 that the blocks call, and this module registers the very same functions with
 numba (``register_jitable``). What it writes itself is only the wiring of
 one closed loop: which slice of the signal vector feeds which block, in the
-order of :class:`~bmppc_control.simulation.diagram.OrderedDiagram`. The user's plant
+order of :class:`~bmppc_control.simulation.model.LoopModel`. The user's plant
 functions f_i, g_i and reference yd are compiled with ``numba.njit`` as
 they are; a loop that cannot be compiled (a block of another kind, a plant
 function numba cannot type) is reported by :class:`NotCompilable` and
@@ -27,13 +27,22 @@ Install with ``pip install "bmppc_control[compiled]"`` (numba).
 
 The parts, one concern each:
 
-- :mod:`._kernels`: the block kernels and their registration with numba;
+- :mod:`._kernels`: the registry of compiled forms (:func:`~._kernels.compiled_form`,
+  dispatched by block class) and numba's registration of what they call;
+- :mod:`._forms`: each block kind's compiled form, in one place: its kernels, the
+  writer of its lines, and what they call;
 - :mod:`._user`: the user's functions, described stably and compiled as they are;
 - :mod:`._params`: a plant's parameters as its compiled functions read them;
 - :mod:`._codegen`: the generated wiring of one loop;
-- :mod:`._cache`: numba's disk cache for it (keys, a private directory,
-  verified files);
+- :mod:`._cache`: numba's disk cache for it (keys derived from what is registered,
+  a private directory, verified files);
 - :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`;
+- :mod:`._radau`: the Radau IIA integrator compiled with each loop (its loop-dependent
+  part is text appended to the generated module);
+- :mod:`._stepper`: :class:`~._stepper.CompiledRadauStepper`, that integrator as the
+  driver advances it (chosen by :func:`~bmppc_control.simulation.steppers.select`);
+- :mod:`._problem`: :class:`~._problem.CompiledProblem`, a compiled loop as the driver
+  integrates it (:func:`~bmppc_control.simulate` makes it);
 - :mod:`._sampled`: a sampled-data loop's compiled form (the plant under the held
   command, the controller's step, the RK4 loop over the periods), its stepper and
   problem (``simulate_sampled(..., compiled=...)``);
@@ -41,6 +50,7 @@ The parts, one concern each:
   numpy (``simulate``'s default; ``BMPPC_BACKGROUND_BUILD=0`` turns it off).
 """
 
+from . import _forms  # noqa: F401 - registers every block kind's compiled form, first
 from ._cache import cache_dir
 from ._kernels import NOT_BUILT, USER_FAULT, NotCompilable, available
 from ._loop import CompiledLoop, compile_loop, find_loop

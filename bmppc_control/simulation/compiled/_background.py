@@ -48,7 +48,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from ._cache import _private, cache_dir
+from ._cache import cache_dir, untrusted
 
 #: The environment variable that turns background builds off ("0", "false", "no", "off").
 ENV = "BMPPC_BACKGROUND_BUILD"
@@ -103,7 +103,7 @@ def _cache_refused() -> str | None:
     directory = cache_dir()
     try:
         directory.mkdir(mode=0o700, parents=True, exist_ok=True)
-        why = _private(directory, "it")
+        why = untrusted(directory, "it")
         if why is None and not os.access(directory, os.W_OK):
             why = "it is not writable"
     except OSError as exc:
@@ -228,6 +228,37 @@ def _working_threads() -> list[str]:
     workers the fork shut down (OpenBLAS's fork handler), so none may run then."""
     me = threading.current_thread()      # this module's threads are daemon threads
     return [t.name for t in threading.enumerate() if t is not me and not t.daemon]
+
+
+def fork_hazards() -> list[str]:
+    """The threads of this process that forbid a fork (see the module's text): empty when
+    a fork is safe as far as threads go. The one rule for every fork the package makes
+    (this module's builds, :func:`~bmppc_control.sweep`'s workers)."""
+    return _working_threads()
+
+
+@contextlib.contextmanager
+def fork_locks():
+    """Hold, for a fork made inside, the locks a child may need: the package's compile
+    lock and numba's compiler lock, waiting for them (a thread loading a compiled loop
+    holds them for about a second), so that no other thread holds either in the child;
+    Python's warning on any fork of a process with threads is silenced meanwhile."""
+    import warnings
+
+    from ._kernels import LOCK
+
+    numba_lock = _numba_lock()
+    with LOCK:
+        if numba_lock is not None:
+            numba_lock._lock.acquire()
+        try:
+            with warnings.catch_warnings():
+                warnings.filterwarnings("ignore", message=r".*fork\(\)",
+                                        category=DeprecationWarning)
+                yield
+        finally:
+            if numba_lock is not None:
+                numba_lock._lock.release()
 
 
 def _not_built(why: str) -> str:

@@ -39,22 +39,22 @@ import numpy as np
 from control import InterconnectedSystem
 
 from ...blocks.law import FunnelLaw
-from ...blocks.plants import disturbed_step, strict_feedback_step
 from ...blocks.reference import ReferenceSignal
 from ...blocks.sampled import SampledLoop, update_factor
-from ...blocks.wiring import subsystems
-from ..diagram import OrderedDiagram, feedthrough_inputs
 from ..driver import Problem
-from ..steppers import Choice, RK4Stepper, Step, Stepper
+from ..model import LoopModel, feedthrough_inputs
+from ..step import Step, Stepper
+from ..steppers import Choice, RK4Stepper
 from . import _background
 from ._cache import cache_key, cached_module, mark_built, on_disk
-from ._codegen import Builder, Site, const, emit
+from ._codegen import Builder, Site, const
 from ._kernels import (
-    BLOCK_KERNELS,
     LOCK,
     USER_FAULT,
     NotCompilable,
     available,
+    bound_names,
+    emit,
     jit_cached,
     numba_module,
 )
@@ -162,29 +162,20 @@ def sampled_advance(S, K, z, z_old, edges, tops, grid, GX, GY, GM, sub0, max_ste
 '''
 
 
-def _slices(sys) -> list[tuple]:
-    """``(block, state slice, input slice, output slice)`` of each block of `sys` (one
-    block: itself), in ``syslist`` order."""
-    out, xi, ui, yi = [], 0, 0, 0
-    for sub in subsystems(sys):
-        out.append((sub, slice(xi, xi + sub.nstates), slice(ui, ui + sub.ninputs),
-                    slice(yi, yi + sub.noutputs)))
-        xi, ui, yi = xi + sub.nstates, ui + sub.ninputs, yi + sub.noutputs
-    return out
-
-
-def _maps(sys) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[int]]:
-    """``(C, B, output map, evaluation order)``: the block inputs are ``C y + B ue``, the
-    system's outputs ``out_map [y; C y + B ue]``."""
+def _structure(sys) -> tuple[list[tuple], np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                              tuple[int, ...]]:
+    """From the system's :class:`~..model.LoopModel`: ``(blocks, C, B, Oy, Ou, order)``,
+    each block as ``(block, state slice, input slice, output slice)``, its inputs
+    ``C y + B ue`` and the system's outputs ``Oy y + Ou ue`` (one block: itself)."""
+    model = LoopModel.of(sys)
+    blocks = [(s.sys, s.states, s.inputs, s.outputs) for s in model.blocks]
     if isinstance(sys, InterconnectedSystem):
-        try:
-            order = OrderedDiagram(sys).order
-        except ValueError as exc:
-            raise NotCompilable(str(exc)) from None
-        return (np.asarray(sys.connect_map, dtype=float), np.asarray(sys.input_map, dtype=float),
-                np.asarray(sys.output_map, dtype=float), order)
+        if model.order is None:
+            raise NotCompilable(f"{sys.name!r}: {model.why_unordered}")
+        return (blocks, np.asarray(model.C), np.asarray(model.B), *model.output_matrices(),
+                model.order)
     ny, ni = sys.noutputs, sys.ninputs
-    return (np.zeros((ni, ny)), np.eye(ni), np.hstack([np.eye(ny), np.zeros((ny, ni))]), [0])
+    return blocks, np.zeros((ni, ny)), np.eye(ni), np.eye(ny), np.zeros((ny, ni)), (0,)
 
 
 def _pick(b: Builder, rows_y: np.ndarray, rows_u: np.ndarray) -> str:
@@ -194,12 +185,12 @@ def _pick(b: Builder, rows_y: np.ndarray, rows_u: np.ndarray) -> str:
         return "np.zeros(0)"
     both = np.hstack([rows_y, rows_u])
     if np.all(np.count_nonzero(both, axis=1) == 1) and np.all(both[both != 0] == 1):
-        picks = b.name('I', np.argmax(both != 0, axis=1).astype(np.int64))
+        picks = np.argmax(both != 0, axis=1).astype(np.int64)
         if not np.any(rows_u):
-            return f"y[{picks}]"
+            return f"y[{b.name('I', picks)}]"
         if not np.any(rows_y):
-            return f"np.ascontiguousarray(ue)[{picks} - {rows_y.shape[1]}]"
-        return f"np.concatenate((y, np.ascontiguousarray(ue)))[{picks}]"
+            return f"np.ascontiguousarray(ue)[{b.name('I', picks - rows_y.shape[1])}]"
+        return f"np.concatenate((y, np.ascontiguousarray(ue)))[{b.name('I', picks)}]"
     return (f"{b.name('M', const(rows_y))} @ y + {b.name('B', const(rows_u))} @ "
             "np.ascontiguousarray(ue)")
 
@@ -220,8 +211,7 @@ class _Diagram:
 
 def _emit_system(b: Builder, sys, params: dict, horizon: float) -> _Diagram:
     """Emit every block of `sys` in evaluation order (its inputs from ``y`` and ``ue``)."""
-    blocks = _slices(sys)
-    C, B, out_map, order = _maps(sys)
+    blocks, C, B, Oy, Ou, order = _structure(sys)
     ny = sum(blk[0].noutputs for blk in blocks)
     gathers = {k: None if sub.ninputs == 0 else _pick(b, C[us], B[us])
                for k, (sub, _, us, _) in enumerate(blocks)}
@@ -231,16 +221,13 @@ def _emit_system(b: Builder, sys, params: dict, horizon: float) -> _Diagram:
         marks = len(b.out), len(b.rhs), len(b.margin)
         gather = f"u{k} = {gathers[k]}" if gathers[k] is not None and \
             np.any(feedthrough_inputs(sub)) else None
-        emit(b, sub, Site(k, xs, ys, f"u{k}", params, horizon))
+        emit(sub, b, Site(k, xs, ys, f"u{k}", params, horizon))
         lines[k] = (gather, *(lst[mk:] for lst, mk in zip((b.out, b.rhs, b.margin), marks,
                                                           strict=True)))
         del b.out[marks[0]:], b.rhs[marks[1]:], b.margin[marks[2]:]
     rhs_gather = [f"u{k} = {gathers[k]}" for k, blk in enumerate(blocks)
                   if blk[0].nstates and gathers[k] is not None]
-    ni = B.shape[1]
-    full_y = np.vstack([np.eye(ny), C])
-    full_u = np.vstack([np.zeros((ny, ni)), B])
-    output = _pick(b, out_map @ full_y, out_map @ full_u)
+    output = _pick(b, Oy, Ou)
     return _Diagram(lines, rhs_gather, output, blocks, sum(blk[0].nstates for blk in blocks),
                     ny)
 
@@ -428,9 +415,7 @@ def _build(b: Builder, src: str, lay: Layout):
                      for k, v in b.names.items()}
     except NotCompilable as exc:
         return exc
-    ns = {"np": np, "strict_feedback_step": strict_feedback_step,
-          "disturbed_step": disturbed_step, **BLOCK_KERNELS, **names,
-          "O": np.array(b.ints, dtype=np.int64)}
+    ns = {"np": np, **bound_names(), **names, "O": np.array(b.ints, dtype=np.int64)}
     module = cached_module(src, b.names, numba.__version__)
     try:
         if module is None:
