@@ -112,6 +112,17 @@ def test_parameter_overrides_need_no_new_build(built):
     assert len(_sampled._CACHE) == forms
 
 
+def test_the_compiled_run_leaves_its_loop_as_it_was(built):
+    from test_simulate_keeps_system import assert_unchanged, snapshot
+
+    sc, loop = built
+    before = snapshot(loop.plant) + snapshot(loop.controller)
+    resp = bm.simulate_sampled(loop, np.linspace(0.0, 0.01, 3), sc.X0, compiled=True,
+                               params={"sigma.beta": 12.0, "plant.damping": 1.1})
+    assert resp.success and resp.solver_stats.path == "compiled"
+    assert_unchanged(before)
+
+
 def test_a_loop_without_a_compiled_form_falls_back_or_is_refused():
     sc, wavy = paper_loop(1e-3, sat=bm.saturation(lambda t: 5.0 + np.sin(t), m=2))
     T = np.linspace(0.0, 0.02, 3)

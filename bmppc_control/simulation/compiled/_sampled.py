@@ -1,8 +1,8 @@
 """A sampled-data loop compiled: the plant under the held command, the controller's step,
 and the RK4 loop over the sample periods, in one numba module per loop structure.
 
-What is generated (by the blocks' own emitters, :func:`._codegen.emit`, so no equation is
-written twice):
+What is generated (by the blocks' own compiled forms, :func:`._kernels.emit`, so no equation
+is written twice):
 
 - ``plant_core(t, z, ue, P)``, ``plant_out(t, z, ue, P)``: the plant's rate and outputs
   under its held input ``ue``;
@@ -21,7 +21,7 @@ controller's, then what the hold keeps between samples (the controller's next st
 plant's held input, the controller's held outputs and the laws' held inputs), so that
 every function of it is a function of ``(t, z)`` alone and one driver
 (:func:`~..driver.integrate`) owns the events: :class:`CompiledSampledStepper` advances
-many sample periods at a time and returns frozen :class:`~..steppers.Step` records, the
+many sample periods at a time and returns frozen :class:`~..step.Step` records, the
 driver checks its boundary rule at each record's end and locates an exit with its one
 event finder on the record's RK4 interpolant.
 """
@@ -198,8 +198,8 @@ def _pick(b: Builder, rows_y: np.ndarray, rows_u: np.ndarray) -> str:
 @dataclass
 class _Diagram:
     """The lines one system's blocks wrote: per block (its input gather or None, out, rhs,
-    margin lines), the
-    gathers of the dynamic blocks' inputs, and the system's output expression."""
+    margin lines), the gathers of the dynamic blocks' inputs, and the system's output
+    expression."""
 
     lines: dict
     rhs_gather: list
@@ -577,7 +577,7 @@ class CompiledSampledStepper(Stepper):
     An advance stops at the first node whose funnel margin is not > 0, at the first
     update after which it is not (a record of length zero, no interpolant), at an update
     that diverges (a failure, as the driver's cut reports one), at `steps_left` or
-    :attr:`PAUSE` steps, or at t_bound; its :class:`~..steppers.Step` holds the last
+    :attr:`PAUSE` steps, or at t_bound; its :class:`~..step.Step` holds the last
     step, its RK4 interpolant, and the output times passed (recorded by the compiled
     loop: states, plant outputs and margins). A user function's fault is raised as its
     UserFunctionError at the last node (the driver records the run's error).
