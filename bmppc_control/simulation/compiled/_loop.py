@@ -280,7 +280,10 @@ def _settle(future: Future, *args) -> None:
 
 _CACHE_LOCK = threading.Lock()
 
-def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
+def namespace(b: Builder):
+    """``(numba, the names a generated module binds)``: numpy, the registered kernels, the
+    builder's names (the user's functions jitted) and its ints; or the NotCompilable
+    saying why there is none."""
     try:
         numba = numba_module()
         with LOCK:
@@ -288,7 +291,14 @@ def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
                      for k, v in b.names.items()}
     except NotCompilable as exc:
         return exc
-    ns = {"np": np, **bound_names(), **names, "O": np.array(b.ints, dtype=np.int64)}
+    return numba, {"np": np, **bound_names(), **names, "O": np.array(b.ints, dtype=np.int64)}
+
+
+def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
+    made = namespace(b)
+    if isinstance(made, NotCompilable):
+        return made
+    numba, ns = made
     src = source(b, rhs_gather, nx, ny)
     P = b.vector()
     for attempt in (0, 1):

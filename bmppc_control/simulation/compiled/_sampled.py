@@ -32,7 +32,6 @@ import functools
 import importlib.metadata
 import os
 import threading
-import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -53,13 +52,10 @@ from ._kernels import (
     USER_FAULT,
     NotCompilable,
     available,
-    bound_names,
     emit,
     jit_cached,
-    numba_module,
 )
-from ._loop import CompiledLoop
-from ._user import jitted
+from ._loop import CompiledLoop, namespace
 
 #: Return codes of ``sampled_advance``.
 TARGET, EXIT, CUT_EXIT, PAUSE, DIVERGED = 0, 1, 2, 3, 4
@@ -408,14 +404,10 @@ def _warm_up(fns: dict, lay: Layout, P: np.ndarray) -> None:
 def _build(b: Builder, src: str, lay: Layout):
     """The dispatchers of the generated module (disk-cached where it can be), or the
     NotCompilable saying why not."""
-    try:
-        numba = numba_module()
-        with LOCK:
-            names = {k: jitted(v) if isinstance(v, types.FunctionType) else v
-                     for k, v in b.names.items()}
-    except NotCompilable as exc:
-        return exc
-    ns = {"np": np, **bound_names(), **names, "O": np.array(b.ints, dtype=np.int64)}
+    made = namespace(b)
+    if isinstance(made, NotCompilable):
+        return made
+    numba, ns = made
     module = cached_module(src, b.names, numba.__version__)
     try:
         if module is None:
