@@ -38,10 +38,13 @@ def run(**kw):
 
 
 def in_new_process(body: str, cache: Path, switch: str | None = "1", timeout: float = 900):
-    """Run LOOP + `body` in a fresh interpreter with `cache` as both caches; its last
-    stdout line, as JSON, and the whole stdout."""
+    """Run LOOP + `body` in a fresh interpreter with `cache` as the package's cache; its
+    last stdout line, as JSON, and the whole stdout. numba's own cache is the caller's
+    (``NUMBA_CACHE_DIR`` as it is set, or beside the package's files): the block kernels
+    compiled there are the same in every process, and the loop's entry, in `cache`, is
+    new (its numba index beside it, or under ``NUMBA_CACHE_DIR``, keyed by its path)."""
     env = {k: v for k, v in os.environ.items() if k != _background.ENV}
-    env.update(BMPPC_CACHE_DIR=str(cache / "bmppc"), NUMBA_CACHE_DIR=str(cache / "numba"))
+    env.update(BMPPC_CACHE_DIR=str(cache / "bmppc"))
     if switch is not None:
         env[_background.ENV] = switch
     out = subprocess.run([sys.executable, "-c", LOOP + textwrap.dedent(body)],

@@ -223,8 +223,8 @@ def test_same_structure_compiles_once():
     first = compiled.compile_loop(bm.paper_example().closed_loop)
     other = bm.paper_example(X0=PAPER_X0 + 0.01).closed_loop
     second = compiled.compile_loop(other, {"sigma.gamma": 0.05})  # new values, same structure
-    # the same compiled integrator serves both; only the parameter vector differs
-    assert second.radau is first.radau
+    # the same compiled core serves both; only the parameter vector differs
+    assert second.core is first.core
     assert not np.array_equal(second.P, first.P)
     z = np.array([0.0, 1.0, 0.0, 0.0, 0.0])     # on the reference: u = 0, ||u||_1 < uhat
     # gamma enters (8) through the enhancement term -uhat: d sigma/dt = -gamma uhat
@@ -299,8 +299,8 @@ def test_plants_differing_in_coefficients_share_one_compiled_loop():
         assert np.max(np.abs(resp.x - want.y) / (1.0 + np.abs(want.y))) < 1e-5
         loops.append(compiled.compile_loop(loop))
     nominal = compiled.compile_loop(sc.closed_loop)
-    # one compiled integrator for the nominal plant and both draws
-    assert loops[0].radau is nominal.radau and loops[1].radau is nominal.radau
+    # one compiled core for the nominal plant and both draws
+    assert loops[0].core is nominal.core and loops[1].core is nominal.core
     assert np.isin([2.3, 0.9], loops[0].P).all() and np.isin([1.7, 1.2], loops[1].P).all()
     assert not np.isin([2.3, 1.7], nominal.P).any()
 

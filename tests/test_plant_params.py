@@ -121,7 +121,7 @@ def test_compiled_loops_of_two_values_share_their_code():
     loop = loop_of(params_plant())
     a = _loop.compile_loop(loop, {"mass": 1.0})
     b = _loop.compile_loop(loop, {**loop.params, "mass": 4.0})
-    assert a._core is b._core and not np.array_equal(a.P, b.P)
+    assert a.core is b.core and not np.array_equal(a.P, b.P)
     assert 1.0 in a.P and 4.0 in b.P
 
 

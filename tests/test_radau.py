@@ -3,8 +3,10 @@ on its own.
 
 The method's constants against the Butcher tableau written here, and the
 integrator itself (run as plain Python on a hand-written ``core``: the same
-text numba compiles into each loop) against exact solutions.
+code numba compiles once for every loop) against exact solutions.
 """
+
+import functools
 
 import numpy as np
 import pytest
@@ -44,10 +46,9 @@ def test_dense_output_passes_through_the_stages():
 
 
 def _integrator(core):
-    """The kernel's loop functions, as plain Python, bound to `core`."""
-    ns = {"np": np, "core": core, **_radau.helpers(), **_radau.constants()}
-    exec(_radau.LOOP_SOURCE, ns)  # noqa: S102 - the package's own kernel text
-    return ns["radau_advance"]
+    """The kernel as plain Python (numba's compiled form runs the same code), bound to
+    `core`."""
+    return functools.partial(_radau.radau_advance, core)
 
 
 def _no_grid(n):

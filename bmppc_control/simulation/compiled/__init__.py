@@ -37,8 +37,10 @@ The parts, one concern each:
 - :mod:`._cache`: numba's disk cache for it (keys derived from what is registered,
   a private directory, verified files);
 - :mod:`._loop`: :func:`compile_loop` and :class:`CompiledLoop`;
-- :mod:`._radau`: the Radau IIA integrator compiled with each loop (its loop-dependent
-  part is text appended to the generated module);
+- :mod:`._radau`: the Radau IIA integrator, which takes a loop's compiled core as an
+  argument;
+- :mod:`._integrator`: that integrator as numba compiles it, once for every loop (the
+  core by its address);
 - :mod:`._stepper`: :class:`~._stepper.CompiledRadauStepper`, that integrator as the
   driver advances it (chosen by :func:`~bmppc_control.simulation.steppers.select`);
 - :mod:`._problem`: :class:`~._problem.CompiledProblem`, a compiled loop as the driver

@@ -178,16 +178,17 @@ def mark_built(directory: Path, name: str) -> None:
         (directory / f"{name}.built").write_text(_numba_index())
 
 
-def cached_module(src: str, names: dict, numba_version: str):
+def cached_module(src: str, names: dict, numba_version: str, prefix: str = "bmppc_core"):
     """The module of the generated source from the disk cache (written first when
-    missing; verified before import, rebuilt once when damaged), or None."""
+    missing; verified before import, rebuilt once when damaged), or None. `prefix` names
+    the file with the digest (``bmppc_core_<digest>.py`` for a loop)."""
     digest = cache_key(src, names, numba_version)
     if digest is None:
         return None
     directory = private_dir()
     if directory is None:
         return None
-    name = f"bmppc_core_{digest}"
+    name = f"{prefix}_{digest}"
     path = directory / f"{name}.py"
     text = (_HEADER + src).encode()
     try:

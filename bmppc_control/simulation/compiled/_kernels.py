@@ -45,7 +45,7 @@ def available() -> bool:
 #: :attr:`SolverStats.note <bmppc_control.simulation.SolverStats>` of a run whose loop
 #: has a compiled form that is not built yet.
 NOT_BUILT = ("the compiled form is not built yet; this run used numpy. "
-             "simulate(..., compiled=True) builds it (15-35 s) and later runs, in this "
+             "simulate(..., compiled=True) builds it (5-35 s) and later runs, in this "
              "process or a new one, take it")
 
 
@@ -155,11 +155,9 @@ def _numba_locked():
             'numba is not installed (pip install "bmppc_control[compiled]")') from None
     global _base_registered
     if not _base_registered:
-        # the integrator's loop-independent helpers: compiled once, cached by numba
-        for name, fn in _radau.helpers().items():
-            register_jitable(fn)          # for the helpers that call each other
-            BLOCK_KERNELS[name] = jit_cached(numba, fn)
-        BLOCK_KERNELS.update(_radau.constants())
+        # the integrator's steps, for radau_advance to call (integrator())
+        for fn in _radau.helpers().values():
+            register_jitable(fn)
         # a plant's params as its functions read them (params["mass"], at run time)
         _params.register(numba)
         BLOCK_KERNELS[_params.CONSTRUCTOR] = _params.constructor()
@@ -190,19 +188,21 @@ def is_typing_error(numba, exc: Exception) -> bool:
     return isinstance(exc, numba.core.errors.NumbaError)
 
 
-def jit_cached(numba, fn):
-    """``numba.njit(cache=True)(fn)``, or without numba's cache where it finds no writable
-    place for it (an installed package with no writable home directory)."""
+def jit_cached(numba, fn, signature=None):
+    """``numba.njit(cache=True)(fn)`` (compiled for `signature` at once when one is given),
+    or without numba's cache where it finds no writable place for it (an installed package
+    with no writable home directory)."""
+    args = () if signature is None else (signature,)
     try:
-        return numba.njit(cache=True)(fn)
+        return numba.njit(*args, cache=True)(fn)
     except RuntimeError as exc:
         if "cannot cache" not in str(exc):
             raise
-        return numba.njit(fn)
+        return numba.njit(*args)(fn)
 
 
 __all__ = [
     "available", "BLOCK_KERNELS", "bound_names", "compiled_form", "emit", "Form", "forms",
-    "is_typing_error", "jit_cached", "LOCK", "NOT_BUILT", "NotCompilable", "numba_module",
-    "registered_functions", "USER_FAULT",
+    "is_typing_error", "jit_cached", "LOCK", "NOT_BUILT", "NotCompilable",
+    "numba_module", "registered_functions", "USER_FAULT",
 ]

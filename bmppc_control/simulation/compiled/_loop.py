@@ -49,8 +49,11 @@ class CompiledLoop:
 
     def __init__(self, core, P: np.ndarray, calls: list | None = None,
                  radau: tuple | None = None, ny: int = 0) -> None:
-        self._core, self.P, self._calls = core, P, list(calls or [])
-        #: ``radau_advance`` compiled with this loop (:mod:`._radau`), or None.
+        #: The compiled ``core(t, z, P)`` (one per loop structure; P holds the values).
+        self.core = core
+        self.P, self._calls = P, list(calls or [])
+        #: ``(advance, address)``: the compiled integrator, the same for every loop, and
+        #: the address it takes this loop's core by (:mod:`._integrator`), or None.
         self.radau = radau
         #: Length of the signal vector ``y`` (``core``'s second value).
         self.ny = int(ny)
@@ -60,7 +63,7 @@ class CompiledLoop:
         # one signature only (C-contiguous float64), so the disk cache always applies
         z = np.ascontiguousarray(z, dtype=float)
         try:
-            return self._core(float(t), z, self.P)
+            return self.core(float(t), z, self.P)
         except ValueError as exc:
             self.raise_user_fault(exc, t, z)
 
@@ -265,8 +268,8 @@ def _load(key, *args) -> str:
         raise
     if isinstance(out, NotCompilable):
         raise out
-    # numba's own record of the load: a miss is a compile in this thread, not a load
-    missed = [d for d in out if getattr(getattr(d, "stats", None), "cache_misses", None)]
+    # numba's own record of the core's load: a miss is a compile in this thread, not a load
+    missed = getattr(getattr(out[0], "stats", None), "cache_misses", None)
     return "numba compiled it again here: its disk cache could not be loaded" if missed else ""
 
 
@@ -279,6 +282,35 @@ def _settle(future: Future, *args) -> None:
 
 
 _CACHE_LOCK = threading.Lock()
+
+
+_INTEGRATOR: list = []
+
+
+def integrator(numba):
+    """The compiled integrator for every loop, ``advance_at(core address, ...)``
+    (:mod:`._integrator`): built, or loaded from numba's disk cache, once per process."""
+    with LOCK:
+        if not _INTEGRATOR:
+            numba_module()
+            from numba.extending import register_jitable
+
+            from . import _integrator
+            register_jitable(_radau.radau_advance)
+            # numba keys its cache by the file of the function it compiles, not by the
+            # files of what that calls (_radau.py): compiled from a file named by the
+            # digest of every file compiled code depends on, it is compiled again when
+            # one of them changes
+            module = cached_module(_integrator.source(), {}, numba.__version__,
+                                   prefix="bmppc_integrator")
+            if module is None:
+                fn = _integrator.advance_at
+            else:
+                vars(module).update(_integrator.names())
+                fn = vars(module)["advance_at"]
+            _INTEGRATOR.append(jit_cached(numba, fn, _integrator.signature()))
+        return _INTEGRATOR[0]
+
 
 def namespace(b: Builder):
     """``(numba, the names a generated module binds)``: numpy, the registered kernels, the
@@ -306,19 +338,16 @@ def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
         try:
             if module is None:
                 exec(src, ns)  # noqa: S102 - generated wiring only
-                jit, space = numba.njit, ns
+                jit, space = (lambda fn, sig: numba.njit(sig)(fn)), ns
             else:
                 vars(module).update(ns)
                 jit, space = functools.partial(jit_cached, numba), vars(module)
-            # the loop's functions: the core, then the integrator's, which call it by name
-            for name in _radau.INLINED:
-                space[name] = numba.njit(inline="always")(space[name])
-            core, radau = jit(space["core"]), jit(space["radau_advance"])
-            space["core"] = core
-            # compile (or load) now, so that a function numba cannot type is reported here
-            with LOCK:
+            # the loop's core, of the one signature the integrator takes it as
+            with LOCK:      # compiled (or loaded) now: a function numba cannot type fails here
+                core = jit(space["core"], _radau.core_signature(numba.types))
                 core(0.0, np.zeros(nx), P)
-                _radau.warm_up(radau, nx, ny, P)
+            from ._integrator import address_of
+            radau = (integrator(numba), address_of(core))
             if module is not None:
                 mark_built(*module.__bmppc_cache__)
             return core, radau

@@ -8,13 +8,13 @@ RADAU5 code), with the Newton iteration, error estimate and step-size
 strategy that ``scipy.integrate.Radau`` also uses, so both paths take
 steps of the same kind at the same tolerances.
 
-Nothing here is an equation of the paper. The functions between the
-``loop`` markers call the loop's compiled function ``core(t, z, P) ->
-(dz, y, margin)`` by name; their text is appended to each loop's generated
-module (:mod:`bmppc_control.simulation.compiled`), so numba compiles and caches them
-with it (a function passed as an argument would not be cached). The
-helpers above the markers do not depend on the loop: they are compiled
-once and kept in numba's cache.
+Nothing here is an equation of the paper. The integrator is the same for
+every loop: it takes the loop's compiled function ``core(t, z, P) ->
+(dz, y, margin)`` as its first argument, a numba first-class function of
+one signature (:func:`core_signature`), so :func:`radau_advance` is compiled
+once per machine and kept in numba's disk cache (:mod:`._integrator`), and a
+new loop compiles only its own ``core``. Exceptions raised in ``core`` (a user
+function's bad value) reach the caller through it.
 
 State between calls lives in arrays the caller owns (:func:`radau_state`
 makes them), so a fault raised by a user function inside a step leaves
@@ -29,8 +29,6 @@ the last accepted step readable:
   Jacobian and the dense output's coefficients, 3 x n:
   y(t_old + s h) = y_old + s Q[0] + s^2 Q[1] + s^3 Q[2].
 """
-
-from pathlib import Path
 
 import numpy as np
 
@@ -169,15 +167,13 @@ def _radau_error(LUr, pr, f, Z, h):
     return _radau_solve(LUr, pr, b).real.copy()
 
 
-core = None     # each generated module binds its loop's core here
-
-# --- loop: appended to each generated module -------------------------------------------
-def _radau_f(t, z, P, top, K):
+# --- the loop's steps: each takes the loop's compiled core as its first argument -------
+def _radau_f(core, t, z, P, top, K):
     K[1] += 1
     return core(min(t, top), z, P)
 
 
-def _radau_jac(t, y, f, P, top, K, J):
+def _radau_jac(core, t, y, f, P, top, K, J):
     """J[:, k] = (f(y + d e_k) - f(y)) / d, in place.
 
     d starts at sqrt(eps) max(|y_k|, 1); a column whose largest change exceeds
@@ -193,7 +189,7 @@ def _radau_jac(t, y, f, P, top, K, J):
         while True:
             z[k] = y[k] + factor * max(abs(y[k]), 1.0)
             d = z[k] - y[k]
-            fk = _radau_f(t, z, P, top, K)[0]
+            fk = _radau_f(core, t, z, P, top, K)[0]
             big = 0.0
             for i in range(n):
                 J[i, k] = (fk[i] - f[i]) / d
@@ -208,7 +204,7 @@ def _radau_jac(t, y, f, P, top, K, J):
     K[4] = 1
 
 
-def _radau_newton(t, y, h, Z0, scale, tol, LUr, pr, LUc, pc, P, top, K):
+def _radau_newton(core, t, y, h, Z0, scale, tol, LUr, pr, LUc, pc, P, top, K):
     """The collocation system by simplified Newton iterations in the transformed
     variables W = T^-1 Z: (converged, iterations, Z, rate)."""
     n = y.size
@@ -223,7 +219,7 @@ def _radau_newton(t, y, h, Z0, scale, tol, LUr, pr, LUc, pc, P, top, K):
     rate = -1.0
     for k in range(RADAU_NEWTON_MAXITER):
         for i in range(3):
-            Fi = _radau_f(t + h * RADAU_C[i], _radau_axpy(1.0, Z[i], y), P, top, K)[0]
+            Fi = _radau_f(core, t + h * RADAU_C[i], _radau_axpy(1.0, Z[i], y), P, top, K)[0]
             for j in range(n):
                 if not np.isfinite(Fi[j]):
                     return False, k + 1, Z, rate
@@ -254,12 +250,12 @@ def _radau_newton(t, y, h, Z0, scale, tol, LUr, pr, LUc, pc, P, top, K):
     return False, RADAU_NEWTON_MAXITER, Z, rate
 
 
-def _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
+def _radau_start(core, S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
     """Begin at (S[0], y): dz/dt, the margin, the Jacobian and, unless S[2] > 0 is
     given, the first step as scipy's ``select_initial_step`` chooses it (order 3)."""
     n = y.size
     t0 = S[0]
-    dz, _, mg = _radau_f(t0, y, P, top, K)
+    dz, _, mg = _radau_f(core, t0, y, P, top, K)
     for k in range(n):
         f[k] = dz[k]
     S[1] = t0
@@ -275,7 +271,7 @@ def _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
         d1 = _radau_rms(f, scale)
         h0 = 1e-6 if (d0 < 1e-5 or d1 < 1e-5) else 0.01 * d0 / d1
         h0 = min(h0, length)
-        f1 = _radau_f(t0 + h0, _radau_axpy(h0, f, y), P, top, K)[0]
+        f1 = _radau_f(core, t0 + h0, _radau_axpy(h0, f, y), P, top, K)[0]
         d2 = _radau_rms(_radau_axpy(-1.0, f, f1), scale) / h0
         if d1 <= 1e-15 and d2 <= 1e-15:
             h1 = max(1e-6, h0 * 1e-3)
@@ -283,11 +279,11 @@ def _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step):
             h1 = (0.01 / max(d1, d2)) ** 0.25
         S[2] = min(100.0 * h0, h1, length, max_step)
     if n:
-        _radau_jac(t0, y, f, P, top, K, J)
+        _radau_jac(core, t0, y, f, P, top, K, J)
     K[5] = 0
 
 
-def _radau_record(G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top):
+def _radau_record(core, G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top):
     """Record the output times of `G` in (t, t_new], the step just accepted, from its
     dense output: the states into the rows of `X` (K[6] of them so far), the loop's
     signals and margin there (``core``'s second and third values) into `YG` and `MG`."""
@@ -302,14 +298,14 @@ def _radau_record(G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top):
         K[6] += 1
 
 
-def _radau_crossing(Q, y_old, t, h, t_new, P, top, K):
+def _radau_crossing(core, Q, y_old, t, h, t_new, P, top, K):
     """The margin's crossing inside the step [t, t_new] that ended outside, by bisection
     on its dense output to RADAU_CROSSING_ULPS ulps; the bracket's far end is kept,
     where the margin is <= 0 (the driver's boundary rule, driver.outside)."""
     lo, hi = 0.0, 1.0
     for _ in range(60):
         mid = 0.5 * (lo + hi)
-        if _radau_f(t + mid * h, _radau_dense(Q, y_old, mid), P, top, K)[2] > 0.0:
+        if _radau_f(core, t + mid * h, _radau_dense(Q, y_old, mid), P, top, K)[2] > 0.0:
             lo = mid
         else:
             hi = mid
@@ -318,7 +314,7 @@ def _radau_crossing(Q, y_old, t, h, t_new, P, top, K):
     return t + hi * h
 
 
-def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, atol,
+def radau_advance(core, S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, atol,
                   max_step, steps_left, watched):
     """Take accepted steps until t = t_bound, an exit, a failure or `steps_left` steps.
 
@@ -333,7 +329,7 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
     """
     n = y.size
     if K[5] < 0:
-        _radau_start(S, K, y, f, J, P, t_bound, top, rtol, atol, max_step)
+        _radau_start(core, S, K, y, f, J, P, t_bound, top, rtol, atol, max_step)
     newton_tol = max(10.0 * RADAU_EPS / rtol, min(0.03, rtol ** 0.5))
     taken = 0
     LUr, pr = _radau_lu(1.0, J)         # placeholders: factored again before the first use
@@ -381,12 +377,12 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
                     LUr, pr = _radau_lu(RADAU_MU_REAL / h, J)
                     LUc, pc = _radau_lu(RADAU_MU_COMPLEX / h, J)
                     K[3] += 2
-                converged, n_iter, Z, rate = _radau_newton(t, y, h, Z0, scale, newton_tol,
+                converged, n_iter, Z, rate = _radau_newton(core, t, y, h, Z0, scale, newton_tol,
                                                            LUr, pr, LUc, pc, P, top, K)
                 if not converged:
                     if K[4] == 1:
                         break
-                    _radau_jac(t, y, f, P, top, K, J)
+                    _radau_jac(core, t, y, f, P, top, K, J)
                     lu_h = 0.0
             if not converged:
                 h_abs *= 0.5
@@ -398,7 +394,7 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
             error_norm = _radau_rms(err, scale)
             safety = 0.9 * (2 * RADAU_NEWTON_MAXITER + 1) / (2 * RADAU_NEWTON_MAXITER + n_iter)
             if rejected and error_norm > 1.0:
-                f_try = _radau_f(t, _radau_axpy(1.0, err, y), P, top, K)[0]
+                f_try = _radau_f(core, t, _radau_axpy(1.0, err, y), P, top, K)[0]
                 err = _radau_error(LUr, pr, f_try, Z, h)
                 error_norm = _radau_rms(err, scale)
             if error_norm > 1.0:
@@ -415,7 +411,7 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
         else:
             lu_h = 0.0
         y_new = _radau_axpy(1.0, Z[2], y)
-        dz, _, mg = _radau_f(t_new, y_new, P, top, K)
+        dz, _, mg = _radau_f(core, t_new, y_new, P, top, K)
         # the step is accepted: the state arrays move on together
         Qn = _radau_mix(RADAU_PT, Z)
         for k in range(n):
@@ -427,7 +423,7 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
         S[1] = t
         S[0] = t_new
         S[8] = h
-        _radau_record(G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top)
+        _radau_record(core, G, X, YG, MG, K, y, y_old, Q, t, t_new, h, P, top)
         S[3] = h_abs
         S[4] = error_norm
         S[2] = h_abs * factor
@@ -435,34 +431,28 @@ def radau_advance(S, K, y, y_old, f, J, Q, P, G, X, YG, MG, t_bound, top, rtol, 
         K[5] = 1
         taken += 1
         if recompute_jac:
-            _radau_jac(t_new, y, f, P, top, K, J)
+            _radau_jac(core, t_new, y, f, P, top, K, J)
         else:
             K[4] = 0
         S[5] = mg
         if watched and not mg > 0.0:
-            S[6] = _radau_crossing(Q, y_old, t, h, t_new, P, top, K)
+            S[6] = _radau_crossing(core, Q, y_old, t, h, t_new, P, top, K)
             S[7] = mg
             return RADAU_EXIT
     return RADAU_TARGET
-# --- end of loop -------------------------------------------------------------------------
-
-_TEXT = Path(__file__).read_text()
-#: The text of the loop-dependent functions, appended to each generated module.
-LOOP_SOURCE = _TEXT.split("# --- loop:")[1].split("\n", 1)[1].split("# --- end of loop")[0]
-#: Their names, compiled (after ``core``) in each generated module.
-LOOP_FUNCTIONS = ("_radau_f", "_radau_jac", "_radau_newton", "_radau_start", "_radau_record",
-                  "_radau_crossing", "radau_advance")
-#: Of those, the ones compiled into their callers (numba inlines them): numba optimizes the
-#: whole of a compiled function's callees again for each function compiled on its own, so
-#: one entry point, ``radau_advance``, keeps ``core`` from being optimized several times.
-INLINED = ("_radau_f", "_radau_jac", "_radau_newton", "_radau_start", "_radau_record",
-           "_radau_crossing")
 
 
 def helpers() -> dict:
-    """The loop-independent helpers, by name (to compile once and bind by name)."""
-    return {k: v for k, v in globals().items()
-            if k.startswith("_radau_") and callable(v) and k not in LOOP_FUNCTIONS}
+    """The integrator's functions by name, :func:`radau_advance` aside (registered with
+    numba as they are, for it to call)."""
+    return {k: v for k, v in globals().items() if k.startswith("_radau_") and callable(v)}
+
+
+def core_signature(types):
+    """The one signature of a loop's compiled core, ``(t, z, P) -> (dz/dt, y, margin)``,
+    in numba's `types`: what :func:`radau_advance` takes it as."""
+    vec = types.float64[::1]
+    return types.Tuple((vec, vec, types.float64))(types.float64, vec, vec)
 
 
 def constants() -> dict:
@@ -485,10 +475,3 @@ def radau_state(t0: float, y0: np.ndarray, first_step: float = 0.0) -> tuple:
 def grid_arrays(G: np.ndarray, nx: int, ny: int) -> tuple:
     """``(X, YG, MG)`` that :func:`radau_advance` records the output times `G` into."""
     return np.zeros((G.size, nx)), np.zeros((G.size, ny)), np.zeros(G.size)
-
-
-def warm_up(advance, nx: int, ny: int, P: np.ndarray) -> None:
-    """Compile (or load) `advance` for its only signature: a zero-length run from 0."""
-    G = np.zeros(0)
-    advance(*radau_state(0.0, np.zeros(nx)), P, G, *grid_arrays(G, nx, ny), 0.0, 0.0,
-            1e-6, 1e-8, np.inf, 1, True)

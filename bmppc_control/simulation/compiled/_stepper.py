@@ -70,9 +70,10 @@ class CompiledRadauStepper(Stepper):
         fault = None
         code = _radau.RADAU_TARGET
         try:
-            code = self._loop.radau(*self._state, self._loop.P, self._grid, *self._rows,
-                                    self.t_bound, self._top, rtol, atol, max_step,
-                                    min(self.PAUSE, steps_left), self._watched)
+            advance, address = self._loop.radau
+            code = advance(address, *self._state, self._loop.P, self._grid, *self._rows,
+                           self.t_bound, self._top, rtol, atol, max_step,
+                           min(self.PAUSE, steps_left), self._watched)
         except Exception as exc:  # noqa: BLE001 - a user function's fault: replayed
             fault = exc
         work = K - before
