@@ -359,3 +359,28 @@ def test_outputs_recorded_by_the_compiled_integrator_are_the_loops_outputs():
     for k in range(0, t.size, 25):
         want = sc.closed_loop.output(resp.t[k], resp.x[:, k], [])
         np.testing.assert_allclose(resp.outputs[:, k], want, rtol=1e-12, atol=1e-12)
+
+
+def test_kernels_and_integrator_are_compiled_from_files_named_by_the_key():
+    """numba keys its cache by the file of the function it compiles, not by the files of
+    what that calls: the block kernels (which call the equations in blocks/) and the
+    integrator (which calls _radau.py) are compiled from the disk cache's files named by
+    the cache key, which follows every file compiled code depends on
+    (test_compiled_forms), so that a changed equation is compiled again."""
+    import importlib.metadata
+    from pathlib import Path
+
+    from bmppc_control.simulation.compiled import _cache, _integrator, _kernels, _loop
+
+    compiled.compile_loop(bm.paper_example().closed_loop)
+    version = importlib.metadata.version("numba")
+    advance = _loop.integrator(_kernels.numba_module())
+    path = Path(advance.py_func.__code__.co_filename)
+    assert path.parent == _cache.private_dir()
+    assert path.name == f"bmppc_integrator_{_cache.cache_key(_integrator.source(), {}, version)}.py"
+    kernel = Path(_kernels.BLOCK_KERNELS["_sigma"].py_func.__code__.co_filename)
+    assert kernel.parent == _cache.private_dir() and kernel.name.startswith("bmppc_kernels_")
+    text = kernel.read_text()
+    assert "def _sigma(" in text and "def _law_log(" in text
+    digest = kernel.stem.split("_")[-1]
+    assert _cache.cache_key(text[len(_cache._HEADER):], {}, version) == digest

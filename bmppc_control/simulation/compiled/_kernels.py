@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import functools
 import importlib.util
+import inspect
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -162,22 +163,47 @@ def _numba_locked():
         _params.register(numba)
         BLOCK_KERNELS[_params.CONSTRUCTOR] = _params.constructor()
         _base_registered = True
-    registered = forms()
-    for form in registered:           # first every function the kernels call
+    for form in forms():              # every function the kernels call
         for fn in form.uses:
             if fn not in _JITABLE:
                 register_jitable(fn)
                 _JITABLE.add(fn)
-    for form in registered:
-        for fn in form.kernels:
-            if fn.__name__ not in BLOCK_KERNELS:
-                BLOCK_KERNELS[fn.__name__] = jit_cached(numba, fn)
     return numba
+
+
+def compile_kernels(numba, module_of: Callable) -> None:
+    """Compile the registered block kernels not compiled yet into :data:`BLOCK_KERNELS`
+    (numba's disk cache; each compiles at its first call).
+
+    numba keys its cache by the file of the function it compiles, not by the files of
+    the functions that calls (the equations in ``blocks/``): so the kernels are
+    compiled from the module ``module_of(text, names)`` makes of their text (a file
+    named by the digest of every file compiled code depends on, in the package's
+    cache), and a change to an equation compiles them again. Where it makes none
+    (None), from their own module.
+    """
+    with LOCK:
+        new = [fn for form in forms() for fn in form.kernels
+               if fn.__name__ not in BLOCK_KERNELS]
+        if not new:
+            return
+        names: dict = {}
+        for fn in new:      # what their text reads: their modules' names, not themselves
+            names.update(fn.__globals__)
+        for fn in new:
+            names.pop(fn.__name__, None)
+        text = "\n\n".join(inspect.getsource(fn) for fn in new)
+        module = module_of(text, names)
+        for fn in new:
+            own = fn if module is None else vars(module)[fn.__name__]
+            if fn in _JITABLE and own is not fn:    # a kernel that other kernels call
+                numba.extending.register_jitable(own)
+            BLOCK_KERNELS[fn.__name__] = jit_cached(numba, own)
 
 
 def bound_names() -> dict:
     """The names the generated module binds: the forms' uses, then the compiled kernels
-    (after :func:`numba_module`)."""
+    (after :func:`compile_kernels`)."""
     names = {fn.__name__: fn for form in forms() for fn in form.uses}
     names.update(BLOCK_KERNELS)
     return names
@@ -202,7 +228,8 @@ def jit_cached(numba, fn, signature=None):
 
 
 __all__ = [
-    "available", "BLOCK_KERNELS", "bound_names", "compiled_form", "emit", "Form", "forms",
+    "available", "BLOCK_KERNELS", "bound_names", "compile_kernels", "compiled_form", "emit",
+    "Form", "forms",
     "is_typing_error", "jit_cached", "LOCK", "NOT_BUILT", "NotCompilable",
     "numba_module", "registered_functions", "USER_FAULT",
 ]

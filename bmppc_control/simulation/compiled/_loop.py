@@ -27,6 +27,7 @@ from ._kernels import (
     NotCompilable,
     available,
     bound_names,
+    compile_kernels,
     emit,
     is_typing_error,
     jit_cached,
@@ -312,12 +313,24 @@ def integrator(numba):
         return _INTEGRATOR[0]
 
 
+def _kernel_module(text: str, names: dict):
+    """The block kernels' module (:func:`._kernels.compile_kernels`): from the disk cache's
+    file named by the digest of what compiled code depends on, its names bound; or None
+    where there is no such file."""
+    module = cached_module(text, {}, importlib.metadata.version("numba"),
+                           prefix="bmppc_kernels")
+    if module is not None:
+        vars(module).update({k: v for k, v in names.items() if not k.startswith("__")})
+    return module
+
+
 def namespace(b: Builder):
     """``(numba, the names a generated module binds)``: numpy, the registered kernels, the
     builder's names (the user's functions jitted) and its ints; or the NotCompilable
     saying why there is none."""
     try:
         numba = numba_module()
+        compile_kernels(numba, _kernel_module)
         with LOCK:
             names = {k: jitted(v) if isinstance(v, types.FunctionType) else v
                      for k, v in b.names.items()}
