@@ -155,6 +155,9 @@ def test_no_background_build_into_a_cache_others_can_write(tmp_path):
     assert not list(shared.glob("bmppc_core_*")), "no build was started"
 
 
+# a new process with empty caches (35 s of compiling); in the README's command,
+# test_compiled checks the two meanings in-process
+@pytest.mark.slow
 def test_compiled_false_and_true_keep_their_meanings(tmp_path):
     body = """
     import json

@@ -92,9 +92,13 @@ def _baseline_loop(name):
     return bm.paper_example(name).closed_loop
 
 
+# each case compiles a loop of its own (7-10 s): standard PPC shares the law's form with
+# the paper loop, and refmod's form is the one left to the slow group (CI runs it), so
+# that the README's command stays under 6 minutes
 @pytest.mark.parametrize(("name", "horizon", "exits"), [
-    ("standard_ppc", 1.0, True), ("refmod_ppc", 2.0, False), ("pid", 2.0, False),
-    ("faults", 8.0, True)])
+    pytest.param("standard_ppc", 1.0, True, marks=pytest.mark.slow),
+    pytest.param("refmod_ppc", 2.0, False, marks=pytest.mark.slow),
+    ("pid", 2.0, False), ("faults", 8.0, True)])
 def test_baselines_and_scenarios_compile_to_the_numpy_pass(name, horizon, exits):
     """The comparison's baselines, and a step in the saturation level with a stepped
     disturbance, run compiled: the same right-hand side as the blocks' numpy pass, the
@@ -143,7 +147,7 @@ def test_paper_example_compiled_matches_numpy_path():
     np.testing.assert_allclose(rep_fast.max_abs_xi, rep_slow.max_abs_xi, atol=1e-3)
 
 
-@pytest.mark.parametrize(("n", "m"), [(1, 1), (3, 2)])
+@pytest.mark.parametrize(("n", "m"), [pytest.param(1, 1, marks=pytest.mark.slow), (3, 2)])
 def test_generic_compiled_matches_independent_loop(n, m):
     loop, ref, x0 = compilable_problem(n, m, 0.3)
     t = np.linspace(0.0, 3.0, 151)

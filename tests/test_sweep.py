@@ -222,6 +222,7 @@ def test_ctrl_c_raises_with_the_rows_finished_so_far():
         sweep(faulty, ["ok"], [0.0, 0.5], n_jobs=1, case_timeout=0.0)
 
 
+@pytest.mark.slow     # a dask cluster's start and a worker's death: 15 s
 def test_a_dying_dask_worker_does_not_hang_the_sweep():
     distributed = pytest.importorskip("dask.distributed")
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
