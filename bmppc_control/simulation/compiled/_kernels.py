@@ -175,11 +175,9 @@ def compile_kernels(numba, module_of: Callable) -> None:
     """Compile the registered block kernels not compiled yet into :data:`BLOCK_KERNELS`
     (numba's disk cache; each compiles at its first call).
 
-    numba keys its cache by the file of the function it compiles, not by the files of
-    the functions that calls (the equations in ``blocks/``): so the kernels are
-    compiled from the module ``module_of(text, names)`` makes of their text (a file
-    named by the digest of every file compiled code depends on, in the package's
-    cache), and a change to an equation compiles them again. Where it makes none
+    They are compiled from the module ``module_of(text, names)`` makes of their text
+    (``_loop._keyed_module``: a file named by the cache key, so that a change to an
+    equation in ``blocks/`` they call compiles them again), or, where it makes none
     (None), from their own module.
     """
     with LOCK:
@@ -229,7 +227,6 @@ def jit_cached(numba, fn, signature=None):
 
 __all__ = [
     "available", "BLOCK_KERNELS", "bound_names", "compile_kernels", "compiled_form", "emit",
-    "Form", "forms",
-    "is_typing_error", "jit_cached", "LOCK", "NOT_BUILT", "NotCompilable",
+    "Form", "forms", "is_typing_error", "jit_cached", "LOCK", "NOT_BUILT", "NotCompilable",
     "numba_module", "registered_functions", "USER_FAULT",
 ]

@@ -298,27 +298,23 @@ def integrator(numba):
 
             from . import _integrator
             register_jitable(_radau.radau_advance)
-            # numba keys its cache by the file of the function it compiles, not by the
-            # files of what that calls (_radau.py): compiled from a file named by the
-            # digest of every file compiled code depends on, it is compiled again when
-            # one of them changes
-            module = cached_module(_integrator.source(), {}, numba.__version__,
-                                   prefix="bmppc_integrator")
-            if module is None:
-                fn = _integrator.advance_at
-            else:
-                vars(module).update(_integrator.names())
-                fn = vars(module)["advance_at"]
+            # from a file named by the cache key, as the kernels (_keyed_module): a change
+            # to _radau.py compiles it again
+            module = _keyed_module(_integrator.source(), _integrator.names(),
+                                   "bmppc_integrator")
+            fn = _integrator.advance_at if module is None else vars(module)["advance_at"]
             _INTEGRATOR.append(jit_cached(numba, fn, _integrator.signature()))
         return _INTEGRATOR[0]
 
 
-def _kernel_module(text: str, names: dict):
-    """The block kernels' module (:func:`._kernels.compile_kernels`): from the disk cache's
-    file named by the digest of what compiled code depends on, its names bound; or None
-    where there is no such file."""
-    module = cached_module(text, {}, importlib.metadata.version("numba"),
-                           prefix="bmppc_kernels")
+def _keyed_module(text: str, names: dict, prefix: str):
+    """A module of package code numba compiles (the block kernels, the integrator), from
+    the disk cache's file named by the cache key, its `names` bound; or None where there
+    is no such file. numba keys its cache by the file of the function it compiles, not by
+    the files of the functions that calls (the equations in ``blocks/``, ``_radau.py``);
+    the key follows every file compiled code depends on, so a change to one of them
+    compiles these again."""
+    module = cached_module(text, {}, importlib.metadata.version("numba"), prefix=prefix)
     if module is not None:
         vars(module).update({k: v for k, v in names.items() if not k.startswith("__")})
     return module
@@ -330,7 +326,7 @@ def namespace(b: Builder):
     saying why there is none."""
     try:
         numba = numba_module()
-        compile_kernels(numba, _kernel_module)
+        compile_kernels(numba, functools.partial(_keyed_module, prefix="bmppc_kernels"))
         with LOCK:
             names = {k: jitted(v) if isinstance(v, types.FunctionType) else v
                      for k, v in b.names.items()}
