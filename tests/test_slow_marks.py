@@ -44,4 +44,5 @@ def test_a_misspelt_mark_stops_the_collection(tmp_path, metadata, match):
 def test_the_long_notebooks_carry_the_mark():
     slow = {p.name for p in (ROOT / "notebooks").glob("*.ipynb")
             if root_conftest.notebook_is_slow(p)}
-    assert slow == {"04_parameter_tuning.ipynb", "05_robustness.ipynb"}
+    assert slow == {"03_vs_linear_controllers.ipynb", "04_parameter_tuning.ipynb",
+                    "05_robustness.ipynb", "06_high_order_design.ipynb"}
