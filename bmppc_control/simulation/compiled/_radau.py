@@ -32,7 +32,7 @@ the last accepted step readable:
 
 import numpy as np
 
-# --- constants and loop-independent helpers -----------------------------------------
+# --- constants and the helpers that do not call the loop -----------------------------
 # (scalar loops rather than array expressions: numba compiles each array expression
 # into a kernel of its own, which cost seconds here)
 _S6 = 6.0 ** 0.5
@@ -453,11 +453,6 @@ def core_signature(types):
     in numba's `types`: what :func:`radau_advance` takes it as."""
     vec = types.float64[::1]
     return types.Tuple((vec, vec, types.float64))(types.float64, vec, vec)
-
-
-def constants() -> dict:
-    """The method's constants, by name."""
-    return {k: v for k, v in globals().items() if k.startswith("RADAU_")}
 
 
 def radau_state(t0: float, y0: np.ndarray, first_step: float = 0.0) -> tuple:
