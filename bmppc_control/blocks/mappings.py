@@ -88,10 +88,9 @@ def guarded(s: np.ndarray, value, s_c: float) -> np.ndarray:
 
     Written for numpy and numba alike (see :mod:`bmppc_control.simulation.compiled`).
     """
-    a = np.abs(s)
-    if a.size == 0 or a.max() <= s_c:  # the usual case: exact T, no guard needed
-        return value(s)
-    return value(np.clip(s, -s_c, s_c))
+    # exact inside, where the clip is the identity (two ufuncs: cheaper on the few entries
+    # of a step than testing whether the clip is needed, and the same for numba)
+    return value(np.minimum(np.maximum(s, -s_c), s_c))
 
 
 def log_value(s):

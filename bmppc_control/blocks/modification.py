@@ -14,10 +14,17 @@ _NORMS = {"l1": 1, "l2": 2}
 
 def input_norm(v: np.ndarray, norm: str = "l1") -> float:
     """||v||_1 (the paper's choice) or ||v||_2 (Remark 3)."""
+    # a loop over the entries: on the few channels of a loop it costs a third of
+    # ``np.abs(v).sum()`` on the numpy path, and numba compiles it alike
+    total = 0.0
     if norm == "l1":
-        return float(np.abs(v).sum())
+        for j in range(v.shape[0]):
+            total += abs(v[j])
+        return float(total)
     if norm == "l2":
-        return float(np.sqrt((v * v).sum()))
+        for j in range(v.shape[0]):
+            total += v[j] * v[j]
+        return float(np.sqrt(total))
     raise ValueError("norm must be 'l1' or 'l2'")
 
 

@@ -16,7 +16,7 @@ SaturationLevel = float | np.ndarray | Callable[[float], np.ndarray]
 
 def saturate(u: np.ndarray, ubar: np.ndarray) -> np.ndarray:
     """sat(u_j) = u_j if ``|u_j|`` < ubar_j else ubar_j sgn(u_j), eq. (2)."""
-    return np.clip(u, -ubar, ubar)
+    return np.minimum(np.maximum(u, -ubar), ubar)    # np.clip, without its Python wrapper
 
 
 class Saturation(BoundBlock, NonlinearIOSystem):
