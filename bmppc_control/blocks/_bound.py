@@ -31,10 +31,15 @@ class Bound(NamedTuple):
         ``(t, x, u) -> dx/dt`` (1-D); None for a static block.
     output : callable or None
         ``(t, x, u) -> y`` (1-D); None when the output is the state.
+    observed : callable or None
+        A funnel law's ``(t, x, u) -> (y, signals)``: its output and the
+        :class:`~bmppc_control.blocks.law.PPCSignals` the output is made of, from one
+        evaluation (an output time needs both); None for other blocks.
     """
 
     update: BlockFunction | None
     output: BlockFunction | None
+    observed: Callable | None = None
 
     def output_or_state(self) -> BlockFunction:
         """:attr:`output`, or ``(t, x, u) -> x`` when the output is the state."""

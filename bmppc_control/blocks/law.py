@@ -108,6 +108,11 @@ def recursion(x, yd, base, sigma, k, eta, mapping):
     return xi, alpha, funnel
 
 
+def law_output(sig: PPCSignals) -> np.ndarray:
+    """u = alpha_n, the output of a static law with the signals `sig` ((14), (18))."""
+    return sig.alpha[-1]
+
+
 def step_margins(xi, funnel):
     """1 - ``|xi_{i,j}|`` for each (i, j) that counts, +inf for the others.
 
@@ -393,7 +398,11 @@ class StaticPPCLaw(BoundBlock, FunnelLaw):
         gains read once (not checked: the loop's parameters were checked when it was built
         or run)."""
         k, eta = self.recursion_gains(params, checked=False)
-        return Bound(None, lambda t, x, u: self.evaluate(t, u, k, eta).alpha[-1])
+
+        def observed(t, x, u):
+            sig = self.evaluate(t, u, k, eta)
+            return law_output(sig), sig
+        return Bound(None, lambda t, x, u: law_output(self.evaluate(t, u, k, eta)), observed)
 
 
 class PPCLaw(StaticPPCLaw):

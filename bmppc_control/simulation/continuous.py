@@ -104,8 +104,12 @@ class LoopProblem(Problem):
 
     def observe(self, t, x):
         u = self.ufun(t)
-        ulist, y = self._signals(t, x, u)
-        return y, u, (self.watch.worst(t, ulist)[0] if self.watched else np.inf)
+        if self.diagram is None:
+            ulist, y = self._signals(t, x, u)
+            known = None
+        else:                   # the laws' signals from the same pass as the outputs
+            ulist, y, known = self.diagram.observe(t, x, u)
+        return y, u, (self.watch.worst(t, ulist, known)[0] if self.watched else np.inf)
 
 
 def _fast_loop(model: LoopModel, eff: dict, compiled: bool | None, horizon: float,

@@ -80,7 +80,7 @@ def _functions(sys: NonlinearIOSystem, private: NonlinearIOSystem) -> Bound:
     b = sys.bind(_control_api.current_params(private)) if own_rate or own_out else None
     update = b.update if own_rate else (_control_api.rhs(private) if sys.nstates else None)
     output = b.output_or_state() if own_out else _control_api.output(private)
-    return Bound(update, output)
+    return Bound(update, output, b.observed if own_out else None)
 
 
 def bound(sys: NonlinearIOSystem, params: dict | None = None) -> Bound:
@@ -149,6 +149,11 @@ class OrderedDiagram:
         self._order = [(k, model.blocks[k].states, model.blocks[k].outputs,
                         _gather(C[model.blocks[k].inputs], B[model.blocks[k].inputs]))
                        for k in model.order]
+        # python-control's ulist = C y + B u, an index gather when each input reads one signal
+        self._ulist = _gather(C, B)
+        # the blocks with states: (index, state slice, input slice)
+        self._rates = tuple((s.index, s.states, s.inputs) for s in model.blocks
+                            if s.sys.nstates)
         # the right-hand side needs only the blocks with states and those their inputs read
         # (a block feeding only loop outputs, such as the error e = x1 - yd, is left out)
         self._dyn_order = self.order_for([s.index for s in model.blocks if s.sys.nstates],
@@ -156,6 +161,10 @@ class OrderedDiagram:
         private = run_copy(sys, params)     # each block's parameters, as python-control sets them
         self._forms = [_functions(sub, mine) for sub, mine in zip(sys.syslist, private.syslist,
                                                                  strict=True)]
+        # an output time's pass: a funnel law that gives its signals with its output gives
+        # them at its place in model.laws, so that they are not evaluated again
+        at = {k: i for i, k in enumerate(model.laws) if self._forms[k].observed is not None}
+        self._observe_order = [(*entry, at.get(entry[0])) for entry in self._order]
 
     def order_for(self, targets, *, own: bool = False) -> list:
         """The part of the evaluation order that the inputs of the blocks `targets`
@@ -181,17 +190,15 @@ class OrderedDiagram:
                              np.asarray(u, dtype=float).reshape(-1), order)
 
     def _signals(self, forms, t, x, u, order=None):
-        C, B = self.model.C, self.model.B
         y = np.zeros(self.model.ny)
         for k, xs, ys, gather in self._order if order is None else order:
             y[ys] = forms[k].output(t, x[xs], gather(y, u))     # each output 1-D
-        return (C @ y + B @ u if u.size else C @ y), y
+        return self._ulist(y, u), y
 
     def _blocks_rhs(self, forms, t: float, x: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         dx = np.empty(x.size)
-        for slot, form in zip(self.model.blocks, forms, strict=True):
-            if slot.sys.nstates:
-                dx[slot.states] = form.update(t, x[slot.states], ulist[slot.inputs])  # 1-D
+        for k, xs, us in self._rates:
+            dx[xs] = forms[k].update(t, x[xs], ulist[us])      # 1-D
         return dx
 
     def dynamics(self, t: float, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -213,6 +220,23 @@ class OrderedDiagram:
     def _outputs(self, y: np.ndarray, ulist: np.ndarray) -> np.ndarray:
         # the diagram's output map reads the block outputs, then the block inputs
         return self.model.out_map @ np.concatenate([y, ulist])
+
+    def observe(self, t: float, x: np.ndarray, u: np.ndarray
+                ) -> tuple[np.ndarray, np.ndarray, tuple]:
+        """``(ulist, outputs, signals)`` at (t, x, u) from one pass: the block inputs, the
+        diagram's outputs, and per funnel law (``model.laws``) the
+        :class:`~bmppc_control.blocks.law.PPCSignals` its output was made of, or None
+        where its functions do not give them (evaluate it from ``ulist`` then)."""
+        x, u = np.asarray(x, dtype=float), np.asarray(u, dtype=float).reshape(-1)
+        forms, y = self._forms, np.zeros(self.model.ny)
+        known = [None] * len(self.model.laws)
+        for k, xs, ys, gather, at in self._observe_order:
+            if at is None:
+                y[ys] = forms[k].output(t, x[xs], gather(y, u))
+            else:
+                y[ys], known[at] = forms[k].observed(t, x[xs], gather(y, u))
+        ulist = self._ulist(y, u)
+        return ulist, self._outputs(y, ulist), tuple(known)
 
     def inputs_and_outputs(self, t: float, x: np.ndarray, u: np.ndarray
                            ) -> tuple[np.ndarray, np.ndarray]:

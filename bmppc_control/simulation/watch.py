@@ -37,11 +37,14 @@ class FunnelWatch:
     def __bool__(self) -> bool:
         return bool(self.laws)
 
-    def worst(self, t: float, inputs: np.ndarray):
-        """``(margin, law, signals)`` of the law nearest its funnel boundary."""
+    def worst(self, t: float, inputs: np.ndarray, known: tuple | None = None):
+        """``(margin, law, signals)`` of the law nearest its funnel boundary; `known` has,
+        per law, its signals at (t, inputs) where they were evaluated already (None: not)."""
         worst = (np.inf, None, None)
-        for law, cut, evaluate in zip(self.laws, self.slices, self._evaluate, strict=True):
-            sig = evaluate(t, inputs[cut])
+        for i, (law, cut, evaluate) in enumerate(zip(self.laws, self.slices, self._evaluate,
+                                                     strict=True)):
+            sig = known[i] if known is not None and known[i] is not None else \
+                evaluate(t, inputs[cut])
             val = float(funnel_margin(sig.xi, sig.funnel))
             if val < worst[0]:
                 worst = (val, law, sig)
