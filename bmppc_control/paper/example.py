@@ -109,6 +109,12 @@ class Scenario:
         return text_html(str(self))
 
 
+#: The 2 x 2 identity the Section V plant's g_1 is and its g_2 scales (read only: one
+#: array for every call, not a new one at each right-hand side)
+_EYE2 = np.eye(2)
+_EYE2.setflags(write=False)
+
+
 def paper_reference(t: float) -> np.ndarray:
     """y_d(t) = [sin t, cos t] (Section V)."""
     return np.array([np.sin(t), np.cos(t)])
@@ -155,10 +161,10 @@ def paper_plant(
                          -d * x22 - (a * x12 - b * x11 + c * x12**3 + np.cos(t))])
 
     def g1(t, x):
-        return np.eye(2)
+        return _EYE2
 
     def g2(t, x, params):
-        return params[kg] * np.eye(2)
+        return params[kg] * _EYE2
 
     return strict_feedback_plant(
         f=[lambda t, x: np.zeros(2), f2], g=[g1, g2], m=2, name=name,
