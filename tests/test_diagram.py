@@ -43,6 +43,31 @@ def test_ordered_pass_equals_python_control(name):
         np.testing.assert_array_equal(fast.output(t, x, u), loop._out(t, x, u))
 
 
+@pytest.mark.parametrize("name", list(LOOPS))
+def test_an_output_times_pass_gives_the_outputs_and_each_laws_own_signals(name):
+    """One pass at an output time: python-control's outputs, the block inputs of the
+    ordinary pass, and each funnel law's signals as the law evaluates them from its
+    inputs (exactly: the funnel watch takes them instead of evaluating the law again)."""
+    loop = LOOPS[name]()
+    loop._update_params({})
+    fast = OrderedDiagram(loop)
+    laws = [fast.model.blocks[k] for k in fast.model.laws]
+    rng = np.random.default_rng(2)
+    for _ in range(20):
+        x = rng.normal(scale=0.7, size=loop.nstates)
+        t = float(rng.uniform(0, 20))
+        ulist, out, known = fast.observe(t, x, np.zeros(0))
+        np.testing.assert_array_equal(out, loop._out(t, x, np.zeros(0)))
+        np.testing.assert_array_equal(ulist, fast.inputs_and_outputs(t, x, np.zeros(0))[0])
+        assert len(known) == len(laws)
+        for slot, sig in zip(laws, known, strict=True):
+            own = slot.sys.signals(t, ulist[slot.inputs])
+            for a, b in zip(sig, own, strict=True):
+                np.testing.assert_array_equal(a, b)
+            np.testing.assert_array_equal(out[[loop.output_labels.index(f"u[{j}]")
+                                               for j in range(slot.sys.m)]], own.alpha[-1])
+
+
 def test_order_and_declared_feedthrough():
     fast = OrderedDiagram(paper_example("pid").closed_loop)
     order = [fast.sys.syslist[k].name for k in fast.order]
