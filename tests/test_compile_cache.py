@@ -322,3 +322,47 @@ def test_removing_an_entry_removes_its_files_and_its_build_log(tmp_path):
         f.write_text("x")
     remove_entry(tmp_path, name)
     assert not any(f.exists() for f in files) and other.exists()
+
+
+def test_numbas_files_are_removed_where_numba_keeps_them(tmp_path, monkeypatch):
+    """Beside the entry, or under $NUMBA_CACHE_DIR (one folder per directory, named by
+    numba); forget_compiled keeps the module itself."""
+    from bmppc_control.simulation.compiled._cache import forget_compiled, remove_entry
+
+    name = "bmppc_kernels_0123456789abcdef01234567"
+    (tmp_path / "entry" / "__pycache__").mkdir(parents=True)
+    (tmp_path / "numba" / "entry_3f2a").mkdir(parents=True)
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path / "numba"))
+    module = tmp_path / "entry" / f"{name}.py"
+    beside = tmp_path / "entry" / "__pycache__" / f"{name}._sat-15.py311.nbi"
+    elsewhere = [tmp_path / "numba" / "entry_3f2a" / f"{name}._sat-15.py311.{ext}"
+                 for ext in ("nbi", "0.nbc")]
+    other = tmp_path / "numba" / "entry_3f2a" / "bmppc_kernels_ffff._sat-15.py311.nbi"
+    for f in [module, beside, *elsewhere, other]:
+        f.write_text("x")
+    forget_compiled(tmp_path / "entry", name)
+    assert module.exists() and other.exists()
+    assert not beside.exists() and not any(f.exists() for f in elsewhere)
+    beside.write_text("x")
+    remove_entry(tmp_path / "entry", name)
+    assert not module.exists() and not beside.exists() and other.exists()
+
+
+def test_a_cut_index_of_the_kernels_or_the_integrator_is_rebuilt(tmp_path):
+    """numba's files of the block kernels and of the integrator are healed as a loop's
+    are: the next process builds them again (a CacheWarning says so) and runs compiled,
+    the one after it loads them without a warning."""
+    directory = tmp_path / "bmppc"
+    assert run_in_new_process(directory, compiled=True)["path"] == "compiled"
+    index = [p for prefix in ("bmppc_kernels_", "bmppc_integrator_")
+             for p in (directory / "__pycache__").glob(f"{prefix}*.nbi")]
+    assert {p.name.split("_")[1] for p in index} == {"kernels", "integrator"}
+    for path in index:
+        data = path.read_bytes()
+        path.write_bytes(data[: len(data) // 3])
+    out = run_in_new_process(directory)
+    assert out["path"] == "compiled", out
+    assert any("CacheWarning" in w and "kernels" in w for w in out["warnings"]), out
+    np.testing.assert_allclose(out["x"], numpy_reference(1.0), atol=1e-5)
+    again = run_in_new_process(directory)
+    assert again["path"] == "compiled" and not again["warnings"], again

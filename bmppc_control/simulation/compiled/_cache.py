@@ -111,10 +111,27 @@ def remove_entry(directory: Path, name: str) -> None:
     """Delete a cached module, numba's files for it and its background build's log (links
     are removed, not followed)."""
     for victim in [directory / f"{name}.py", directory / f"{name}.built",
-                   directory / f"{name}.log",
-                   *(directory / "__pycache__").glob(f"{name}.*")]:
+                   directory / f"{name}.log", *_numba_files(directory, name)]:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(victim)
+
+
+def forget_compiled(directory: Path, name: str) -> None:
+    """Delete numba's index and data files of the cached module `name` (kept itself): the
+    next compilation of its functions compiles them again instead of loading them."""
+    for victim in _numba_files(directory, name):
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(victim)
+
+
+def _numba_files(directory: Path, name: str) -> list[Path]:
+    """numba's files for the module `name` of `directory`: in its ``__pycache__``, or in
+    the one folder for that directory under ``$NUMBA_CACHE_DIR`` (named by numba from the
+    directory's path; the digest in `name` makes the file names unique)."""
+    found = list((directory / "__pycache__").glob(f"{name}.*"))
+    if _numba_index():
+        found += Path(_numba_index()).glob(f"*/{name}.*")
+    return found
 
 
 def _write_exclusive(directory: Path, path: Path, text: bytes) -> None:

@@ -17,7 +17,7 @@ from ..._errors import UserFunctionError, checked_call
 from ..._warnings import CacheWarning
 from ..model import LoopModel
 from . import _background, _radau
-from ._cache import cache_key, cached_module, mark_built, on_disk, remove_entry
+from ._cache import cache_key, cached_module, forget_compiled, mark_built, on_disk, remove_entry
 from ._codegen import Builder, Site, const, source
 from ._forms import LoopInputs
 from ._kernels import (
@@ -317,7 +317,13 @@ def _keyed_module(text: str, names: dict, prefix: str):
     module = cached_module(text, {}, importlib.metadata.version("numba"), prefix=prefix)
     if module is not None:
         vars(module).update({k: v for k, v in names.items() if not k.startswith("__")})
+        _KEYED[prefix] = module.__bmppc_cache__
     return module
+
+
+#: The keyed modules this process compiles from, by prefix: ``(directory, name)`` (what a
+#: damaged entry of numba's is healed from, :func:`_generate`)
+_KEYED: dict[str, tuple] = {}
 
 
 def namespace(b: Builder):
@@ -366,11 +372,15 @@ def _generate(b: Builder, rhs_gather: list, nx: int, ny: int):
             if os.environ.get("BMPPC_DEBUG"):
                 raise
             if module is not None and attempt == 0 and not is_typing_error(numba, exc):
-                # numba's cached files for this entry are damaged (a cut index, say):
-                # remove the entry and build it once more
+                # numba's cached files for this entry, or for the block kernels or the
+                # integrator it calls, are damaged (a cut index, say; loading does not say
+                # which): remove the entry and numba's files of those, and build once more
                 remove_entry(*module.__bmppc_cache__)
+                for entry in _KEYED.values():
+                    forget_compiled(*entry)
                 warnings.warn(f"the cached compiled loop {module.__bmppc_cache__[1]} could not "
-                              f"be loaded ({type(exc).__name__}); it was removed and is built "
+                              f"be loaded ({type(exc).__name__}); it was removed, with numba's "
+                              "files of the block kernels and the integrator, and is built "
                               "again", CacheWarning, stacklevel=5)
                 continue
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
