@@ -193,3 +193,13 @@ def test_short_closed_loop_run():
     table = compare({"mpc": resp}, nominal_rho=ExponentialPerformance(2.01, 0.01, 1.0),
                     measure_cost=False)
     assert table["mpc"]["nominal funnel held"] is True
+
+
+def test_a_reference_block_is_refused_for_the_function_it_holds():
+    """A reference block is callable, but called with t it evaluates its output at the
+    input t (yd(0) at every t): mpc_loop asks for the function, as every builder does."""
+    from bmppc_control import reference_signal
+
+    with pytest.raises(TypeError, match=r"Pass the function itself \(a reference_signal "):
+        mpc_loop(paper_plant(), reference_signal(paper_reference, 2), ubar=5.0, dt=0.05,
+                 horizon=10, Q=np.eye(4), R=np.eye(2))

@@ -38,7 +38,7 @@ from numpy.typing import ArrayLike
 
 from .._signals import param_key, vector
 from .._validation import check_int, finite_array, positive_scalar, real_scalar
-from .reference import reference_signal
+from .reference import check_reference, reference_signal
 from .sampled import SampledLoop, check_dt, sampled
 from .saturation import saturation
 from .wiring import require_signals
@@ -517,8 +517,7 @@ def mpc_loop(
     require_signals(plant, "plant")
     m = plant.ninputs
     dt = check_dt(dt)
-    if not callable(reference):
-        raise TypeError("reference must be a callable yd(t) -> (m,)")
+    check_reference(reference)
     ctrl = mpc_controller(plant, ubar, dt=dt, horizon=horizon, Q=Q, R=R, **mpc_options)
     if sat is None:
         sat = saturation(np.broadcast_to(np.asarray(ubar, dtype=float), (m,)).copy(), m=m)

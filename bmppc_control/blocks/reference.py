@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from control import NonlinearIOSystem
+from control import InputOutputSystem, NonlinearIOSystem
 
 from .._errors import checked_call
 from .._signals import vector
@@ -75,8 +75,7 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
     [0.0, 1.0]
     """
     m = check_int(m, "m")
-    if not callable(yd):
-        raise TypeError("reference must be a callable yd(t) -> array of shape (m,)")
+    check_reference(yd)
     val = np.asarray(yd(0.0), dtype=float)
     if val.shape != (m,):
         raise ValueError(f"reference yd(t) must return shape ({m},), got {val.shape} at t=0")
@@ -86,4 +85,20 @@ def reference_signal(yd: Callable[[float], np.ndarray], m: int,
     return ReferenceSignal(yd, m, name)
 
 
-__all__ = ["ReferenceSignal", "reference_signal"]
+def check_reference(yd) -> None:
+    """Refuse a `yd` that is not a function of time: not callable, or a python-control
+    system, which is callable but, called with t, evaluates its output at the input t (a
+    reference block would give its yd(0) at every t), with a TypeError saying what to pass."""
+    if isinstance(yd, InputOutputSystem):
+        own = " (a reference_signal block's is its .yd)" if isinstance(yd, ReferenceSignal) \
+            else ""
+        raise TypeError(f"reference must be a function yd(t) -> array of shape (m,), not the "
+                        f"python-control system {yd.name!r}: called with t, a system "
+                        "evaluates its output at the input t, not yd(t). Pass the function "
+                        f"itself{own}")
+    if not callable(yd):
+        raise TypeError("reference must be a callable yd(t) -> array of shape (m,), got "
+                        f"{type(yd).__name__}")
+
+
+__all__ = ["check_reference", "ReferenceSignal", "reference_signal"]

@@ -25,7 +25,7 @@ from .._validation import real_scalar
 from .conditions import check_conditions
 from .law import FunnelLaw, PPCLaw
 from .modification import SigmaGenerator
-from .reference import ReferenceSignal, reference_signal
+from .reference import ReferenceSignal, check_reference, reference_signal
 from .wiring import distinct_params, require_signals, subsystems
 
 
@@ -190,9 +190,10 @@ def sampled_controller(
     (0.001, ['x1[0]', 'x1[1]', 'x2[0]', 'x2[1]'], ['usat[0]', 'usat[1]'])
     """
     dt = check_dt(dt)
-    if reference is None or not callable(reference):
+    if reference is None:
         raise TypeError("reference must be a callable yd(t) -> (m,) (the sampled controller "
                         "reads its reference itself)")
+    check_reference(reference)
     require_signals(law, "law", outputs=vector("u", law.noutputs))
     m = law.noutputs
     require_signals(sat, "sat", inputs=vector("u", m), outputs=vector("usat", m))

@@ -56,6 +56,7 @@ from ..blocks.law import PPCLaw
 from ..blocks.mappings import LOG
 from ..blocks.modification import SigmaGenerator
 from ..blocks.plants import StrictFeedbackPlant, strict_feedback_plant
+from ..blocks.reference import check_reference
 from ..blocks.saturation import Saturation, saturate
 from ..blocks.wiring import closed_loop
 from ..simulation import SimulationResponse, simulate
@@ -628,8 +629,7 @@ def _checked_inputs(plant, X0, reference, sat, T, band_window, horizon, rho1_inf
                         "linearizes its f_i and g_i at design time)")
     if not isinstance(sat, Saturation):
         raise TypeError("sat must come from saturation(...) (its level is the actuator's reach)")
-    if not callable(reference):
-        raise TypeError("reference must be a callable yd(t) -> array of shape (m,)")
+    check_reference(reference)
     n, m = plant.n, plant.m
     x0 = finite_array(X0, "X0").reshape(-1)
     if x0.size != n * m:
