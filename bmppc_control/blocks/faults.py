@@ -30,7 +30,7 @@ from control import NonlinearIOSystem, StateSpace
 from numpy.typing import ArrayLike
 
 from .._signals import state_names, vector
-from .._validation import check_int, finite_array
+from .._validation import check_int, finite_array, not_a_system
 
 Schedule = Callable[[float], np.ndarray]
 
@@ -123,6 +123,7 @@ class CheckedSchedule:
     """
 
     def __init__(self, value, name: str, shape: tuple, low: float | None = None) -> None:
+        not_a_system(value, f"{name} (a value or a function of t)")
         self._fun = value if callable(value) else _Constant(finite_array(value, name))
         self.name, self.shape, self.low = name, shape, low
         try:

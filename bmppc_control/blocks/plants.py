@@ -11,7 +11,7 @@ from control import NonlinearIOSystem
 
 from .._errors import checked_call
 from .._signals import state_names, vector
-from .._validation import check_int
+from .._validation import check_int, not_a_system
 from ._bound import Bound, BoundBlock
 
 #: ``f_i(t, xbar) -> (m,)`` with ``xbar = tilde x_i`` of length m*i, or
@@ -288,6 +288,7 @@ def strict_feedback_plant(
     reads = []
     for kind, funs in (("f", f), ("g", g)):
         for i, fun in enumerate(funs, start=1):
+            not_a_system(fun, f"{kind}[{i - 1}] (t, xbar) -> array")
             if not callable(fun):
                 raise TypeError(f"{kind}[{i - 1}] must be a callable (t, xbar) -> array")
             reads.append(takes_params(fun, f"{kind}[{i - 1}]"))

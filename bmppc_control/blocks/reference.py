@@ -5,11 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from control import InputOutputSystem, NonlinearIOSystem
+from control import NonlinearIOSystem
 
 from .._errors import checked_call
 from .._signals import vector
-from .._validation import check_int
+from .._validation import check_int, not_a_system
 from ._bound import Bound, BoundBlock
 
 
@@ -89,13 +89,9 @@ def check_reference(yd) -> None:
     """Refuse a `yd` that is not a function of time: not callable, or a python-control
     system, which is callable but, called with t, evaluates its output at the input t (a
     reference block would give its yd(0) at every t), with a TypeError saying what to pass."""
-    if isinstance(yd, InputOutputSystem):
-        own = " (a reference_signal block's is its .yd)" if isinstance(yd, ReferenceSignal) \
-            else ""
-        raise TypeError(f"reference must be a function yd(t) -> array of shape (m,), not the "
-                        f"python-control system {yd.name!r}: called with t, a system "
-                        "evaluates its output at the input t, not yd(t). Pass the function "
-                        f"itself{own}")
+    not_a_system(yd, "reference yd(t) -> array of shape (m,)",
+                 " (a reference_signal block's is its .yd)" if isinstance(yd, ReferenceSignal)
+                 else "")
     if not callable(yd):
         raise TypeError("reference must be a callable yd(t) -> array of shape (m,), got "
                         f"{type(yd).__name__}")

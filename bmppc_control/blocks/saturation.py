@@ -8,7 +8,7 @@ import numpy as np
 from control import NonlinearIOSystem
 
 from .._signals import param_key, vector
-from .._validation import channel_form, check_int, positive_vector
+from .._validation import channel_form, check_int, not_a_system, positive_vector
 from ._bound import Bound, BoundBlock
 
 SaturationLevel = float | np.ndarray | Callable[[float], np.ndarray]
@@ -110,6 +110,7 @@ def saturation(ubar: SaturationLevel, *, m: int | None = None, name: str = "sat"
     [5.0, -1.0]
     """
     if callable(ubar):
+        not_a_system(ubar, "a saturation level ubar(t)")
         if m is None:
             probe = np.asarray(ubar(0.0), dtype=float)
             if probe.ndim != 1:
