@@ -114,14 +114,15 @@ def test_a_new_loop_is_built_in_the_background_and_found_by_later_processes(tmp_
     assert first["path"] == "ordered", first
     assert "being built in the background (process" in first["note"], first
     # the child holds none of the parent's descriptors: its streams go to a log in the
-    # cache directory or to /dev/null, and the only other one is its pipe to the parent
+    # cache directory or to /dev/null, and the only others are its two pipes with the
+    # parent (the one it reports through, the one it waits on for the run's end)
     if out["fds"]:
         fds = {int(fd): target for fd, target in out["fds"].items()}
         assert fds[0] == os.devnull and fds[1] == fds[2], fds
         assert Path(fds[1]).parent == tmp_path / "bmppc", fds
         # (any file it opened itself, as numba's modules, is a path)
         pipes = [v for k, v in fds.items() if k > 2 and v.startswith(("pipe:", "socket:"))]
-        assert len(pipes) == 1 and pipes[0].startswith("pipe:"), fds
+        assert len(pipes) == 2 and all(p.startswith("pipe:") for p in pipes), fds
         assert out["stdout"] not in pipes and out["stderr"] not in pipes, (out, fds)
     assert stdout.count("\n") == 1, stdout          # nothing but this process's own line
     # a later run of the session takes the compiled form, and says where it came from
@@ -133,6 +134,33 @@ def test_a_new_loop_is_built_in_the_background_and_found_by_later_processes(tmp_
     second, _ = in_new_process("import json\nprint(json.dumps(run()))", tmp_path)
     assert second["path"] == "compiled" and second["note"] == "", second
     np.testing.assert_allclose(second["x"], first["x"], rtol=0, atol=1e-5)
+
+
+@pytest.mark.slow
+def test_a_build_waits_for_the_run_that_started_it(tmp_path):
+    """The child builds once the run that forked it has ended (release), not beside it;
+    unreleased, it waits up to FIRST_RUN_WAIT. A build that only writes a file shows it:
+    nothing is written until release, and the build is done after it."""
+    body = """
+    import json, time
+    from pathlib import Path
+    from bmppc_control.simulation.compiled import _background
+    _background.FIRST_RUN_WAIT = 600.0
+    marker = Path(os.environ["BMPPC_CACHE_DIR"]) / "built-by-the-child"
+    def build():
+        marker.write_text("x")
+        return ""
+    note = _background.start("key", "bmppc_core_test", build, lambda: "")
+    time.sleep(2.0)
+    before = marker.exists()
+    _background.release()
+    _background.wait("key")
+    print(json.dumps({"note": note, "before": before, "after": marker.exists(),
+                      "state": _background._BUILDS["key"].state}))
+    """
+    out, _ = in_new_process("import os\n" + textwrap.dedent(body), tmp_path)
+    assert "being built in the background" in out["note"], out
+    assert not out["before"] and out["after"] and out["state"] == "built", out
 
 
 def test_the_switch_turns_background_builds_off(tmp_path):

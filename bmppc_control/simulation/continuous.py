@@ -290,9 +290,13 @@ def simulate(
 
     # ---- integrate --------------------------------------------------------------------
     start = _time.perf_counter()
-    traj = integrate(problem, t, x0, cuts=cuts, method=opts["method"], rtol=opts["rtol"],
-                     atol=opts["atol"], max_step=opts["max_step"], first_step=opts["first_step"],
-                     max_steps=max_steps, max_wall_time=max_wall_time)
+    try:
+        traj = integrate(problem, t, x0, cuts=cuts, method=opts["method"], rtol=opts["rtol"],
+                         atol=opts["atol"], max_step=opts["max_step"],
+                         first_step=opts["first_step"], max_steps=max_steps,
+                         max_wall_time=max_wall_time)
+    finally:        # a build this run started goes on now, not beside it
+        _compiled.release()
     stats = SolverStats(method_name, traj.nfev, traj.njev, traj.nlu, traj.nsteps,
                         _time.perf_counter() - start, problem.path, note)
 

@@ -308,9 +308,12 @@ def simulate_sampled(
         z0, cuts, how = problem.start(x0), problem.cuts(declared), \
             problem.choice(substeps, max_step)
     start = _time.perf_counter()
-    traj = integrate(problem, t, z0, cuts=cuts, method=how, rtol=rtol, atol=atol,
-                     max_step=max_step, first_step=first_step, substeps=substeps,
-                     max_steps=max_steps, max_wall_time=max_wall_time)
+    try:
+        traj = integrate(problem, t, z0, cuts=cuts, method=how, rtol=rtol, atol=atol,
+                         max_step=max_step, first_step=first_step, substeps=substeps,
+                         max_steps=max_steps, max_wall_time=max_wall_time)
+    finally:        # a build this run started goes on now, not beside it
+        _compiled.release()
     wall = _time.perf_counter() - start
     states = traj.x[:x0.size]
     exit_, message = outcome(

@@ -53,11 +53,12 @@ The parts, one concern each:
 """
 
 from . import _forms  # noqa: F401 - registers every block kind's compiled form, first
+from ._background import release
 from ._cache import cache_dir
 from ._kernels import NOT_BUILT, USER_FAULT, NotCompilable, available
 from ._loop import CompiledLoop, compile_loop, find_loop
 
 __all__ = [
     "available", "cache_dir", "compile_loop", "CompiledLoop", "find_loop", "NOT_BUILT",
-    "NotCompilable", "USER_FAULT",
+    "NotCompilable", "release", "USER_FAULT",
 ]

@@ -41,6 +41,7 @@ from __future__ import annotations
 import contextlib
 import gc
 import os
+import select
 import signal
 import sys
 import threading
@@ -57,6 +58,11 @@ ENV = "BMPPC_BACKGROUND_BUILD"
 #: session's first run (the paper example's 2.2-2.4x its hand-fused run became 3.0-3.4x);
 #: at 19, 2.6x against 2.4x, and on an idle core it builds as fast.
 NICE = 19
+#: How long the child waits, at most, for the run that started it to end before it
+#: builds (s): a short first run does not share the machine with the compiler (on a
+#: 2-vCPU machine the build beside it made the paper example's first call 1.9-3.8x its
+#: hand-fused run instead of 1.7-2.2x), and a long one still has its build meanwhile.
+FIRST_RUN_WAIT = 10.0
 
 
 @dataclass
@@ -74,6 +80,9 @@ class _Build:
 
 _BUILDS: dict = {}
 _BUILDS_LOCK = threading.Lock()
+#: The write ends of the pipes the children started by this process's running calls wait
+#: on (:func:`release` closes them when the call ends)
+_HELD: list = []
 
 
 def _forget() -> None:
@@ -81,6 +90,7 @@ def _forget() -> None:
     whose threads do not run here; the child finds their entries on disk itself."""
     global _BUILDS_LOCK
     _BUILDS.clear()
+    _HELD.clear()           # the parent's to close (the child's copies close at its exit)
     _BUILDS_LOCK = threading.Lock()
 
 
@@ -147,8 +157,20 @@ def failed(key) -> bool:
     return build is not None and build.state == "failed"
 
 
+def release() -> None:
+    """Let the children this process started go on to build (the run that started them
+    has ended): each waits for it at most :data:`FIRST_RUN_WAIT` s."""
+    with _BUILDS_LOCK:
+        held = list(_HELD)
+        _HELD.clear()
+    for fd in held:
+        with contextlib.suppress(OSError):
+            os.close(fd)
+
+
 def wait(key) -> None:
     """Wait until the background build of `key`, if any, is built and loaded (or failed)."""
+    release()
     with _BUILDS_LOCK:
         build = _BUILDS.get(key)
     if build is not None and build.thread is not None:
@@ -191,15 +213,18 @@ def start(key, name: str, build: Callable[[], str], load: Callable[[], str]) -> 
                                   "a later run")
             try:
                 read, write = os.pipe()
+                go, held = os.pipe()        # closed by release(): the run has ended
                 try:
                     pid = _fork()
                 except OSError as exc:                            # no memory, no pids
-                    os.close(read)
-                    os.close(write)
+                    for fd in (read, write, go, held):
+                        os.close(fd)
                     return _not_built(f"os.fork failed ({exc})")
                 if pid == 0:                                      # the child
-                    _child(read, write, name, build)              # never returns
+                    _child(read, write, name, build, go)          # never returns
                 os.close(write)
+                os.close(go)
+                _HELD.append(held)
             finally:
                 if numba_lock is not None:
                     numba_lock._lock.release()
@@ -285,8 +310,10 @@ def _fork() -> int:
         return os.fork()
 
 
-def _child(read: int, write: int, name: str, build: Callable[[], str]) -> None:
-    """The forked child: build, say how it went through `write`, and leave."""
+def _child(read: int, write: int, name: str, build: Callable[[], str], go: int) -> None:
+    """The forked child: wait until the run that started it has ended (`go` reaches its
+    end) or :data:`FIRST_RUN_WAIT` s have passed, build, say how it went through `write`,
+    and leave."""
     code, kept = 1, []
     try:
         os.close(read)
@@ -297,7 +324,7 @@ def _child(read: int, write: int, name: str, build: Callable[[], str]) -> None:
         null = os.open(os.devnull, os.O_RDONLY)
         for fd, src in ((0, null), (1, log), (2, log)):
             os.dup2(src, fd)
-        _close_inherited(keep={0, 1, 2, write})
+        _close_inherited(keep={0, 1, 2, write, go})
         kept += [sys.stdin, sys.stdout, sys.stderr]    # never finalized: their fds are gone
         sys.stdin = open(0, closefd=False)             # noqa: SIM115 - lives until _exit
         sys.stdout = sys.stderr = open(1, "w", buffering=1, closefd=False)  # noqa: SIM115
@@ -309,6 +336,7 @@ def _child(read: int, write: int, name: str, build: Callable[[], str]) -> None:
         numba_lock = _numba_lock()
         if numba_lock is not None:
             numba_lock._lock.release()
+        select.select([go], [], [], FIRST_RUN_WAIT)
         reason = build()
         os.write(write, reason.encode()[:4000])
         code = 0 if not reason else 1
