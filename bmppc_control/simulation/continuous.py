@@ -195,7 +195,8 @@ def simulate(
         this process, or found in the disk cache), else run on numpy, so that
         no run waits on a compiler, and build it meanwhile in the background:
         on Linux a forked child process, at a lower priority, builds it into
-        the disk cache (once per loop structure, one loop at a time), and a
+        the disk cache once this run has ended, or 10 s into it (once per loop
+        structure, one loop at a time), and a
         thread of this process loads it when it is done, so that the runs
         after it, in this process or a new one, take the compiled form.
         ``resp.solver_stats.path`` says which path ran and
