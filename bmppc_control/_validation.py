@@ -9,12 +9,12 @@ import numpy as np
 from control import InputOutputSystem
 
 
-def not_a_system(value: Any, name: str, hint: str = "") -> None:
+def not_a_system(value: Any, name: str, hint: str = "", expected: str = "a function") -> None:
     """A TypeError when `value`, asked for as a function, is a python-control system: a
     system is callable, but called with t it evaluates its output at the input t, so that
     it would run silently as another function. `hint` says what to pass instead."""
     if isinstance(value, InputOutputSystem):
-        raise TypeError(f"{name} must be a function, not the python-control system "
+        raise TypeError(f"{name} must be {expected}, not the python-control system "
                         f"{value.name!r}: called with t, a system evaluates its output at the "
                         f"input t. Pass the function itself{hint}")
 

@@ -123,7 +123,7 @@ class CheckedSchedule:
     """
 
     def __init__(self, value, name: str, shape: tuple, low: float | None = None) -> None:
-        not_a_system(value, f"{name} (a value or a function of t)")
+        not_a_system(value, name, expected="a value or a function of t")
         self._fun = value if callable(value) else _Constant(finite_array(value, name))
         self.name, self.shape, self.low = name, shape, low
         try:

@@ -60,8 +60,9 @@ ENV = "BMPPC_BACKGROUND_BUILD"
 NICE = 19
 #: How long the child waits, at most, for the run that started it to end before it
 #: builds (s): a short first run does not share the machine with the compiler (on a
-#: 2-vCPU machine the build beside it made the paper example's first call 1.9-3.8x its
-#: hand-fused run instead of 1.7-2.2x), and a long one still has its build meanwhile.
+#: 2-vCPU machine the build beside it made the paper example's first call 1.8-3.8x its
+#: hand-fused run, against 1.65-2.2x with none), and a long one still has its build
+#: meanwhile.
 FIRST_RUN_WAIT = 10.0
 
 
