@@ -85,3 +85,20 @@ def test_a_constant_input_does_not_warn(input_loop, recwarn):
     sc, loop = input_loop
     simulate(loop, T, np.append(sc.X0, 0.0), inputs=[0.0, 1.0])
     assert not [w for w in recwarn if issubclass(w.category, SampledReferenceWarning)]
+
+
+def test_constant_inputs_are_read_as_held_what_interpolation_gives():
+    """A loop with no inputs, or constant ones, reads one held column instead of
+    interpolating at every right-hand side: the values np.interp gives, read only."""
+    from bmppc_control.simulation.options import input_function
+
+    t = np.linspace(0.0, 1.0, 5)
+    for U in (np.zeros((0, 5)), np.array([[2.0] * 5, [-1.5] * 5])):
+        held = input_function(t, U)
+        for tt in (-1.0, 0.0, 0.37, 1.0, 3.0):
+            want = np.array([np.interp(tt, t, row) for row in U])
+            np.testing.assert_array_equal(held(tt), want)
+        assert not held(0.5).flags.writeable
+    varying = np.array([np.sin(t), [1.0] * 5])
+    fn = input_function(t, varying)
+    np.testing.assert_array_equal(fn(0.37), [np.interp(0.37, t, np.sin(t)), 1.0])

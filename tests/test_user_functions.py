@@ -5,6 +5,8 @@ the same loop on the same solver steps (the right-hand sides agree up to the
 failure, so the states must too).
 """
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -60,6 +62,28 @@ def test_a_late_fault_names_block_function_time_and_state(fault, compiled, text)
     clean_loop, _ = loop_with(0)
     clean = simulate(clean_loop, part.t, sc.X0, compiled=False)
     np.testing.assert_allclose(part.x, clean.x, atol=1e-6)
+
+
+@pytest.mark.parametrize("bad", [np.inf, -np.inf, np.nan])
+def test_a_bad_g_entry_is_named_even_where_it_multiplies_zero(bad):
+    """An inf or NaN entry of g_i is named before it meets the drive, with no numpy
+    warning from the product: where the drive is 0, inf * 0 would be a NaN of dx."""
+    def g1(t, x):
+        g = np.eye(2)
+        if t > 0.1:            # (the plant's factory checks it at t = 0)
+            g[0, 1] = bad      # multiplies the input's second channel, 0 below
+        return g
+
+    plant = bm.strict_feedback_plant([lambda t, x: np.zeros(2)] * 2,
+                                     [lambda t, x: np.eye(2), g1], m=2)
+    update = plant.bind(plant.params).update
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with pytest.raises(UserFunctionError,
+                           match=r"g\[1\] of plant 'plant' returned NaN or inf") as info:
+            update(0.25, np.ones(4), np.array([1.0, 0.0]))
+    assert (info.value.function, info.value.time) == ("g[1]", 0.25)
+    np.testing.assert_array_equal(info.value.state, np.ones(4))
 
 
 def test_a_reference_that_goes_bad():

@@ -34,7 +34,8 @@ from .options import (
     check_run_options,
     initial_state,
     input_array,
-    interpolated_inputs,
+    input_function,
+    inputs_vary,
     run_options,
     time_grid,
 )
@@ -267,7 +268,7 @@ def simulate(
     x0 = initial_state(sys, model.blocks, X0)
     U = input_array(sys, opts["inputs"], t)
     cuts = breakpoint_cuts(blocks, eff, t[0], t[-1], breakpoints)
-    if U.size and np.any(np.ptp(U, axis=1) > 0):
+    if inputs_vary(U):
         warnings.warn(
             f"the inputs {sys.input_labels} vary over T and are interpolated linearly between "
             f"its points (spacing up to {np.max(np.diff(t)):.3g} s). PPC funnels end narrow, "
@@ -276,8 +277,7 @@ def simulate(
             "reference as a function, closed_loop(..., reference=yd), or sample it finely",
             SampledReferenceWarning, stacklevel=2)
 
-    def ufun(tt):
-        return interpolated_inputs(tt, t, U)
+    ufun = input_function(t, U)
 
     # ---- what evaluates the loop: eff, given to it (sys is never changed) --------------
     watch = FunnelWatch([s.sys for s in model.law_blocks], [s.inputs for s in model.law_blocks],

@@ -111,6 +111,22 @@ def interpolated_inputs(tt: float, t: np.ndarray, U: np.ndarray) -> np.ndarray:
     return out
 
 
+def inputs_vary(U: np.ndarray) -> bool:
+    """Whether some loop input (a row of `U`, over the time grid) is not constant."""
+    return bool(U.size) and bool(np.any(np.ptp(U, axis=1) > 0))
+
+
+def input_function(t: np.ndarray, U: np.ndarray):
+    """The loop inputs as a function of time, :func:`interpolated_inputs` over `U`: one
+    read-only column when no row of `U` varies (a loop with no inputs, or constant ones),
+    which the right-hand side then reads without interpolating at every call."""
+    if not inputs_vary(U):
+        held = np.array(U[:, 0] if U.shape[1] else np.zeros(U.shape[0]), dtype=float)
+        held.setflags(write=False)
+        return lambda tt: held
+    return lambda tt: interpolated_inputs(tt, t, U)
+
+
 #: python-control's names (`control.input_output_response`) for simulate's keywords.
 ALIASES = {"U": "inputs", "solve_ivp_method": "method", "return_states": "return_x"}
 #: The `solve_ivp_kwargs` keys simulate honours.
@@ -198,7 +214,7 @@ def breakpoint_cuts(systems, eff: dict, t0: float, t1: float, user) -> np.ndarra
 
 __all__ = [
     "ALIASES", "breakpoint_cuts", "check_run_options", "DEFAULT_ATOL", "DEFAULT_METHOD",
-    "DEFAULT_RTOL", "interpolated_inputs",
+    "DEFAULT_RTOL", "input_function", "inputs_vary", "interpolated_inputs",
     "initial_state", "input_array", "MAX_GRID_POINTS", "run_options",
     "SOLVE_IVP_KEYS", "time_grid",
 ]
