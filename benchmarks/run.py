@@ -16,8 +16,9 @@ median over repeats with its min and max.
    minute for the arm), until the background build's compiled form runs;
    then the first call of a second fresh process sharing the cache the first
    one built. Each case has caches of its own; the pair runs ``--repeats``
-   times. ``fresh.goals`` holds the issue's figures (python-control and the
-   package imported first) against their goals.
+   times for the arm, ``--paper-repeats`` (9) for the paper example.
+   ``fresh.goals`` holds the issue's figures (python-control and the package
+   imported first) against their goals.
 3. ``sweep``: 64 paper runs from nearby initial states on 2 workers, against
    64 sequential hand-fused runs.
 4. ``fault``: a 20 s paper run with the 40% actuator-effectiveness fault at
@@ -34,8 +35,8 @@ median over repeats with its min and max.
    (actuator at 1.5x the ideal peak), compiled, over 20 s; each row also gives
    the design's time, its 3T verification and its band against the floor.
 
-Run: ``python benchmarks/run.py [--repeats 5] [--only warm fresh sweep fault sampled scaling]
-[--rows 8x4]``;
+Run: ``python benchmarks/run.py [--repeats 5] [--paper-repeats 9]
+[--only warm fresh sweep fault sampled scaling] [--rows 8x4]``;
 results go to benchmarks/results.json.
 """
 
@@ -140,16 +141,20 @@ GOALS = {"arm_first_call": 3.0, "arm_compiled_within_s": 60.0, "arm_compiled_rat
          "arm_second_process": 0.6, "paper_first_call": 2.0}
 
 
-def fresh(repeats: int) -> dict:
+def fresh(repeats: int, paper_repeats: int = 0) -> dict:
     """Each case's first process (empty caches of its own; a session that then calls
     simulate back to back for a minute, and until a call runs compiled from the
     background build) and a second process sharing the cache the first built,
-    `repeats` times: medians and spreads of the ratios, the issue's figures against
-    their goals, and the runs."""
+    `repeats` times for the arm and ``max(repeats, paper_repeats)`` times for the paper
+    example (its first call takes 2-3 s, on a machine whose speed changes by as much
+    from one minute to the next: its median needs more processes than the arm's):
+    medians and spreads of the ratios, the issue's figures against their goals, and
+    the runs."""
     runs: dict = {}
-    for _ in range(repeats):
+    for r in range(max(repeats, paper_repeats)):
         with tempfile.TemporaryDirectory() as tmp:
-            for case, seconds in (("paper", "0"), ("arm", "60")):
+            cases = (("paper", "0"), ("arm", "60")) if r < repeats else (("paper", "0"),)
+            for case, seconds in cases:
                 cache, numba_cache = Path(tmp) / case / "bmppc", Path(tmp) / case / "numba"
                 runs.setdefault(f"{case}_first_call_empty_caches", []).append(
                     _fresh(case, cache, numba_cache, "--session", seconds))
@@ -338,6 +343,9 @@ def scaling(ns, ms, horizon: float, budget: float) -> list:
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--paper-repeats", type=int, default=9,
+                   help="fresh: processes of the paper example's first call (at least "
+                        "--repeats)")
     p.add_argument("--json", type=Path, default=HERE / "results.json")
     p.add_argument("--only", nargs="*", default=["warm", "fresh", "sweep", "fault", "sampled"])
     p.add_argument("--rows", nargs="*", default=None, metavar="NxM",
@@ -351,7 +359,7 @@ def main(argv=None) -> int:
     if "warm" in a.only:
         res["warm"] = warm(a.repeats)
     if "fresh" in a.only:
-        res["fresh"] = fresh(a.repeats)
+        res["fresh"] = fresh(a.repeats, a.paper_repeats)
     if "sweep" in a.only:
         res["sweep"] = sweep(64, 2)
         res["sweep_10s"] = sweep(64, 2, 10.0)
