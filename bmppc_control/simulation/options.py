@@ -3,6 +3,8 @@ loop inputs, tolerances, budgets and python-control's keyword aliases."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 
 from ..blocks.plants import StrictFeedbackPlant
@@ -116,12 +118,13 @@ def inputs_vary(U: np.ndarray) -> bool:
     return bool(U.size) and bool(np.any(np.ptp(U, axis=1) > 0))
 
 
-def input_function(t: np.ndarray, U: np.ndarray):
-    """The loop inputs as a function of time, :func:`interpolated_inputs` over `U`: one
-    read-only column when no row of `U` varies (a loop with no inputs, or constant ones),
-    which the right-hand side then reads without interpolating at every call."""
+def input_function(t: np.ndarray, U: np.ndarray) -> Callable[[float], np.ndarray]:
+    """The loop inputs as a function of time, :func:`interpolated_inputs` over `U` (one
+    column per point of `t`): one read-only column when no row of `U` varies (a loop
+    with no inputs, or constant ones), which the right-hand side then reads without
+    interpolating at every call."""
     if not inputs_vary(U):
-        held = np.array(U[:, 0] if U.shape[1] else np.zeros(U.shape[0]), dtype=float)
+        held = np.array(U[:, 0], dtype=float)
         held.setflags(write=False)
         return lambda tt: held
     return lambda tt: interpolated_inputs(tt, t, U)
