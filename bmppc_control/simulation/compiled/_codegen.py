@@ -132,8 +132,14 @@ def source(b: Builder, rhs_gather: list, nx: int, ny: int) -> str:
     """The generated module's text: ``core(t, z, P) -> (dz/dt, y, margin)`` from the
     builder's lines (the outputs in evaluation order, the inputs the rates read
     (`rhs_gather`), the rates, the margin). The integrator is not in it: it takes the
-    compiled core as an argument (:func:`._loop.integrator`)."""
-    body = "\n    ".join([f"y = np.empty({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
+    compiled core as an argument (:func:`._loop.integrator`).
+
+    The signal vector starts at zeros, as the numpy pass's does
+    (:class:`~bmppc_control.simulation.diagram.OrderedDiagram`): a block's outputs may
+    read, with a zero coefficient, a signal evaluated after it (an LTI block's D has a
+    zero column for every input it has no feedthrough from), and 0 * garbage is NaN
+    where the memory np.empty returns holds one."""
+    body = "\n    ".join([f"y = np.zeros({ny})"] + b.out + rhs_gather + [f"dz = np.empty({nx})"]
                            + b.rhs + ["mg = np.inf"] + b.margin)
     return f"def core(t, z, P):\n    {body}\n    return dz, y, mg\n"
 
