@@ -8,8 +8,17 @@ import pytest
 from scipy.integrate import RK45, Radau
 
 from bmppc_control.simulation import STATUS, Status
-from bmppc_control.simulation.driver import Limits, locate, outside, step_exit
+from bmppc_control.simulation.driver import (
+    Limits,
+    Problem,
+    integrate,
+    locate,
+    outside,
+    step_exit,
+)
+from bmppc_control.simulation.step import Stepper
 from bmppc_control.simulation.steppers import (
+    Choice,
     CompiledRadauStepper,
     CvodeStepper,
     RK4Stepper,
@@ -112,3 +121,66 @@ def test_one_status_type_reads_as_the_strings_of_earlier_releases():
     assert Status.EXIT == "exit" and f"{Status.NOT_RUN}" == "not run"
     assert str(Status.FINISHED) == "finished" and Status("stalled") is Status.STALLED
     assert set(STATUS) == {"finished", "exit", "stalled", "failed", "budget", "error"}
+
+
+class _Creeping(Stepper):
+    """x' = 1 from (t0, x0), in steps of 0.01 (cut at t_bound); at rtol below 1e-7 it
+    cannot get past t = 1, creeping in steps of 1e-16 s, as a tight Radau does where the
+    mapping's slope outruns its error estimate."""
+
+    def __init__(self, rhs, t0, x0, t_bound, *, rtol, atol, top=None):
+        self.t, self.x0, self.t0, self.t_bound, self.tight = t0, x0[0], t0, t_bound, rtol < 1e-7
+
+    def advance(self, steps_left):
+        t_old = self.t
+        h = 1e-16 if self.tight and t_old >= 1.0 else 0.01
+        self.t = min(t_old + h, self.t_bound) if t_old + h > t_old else np.nextafter(t_old, 2)
+        x0, t0 = self.x0, self.t0
+        return Step(t_old, self.t, np.array([x0 + self.t - t0]),
+                    lambda tq: np.array([x0 + tq - t0]), nsteps=1, nfev=1)
+
+
+class _Ramp(Problem):
+    """x' = 1, one funnel whose margin is ``margin(x)``."""
+
+    nx, watched = 1, True
+
+    def __init__(self, margin):
+        self._margin = margin
+
+    def rhs(self, t, x):
+        return np.ones(1)
+
+    def margin(self, t, x):
+        return self._margin(x[0])
+
+    def observe(self, t, x):
+        return x, x, self._margin(x[0])
+
+
+def _creep(margin):
+    grid = np.linspace(0.0, 2.0, 5)
+    choice = Choice(_Creeping, {"rtol": 1e-8, "atol": 1e-10}, "creeping")
+    return integrate(_Ramp(margin), grid, np.zeros(1), cuts=np.zeros(0), method=choice,
+                     rtol=1e-8, atol=1e-10)
+
+
+def test_a_stall_next_to_a_boundary_is_taken_on_at_looser_tolerances_to_its_crossing():
+    # at t = 1 the margin is 1e-4 (below NEAR_BOUNDARY) and falls through 0 at 1 + 1e-7:
+    # the tight stepper creeps, the retry at 1e3 times its tolerances crosses
+    traj = _creep(lambda x: 1e3 * (1.0 + 1e-7 - x))
+    assert traj.status is Status.EXIT
+    assert traj.exit_point[0] == pytest.approx(1.0 + 1e-7, abs=8 * EPS)
+    assert outside(traj.margin[-1]) and traj.t[-1] == traj.exit_point[0]
+    # the output times before the stall are recorded as they were
+    np.testing.assert_array_equal(traj.t[:3], [0.0, 0.5, 1.0])
+
+
+def test_a_stall_the_retry_does_not_cross_stays_a_stall_and_far_from_one_a_failure():
+    # a margin that stays at 1e-4: no crossing within RETRY_SPAN, so the run stalled
+    near = _creep(lambda x: 1e-4)
+    assert near.status is Status.STALLED and near.exit_point is None
+    assert near.t[-1] == pytest.approx(1.0, abs=1e-12) and "advanced t by" in near.message
+    # far from a boundary there is nothing to retry for: the solver's failure
+    far = _creep(lambda x: 0.5)
+    assert far.status is Status.FAILED and far.exit_point is None

@@ -1,6 +1,5 @@
 """Funnel exits are detected, reported and end the run; guarded evaluations stay finite."""
 
-import warnings
 
 import control as ct
 import numpy as np
@@ -246,34 +245,26 @@ def flexible_joint_exit():
 
 
 @pytest.mark.parametrize("compiled", [False, True])
-@pytest.mark.parametrize(("rtol", "atol"), [(1e-6, 1e-8), (1e-8, 1e-10)])
-def test_a_run_into_a_funnel_boundary_ends_at_it_as_an_exit_or_a_stall(flexible_joint_exit,
-                                                                       compiled, rtol, atol):
-    """The chain runs into its boundary within nanoseconds on steps 2-4. A run either
-    locates the crossing (an exit) or stops, in a few hundred steps, where its solver can
-    no longer advance next to the boundary (a stall: neither an exit nor a hold, said so);
-    either way at the oracle's exit instant, never a hold and never a grind."""
-    from bmppc_control import SolverWarning
-
+@pytest.mark.parametrize(("rtol", "atol"), [(1e-6, 1e-8), (1e-8, 1e-10), (1e-10, 1e-12)])
+def test_a_run_into_a_funnel_boundary_ends_at_it_as_an_exit(flexible_joint_exit, compiled,
+                                                             rtol, atol):
+    """The chain runs into its boundary within nanoseconds on steps 2-4. At every
+    tolerance the run locates the crossing, at the oracle's exit instant, in a few
+    thousand steps at most: a tight Radau that cannot follow the margin's fall through
+    3e-8 (at rtol 1e-8 and 1e-10) is taken on at looser tolerances from where it
+    stalled, and crosses there (driver.RETRY_FACTOR)."""
     loop, t_exit = flexible_joint_exit
     assert t_exit == pytest.approx(1.3295, abs=1e-3)
-    with warnings.catch_warnings(record=True) as seen:
-        warnings.simplefilter("always")
+    with pytest.warns(FunnelExitWarning, match="funnel exit of law 'ppc'"):
         resp = simulate(loop, np.linspace(0, 3, 301), [0.3, 0.0, 0.3, 0.0], rtol=rtol,
                         atol=atol, compiled=compiled)
-    kinds = {type(w.message) for w in seen}
-    assert resp.success is False and resp.solver_stats.nsteps < 3000
-    assert resp.t[-1] == pytest.approx(t_exit, abs=1e-6)
-    if resp.status == "exit":
-        assert FunnelExitWarning in kinds
-        assert resp.funnel_exit.step in (2, 3, 4) and abs(resp.funnel_exit.xi) >= 1
-        assert resp.t[-1] == resp.funnel_exit.time and resp.min_margin <= 0
-    else:
-        assert resp.status == "stalled" and SolverWarning in kinds
-        assert resp.funnel_exit is None and 0 < resp.margin[-1] < 1e-3
-        assert "neither an exit nor a hold" in resp.message
-        law = next(b for b in loop.syslist if isinstance(b, FunnelLaw))
-        assert check_response(resp, law).status == "stalled"
+    assert resp.status == "exit" and resp.success is False
+    assert resp.solver_stats.nsteps < 3000
+    assert resp.funnel_exit.time == pytest.approx(t_exit, abs=1e-6)
+    assert resp.funnel_exit.step in (2, 3, 4) and abs(resp.funnel_exit.xi) >= 1
+    assert resp.t[-1] == resp.funnel_exit.time and resp.min_margin <= 0
+    law = next(b for b in loop.syslist if isinstance(b, FunnelLaw))
+    assert check_response(resp, law).status == "exit"
 
 
 def test_a_budget_stop_reports_the_work_done_on_every_stepper():

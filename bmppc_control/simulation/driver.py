@@ -23,6 +23,11 @@ small, is a hold. The crossing is reported at the earliest instant found with a
 margin <= 0, within a few units in the last place of the root, so that the exit
 record shows the funnel left (a root estimate on the inside would show ``|xi|`` < 1,
 and at a jump of the loop, the value before it).
+
+A solver that cannot advance next to a boundary is taken on from its last accepted
+point at looser tolerances over a microsecond (:data:`RETRY_FACTOR`), where it can take
+the step that crosses; a stall (Status.STALLED) is what is left when that finds no
+crossing either.
 """
 
 from __future__ import annotations
@@ -53,6 +58,16 @@ STALL_STEPS = 100
 IDLE_STEPS = 5000
 #: Steps that advance t by less than STALL_SPAN * max(1, |t|) all told are not getting on.
 STALL_SPAN = 1e-9
+#: A run that stalls next to a boundary is taken on from its last accepted point by the
+#: same method at RETRY_FACTOR times its tolerances (again from a retry that stalls, up to
+#: rtol RETRY_CEILING), over RETRY_SPAN * max(1, |t|) s at most: a margin falling through
+#: values far below any tolerance (the flexible-joint chain, at 3e-8 four nanoseconds
+#: before its crossing) stalls a tight Radau, whose error estimate cannot follow the
+#: mapping's slope there, while a looser one takes the step across. The exit it locates
+#: is the run's, within RETRY_SPAN of the instant the run stalled at.
+RETRY_FACTOR = 1e3
+RETRY_CEILING = 1e-3
+RETRY_SPAN = 1e-6
 #: How close to its root :func:`locate` places an exit, in units of the time's ulp (the
 #: compiled Radau's own bisection uses the same).
 CROSSING_ULPS = _radau.RADAU_CROSSING_ULPS
@@ -269,6 +284,12 @@ class _Rows:
     def last_t(self) -> float:
         return float(self.t[-1][-1]) if self.t else -np.inf
 
+    def take(self, later: _Rows) -> None:
+        """Append the rows of `later`, which begin after these."""
+        for store, more in ((self.t, later.t), (self.x, later.x), (self.y, later.y),
+                            (self.u, later.u), (self.m, later.m)):
+            store.extend(more)
+
     def arrays(self) -> tuple[np.ndarray, ...]:
         """``(t, x, y, u, margin)`` with one column per point."""
         if not self.t:
@@ -372,11 +393,13 @@ def _advance(problem: Problem, choice: Choice, st: Stepper, pending: np.ndarray,
                 t, x = step.t_new, step.y
                 _replay(choice, problem, st, step, b, top)
             if step.failure is not None:
-                return _End(Status.FAILED, t, x, work, step.failure)
+                return _stalled(problem, choice, pending[done:], t, b, top, x, limits,
+                                _End(Status.FAILED, t, x, work, step.failure), rows)
             t, x = step.t_new, step.y
             mark, why = _progress(mark, work, step, margin)
             if why is not None:
-                return _End(Status.FAILED, t, x, work, f"{choice.name}: {why}")
+                return _stalled(problem, choice, pending[done:], t, b, top, x, limits,
+                                _End(Status.FAILED, t, x, work, f"{choice.name}: {why}"), rows)
             found = None if margin is None else step_exit(margin, step)
             limit = step.t_new if found is None else found[0]
             reached = int(np.searchsorted(pending, limit, side="right"))
@@ -395,6 +418,26 @@ def _advance(problem: Problem, choice: Choice, st: Stepper, pending: np.ndarray,
     except UserFunctionError as exc:
         return _End(Status.ERROR, t, x, work, str(exc), error=exc)
     return _End(None, t, x, work)
+
+
+def _stalled(problem: Problem, choice: Choice, pending: np.ndarray, t: float, b: float,
+             top: float, x: np.ndarray, limits: Limits, failed: _End, rows: _Rows) -> _End:
+    """A run whose solver could not advance at (t, x): where the margin is below
+    NEAR_BOUNDARY, the exit that a retry at looser tolerances (:data:`RETRY_FACTOR`)
+    locates within :data:`RETRY_SPAN`, its error, or the budget it used up; otherwise
+    `failed` (with the retry's work), which is a stall next to a boundary."""
+    looser = choice.loosened(RETRY_FACTOR, RETRY_CEILING) if problem.watched else None
+    if looser is None or not clipped(problem.margin, top)(t, x) < NEAR_BOUNDARY:
+        return failed
+    end_t = min(b, t + RETRY_SPAN * max(1.0, abs(t)))
+    ahead, scratch = pending[pending <= end_t], _Rows()
+    st = looser.make(problem.rhs, t, x, end_t, grid=ahead, top=top, watched=True)
+    retry = _advance(problem, looser, st, ahead, t, end_t, top, x, scratch, limits,
+                     failed.work)
+    if retry.status in (Status.EXIT, Status.ERROR, Status.BUDGET):
+        rows.take(scratch)
+        return retry
+    return _End(failed.status, failed.t, failed.x, retry.work, failed.message)
 
 
 def _segment(problem: Problem, choice: Choice, grid: np.ndarray, a: float, b: float,
@@ -484,5 +527,6 @@ def integrate(problem: Problem, grid: np.ndarray, x0: np.ndarray, *, cuts: np.nd
 
 __all__ = [
     "CROSSING_ULPS", "integrate", "Limits", "locate", "moved", "NEAR_BOUNDARY", "outside",
-    "Problem", "STALL_SPAN", "STATUS", "step_exit", "Trajectory", "Work",
+    "Problem", "RETRY_CEILING", "RETRY_FACTOR", "RETRY_SPAN", "STALL_SPAN", "STATUS",
+    "step_exit", "Trajectory", "Work",
 ]

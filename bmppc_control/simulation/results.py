@@ -10,6 +10,7 @@ from control import TimeResponseData
 
 from .._warnings import FunnelExitWarning, FunnelMarginWarning, SolverWarning
 from ..blocks.law import FunnelExit
+from .driver import RETRY_CEILING, RETRY_SPAN
 from .status import Status
 
 #: The message of a run that reached its final time (on every path and method).
@@ -117,7 +118,9 @@ def outcome(traj, watch, law_inputs, stopped: str) -> tuple[FunnelExit | None, s
             f"step i={near.step}, channel j={near.channel} is at a funnel margin of "
             f"{float(traj.margin[-1]):.3g} (|xi| = {abs(near.xi):.9g}); no crossing was "
             f"located, so this is neither an exit nor a hold (solver: {stopped}). The run "
-            "is valid up to there; a tighter rtol and atol may locate the crossing")
+            "is valid up to there; taken on from there at looser tolerances (up to "
+            f"rtol = {RETRY_CEILING:g}) it crossed no boundary within "
+            f"{RETRY_SPAN * max(1.0, abs(t_s)):.3g} s either")
     return None, stopped
 
 

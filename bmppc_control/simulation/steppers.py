@@ -164,6 +164,14 @@ class Choice:
             extra["watched"] = watched
         return self.cls(rhs, t0, x0, t_bound, top=top, **extra, **self.options)
 
+    def loosened(self, factor: float, ceiling: float) -> Choice | None:
+        """This choice with rtol and atol `factor` times larger, or None when it has no
+        tolerances (RK4) or its rtol would pass `ceiling`."""
+        if "rtol" not in self.options or self.options["rtol"] * factor > ceiling:
+            return None
+        tol = {k: self.options[k] * factor for k in ("rtol", "atol")}
+        return Choice(self.cls, {**self.options, **tol}, self.name, self.takes_grid)
+
     def replay(self, rhs: Rhs, t0: float, x0: np.ndarray, t_bound: float,
                top: float | None) -> Stepper:
         """scipy's Radau from (t0, x0) on `rhs` at this choice's tolerances: the stepper
