@@ -22,7 +22,7 @@ The package is layered; each layer imports only from those before it:
 Here are the names a user calls, and the types they return.
 """
 
-from ._errors import UserFunctionError
+from ._errors import NoCompiledForm, UserFunctionError
 from .analysis import (
     ComparisonTable,
     ConstraintReport,
@@ -131,6 +131,7 @@ __all__ = [
     "ExponentialPerformance", "feasible_rho0", "FunnelExit", "FunnelExitError",
     "FunnelExitWarning", "FunnelLaw", "FunnelMarginWarning", "get_mapping",
     "largest_safe_period", "lqi_controller", "lqr_controller", "Mapping", "MonteCarloTable",
+    "NoCompiledForm",
     "paper_example", "paper_plant", "paper_reference", "PerformanceFunction", "PeriodSearch",
     "pid_controller", "PIDController", "plot_comparison", "plot_error_overlay",
     "plot_monte_carlo", "plot_response", "ppc_design", "ppc_law", "PPCDesignResult", "PPCLaw",

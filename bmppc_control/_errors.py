@@ -14,6 +14,11 @@ _FEW = 16
 _all = np.logical_and.reduce
 
 
+class NoCompiledForm(ValueError):
+    """``compiled=True`` was asked of a loop that has no compiled form; the message says
+    why, and that ``compiled=None`` runs it on the numpy path."""
+
+
 class UserFunctionError(RuntimeError):
     """A user function (a plant's f_i or g_i, a reference yd) raised, or returned a value
     of the wrong shape or not finite, during a run.

@@ -178,7 +178,8 @@ def test_loops_without_a_compiled_form_are_refused_with_the_reason():
     loop = bm.closed_loop(plant, bm.ppc_law(1.0, 0.5, 2.0, rho, m=1), bm.saturation(5.0, m=1),
                           bm.sigma_generator(1, 5.0, 2.0, 0.0, 0.0),
                           reference=lambda t: np.array([np.sin(t)]))
-    with pytest.raises(ValueError, match=r"compiled=True, but .*a global it reads, holds other"):
+    with pytest.raises(bm.NoCompiledForm,
+                       match=r"compiled=True, but .*a global it reads, holds other"):
         bm.simulate(loop, [0.0, 0.5], [0.3], compiled=True)
     resp = bm.simulate(loop, [0.0, 0.5], [0.3])
     assert resp.solver_stats.path == "ordered"

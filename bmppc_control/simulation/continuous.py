@@ -20,8 +20,10 @@ from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
 from scipy.integrate import OdeSolver
 
+from .._errors import NoCompiledForm
 from .._warnings import SampledReferenceWarning
 from ..blocks.conditions import merge_params
+from ..blocks.sampled import SampledLoop
 from . import _control_api
 from . import compiled as _compiled
 from .compiled._problem import CompiledProblem
@@ -129,8 +131,8 @@ def _fast_loop(model: LoopModel, eff: dict, compiled: bool | None, horizon: floa
                                    horizon=horizon, inputs=inputs, model=model)
     except _compiled.NotCompilable as exc:
         if compiled:
-            raise ValueError(f"compiled=True, but this loop has no compiled form: {exc}. "
-                             "Use compiled=None (the numpy path then)") from None
+            raise NoCompiledForm(f"compiled=True, but this loop has no compiled form: {exc}. "
+                                 "Use compiled=None (the numpy path then)") from None
         return None, str(exc)
 
 
@@ -253,6 +255,10 @@ def simulate(
     >>> resp.success, resp.funnel_exit is None
     (True, True)
     """
+    if isinstance(sys, SampledLoop):
+        raise TypeError("sys is a SampledLoop (a discrete-time controller sampling a "
+                        "continuous plant): run it with simulate_sampled(loop, T, X0, ...), "
+                        "or a scenario's loop with Scenario.simulate(T)")
     if not isinstance(sys, NonlinearIOSystem):
         raise TypeError(f"sys must be a control.NonlinearIOSystem, got {type(sys).__name__}")
     opts = run_options(dict(inputs=inputs, method=method, rtol=rtol, atol=atol,

@@ -14,6 +14,7 @@ import numpy as np
 from control import InterconnectedSystem
 from numpy.typing import ArrayLike
 
+from .._errors import NoCompiledForm
 from .._signals import vector
 from ..blocks.conditions import merge_params
 from ..blocks.sampled import SampledLoop
@@ -355,8 +356,9 @@ def _compiled_form(loop: SampledLoop, eff: dict, compiled: bool | None, method: 
                                      background=compiled is None, horizon=horizon)
     except _compiled.NotCompilable as exc:
         if compiled:
-            raise ValueError(f"compiled=True, but this sampled loop has no compiled form: "
-                             f"{exc}. Use compiled=None (the numpy path then)") from None
+            raise NoCompiledForm(f"compiled=True, but this sampled loop has no compiled "
+                                 f"form: {exc}. Use compiled=None (the numpy path then)"
+                                 ) from None
         return None, str(exc)
 
 
