@@ -237,6 +237,26 @@ def test_same_structure_compiles_once():
     assert second.rhs(0.0, z)[-1] == pytest.approx(-0.05 * 20.0)
 
 
+def test_lti_blocks_of_one_shape_share_one_compiled_loop():
+    """A StateSpace block's matrices are run-time values: actuator lags of two time
+    constants run on one compiled core, each at its own rate, as its numpy pass."""
+    from bmppc_control.blocks.faults import actuator_lag
+
+    sc = bm.paper_example()
+    fast, rates = [], []
+    z = np.array([-0.9, 1.5, 0.1, 0.2, 0.01, 0.5, -0.4])   # plant, then sigma and lag
+    for tau in (0.002, 0.05):
+        loop = bm.closed_loop(paper_plant(input="ua"), sc.law, sc.saturation, sc.sigma,
+                              reference=paper_reference, blocks=[actuator_lag(tau, 2)])
+        fast.append(compiled.compile_loop(loop))
+        want = OrderedDiagram(loop).dynamics(0.3, z, np.zeros(0))
+        np.testing.assert_allclose(fast[-1].rhs(0.3, z), want, rtol=1e-12, atol=1e-12)
+        rates.append(want[[k for k, s in enumerate(loop.state_labels) if "ua[" in s]])
+    assert fast[0].core is fast[1].core
+    # ua' = (usat - ua) / tau: the rates differ by the ratio of the time constants
+    np.testing.assert_allclose(rates[0], rates[1] * 0.05 / 0.002, rtol=1e-12)
+
+
 def test_stable_descriptions_follow_code_and_closure_values():
     def make(a):
         return lambda t, x: a * x

@@ -376,27 +376,38 @@ def _reference(b: Builder, sub: ReferenceSignal, at: Site) -> None:
     b.out.append(f"y[{span(at.ys)}] = r{at.k}")
 
 
-# --- LTI blocks (python-control's StateSpace: LQR, LQI, filters) -------------------------
+# --- LTI blocks (python-control's StateSpace: LQR, LQI, filters, actuator lags) --------
 
-def _matvec(M, v):
-    return M @ v
+def _matvec(P, o, rows, cols, v):
+    # the matrix at P[o:], rows x cols, row-major, times v
+    return P[o:o + rows * cols].reshape(rows, cols) @ v
 
 
 @compiled_form(StateSpace, label="lti", kernels=(_matvec,))
 def _lti(b: Builder, sub: StateSpace, at: Site) -> None:
     if not sub.isctime():
         raise NotCompilable(f"block {sub.name!r} is a discrete-time LTI system")
+    # the matrices are run-time values in P, so that a block of the same shape with other
+    # numbers (another lag time constant, other LQR weights) runs on the same compiled loop
     A, B, C, D = (const(M) for M in (sub.A, sub.B, sub.C, sub.D))
-    b.keys.append(("ss",) + tuple((M.shape, M.tobytes()) for M in (A, B, C, D)))
+    feeds = bool(sub.ninputs and np.any(D))
+    b.keys.append(("ss", A.shape, B.shape, C.shape, D.shape, feeds))
+
+    def times(M, v):
+        o = b.size
+        b.param(M)
+        return (f"_matvec(P, {b.offset(o)}, {b.offset(M.shape[0])}, {b.offset(M.shape[1])}, "
+                f"{v})")
+
     terms = []
     if sub.nstates:
-        terms.append(f"_matvec({b.name('C', C)}, z[{span(at.xs)}])")
-        rhs = [f"_matvec({b.name('A', A)}, z[{span(at.xs)}])"]
+        terms.append(times(C, f"z[{span(at.xs)}]"))
+        rhs = [times(A, f"z[{span(at.xs)}]")]
         if sub.ninputs:
-            rhs.append(f"_matvec({b.name('B', B)}, {at.u})")
+            rhs.append(times(B, at.u))
         b.rhs.append(f"dz[{span(at.xs)}] = " + " + ".join(rhs))
-    if sub.ninputs and np.any(D):
-        terms.append(f"_matvec({b.name('D', D)}, {at.u})")
+    if feeds:
+        terms.append(times(D, at.u))
     b.out.append(f"y[{span(at.ys)}] = " + (" + ".join(terms) if terms else "0.0"))
 
 
