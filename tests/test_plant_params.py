@@ -1,6 +1,7 @@
-"""A plant's parameters are block parameters: declared with ``params=``, read by f_i and g_i
-that take ``(t, xbar, params)``, overridden per run, and read at run time by the compiled
-loop (one compiled loop for every value)."""
+"""A plant's parameters are block parameters: declared with ``params=`` by bare names, keyed
+``"<block>.<name>"`` as every block's, read by f_i and g_i that take ``(t, xbar, params)``
+under the bare names, overridden per run under the keys, and read at run time by the
+compiled loop (one compiled loop for every value)."""
 
 import math
 
@@ -28,8 +29,9 @@ def _yd(t):
     return np.array([0.5 * np.sin(t)])
 
 
-def params_plant():
-    """x1' = x2, x2' = -(k1 x1 + k3 x1^3 + 0.3 x2) / mass + u / mass, the numbers as params."""
+def params_plant(values=None, name="plant"):
+    """x1' = x2, x2' = -(k1 x1 + k3 x1^3 + 0.3 x2) / mass + u / mass, the numbers as params
+    (`values` over :data:`NOMINAL`), declared by their bare names on the block `name`."""
     def f2(t, x, params):
         k = params["spring"]
         return np.array([-(k[0] * x[0] + k[1] * x[0] ** 3 + 0.3 * x[1]) / params["mass"]])
@@ -38,7 +40,8 @@ def params_plant():
         return np.eye(1) / params["mass"]
 
     return bm.strict_feedback_plant([lambda t, x: np.zeros(1), f2],
-                                    [lambda t, x: np.eye(1), g2], m=1, params=NOMINAL)
+                                    [lambda t, x: np.eye(1), g2], m=1, name=name,
+                                    params={**NOMINAL, **(values or {})})
 
 
 def closure_plant(mass, k1, k3):
@@ -90,15 +93,95 @@ def test_a_plant_with_params_runs_as_its_closure_form_and_the_oracle(compiled):
 def test_an_override_reaches_both_paths():
     loop = loop_of(params_plant())
     want = oracle(3.0, 1.5, 0.25)
-    over = {"mass": 3.0, "spring": [1.5, 0.25]}
+    over = {"plant.mass": 3.0, "plant.spring": [1.5, 0.25]}
     for compiled in (False, True):
         got = bm.simulate(loop, T, X0, rtol=1e-9, atol=1e-11, compiled=compiled, params=over)
         assert close(got.x, want, 1e-5), compiled
-        assert got.params["mass"] == 3.0 and got.params["spring"].tolist() == [1.5, 0.25]
+        assert got.params["plant.mass"] == 3.0
+        assert got.params["plant.spring"].tolist() == [1.5, 0.25]
+
+
+def _plant_a(a):
+    """The oscillator with its linear spring as the parameter ``a`` (issue 36's plant)."""
+    def f2(t, x, params):
+        return np.array([-(params["a"] * x[0] + 0.5 * x[0] ** 3 + 0.3 * x[1]) / 2.0])
+
+    return bm.strict_feedback_plant([lambda t, x: np.zeros(1), f2],
+                                    [lambda t, x: np.eye(1), lambda t, x: np.eye(1) / 2.0],
+                                    m=1, params={"a": a})
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_an_override_keyed_with_the_block_name_runs_as_the_plant_built_with_the_value(
+        compiled):
+    # declared by the bare name, keyed "<block>.<name>" as every block's parameter
+    plant = _plant_a(1.0)
+    assert plant.params == {"plant.a": 1.0} and plant.keys == {"a": "plant.a"}
+    assert plant.values() == {"a": 1.0} and plant.values({"plant.a": 1.2}) == {"a": 1.2}
+    opts = {"rtol": 1e-9, "atol": 1e-11, "compiled": compiled}
+    got = bm.simulate(loop_of(plant), T, X0, params={"plant.a": 1.2}, **opts)
+    built = bm.simulate(loop_of(_plant_a(1.2)), T, X0, **opts)
+    assert (got.solver_stats.path == "compiled") == compiled
+    assert got.params["plant.a"] == 1.2
+    np.testing.assert_allclose(got.x, built.x, rtol=1e-9, atol=1e-12)
+    assert close(got.x, oracle(2.0, 1.2, 0.5), 1e-5)
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_functions_read_the_bare_names_whatever_the_block_name(compiled):
+    loop = loop_of(params_plant(name="arm"))
+    assert {"arm.mass", "arm.spring"} <= set(loop.params)
+    assert not {"mass", "spring", "plant.mass"} & set(loop.params)
+    got = bm.simulate(loop, T, X0, rtol=1e-9, atol=1e-11, compiled=compiled,
+                      params={"arm.mass": 3.0, "arm.spring": [1.5, 0.25]})
+    assert (got.solver_stats.path == "compiled") == compiled
+    assert close(got.x, oracle(3.0, 1.5, 0.25), 1e-5)
+
+
+def test_the_compiled_record_is_laid_out_under_the_bare_names():
+    from bmppc_control.simulation.compiled._params import layout
+
+    plant = params_plant(name="arm")
+    text, packed = layout(plant.checked_params({"arm.mass": 3.0}))
+    assert text == "mass:0:;spring:1:2" and packed.tolist() == [3.0, 1.0, 0.5]
+
+
+@pytest.mark.parametrize(("name", "key", "text"), [
+    ("plant", "plant.a", r"plant parameter 'plant.a' carries the block's name 'plant': declare "
+                         r"it by its bare name, strict_feedback_plant\(\.\.\., name='plant', "
+                         r"params=\{'a': \.\.\.\}\); the block keys it 'plant.a' \(the key of "
+                         r"overrides, simulate\(\.\.\., params=\{'plant.a': \.\.\.\}\)\) and "
+                         r"f_i, g_i read params\['a'\]"),
+    ("arm", "plant.a", r"'plant.a' is not a bare name: .*name='arm', params=\{'a': .*"
+                       r"keys it 'arm.a'"),
+    ("plant", "sat.ubar", r"'sat.ubar' is not a bare name: .*params=\{'ubar': "),
+])
+def test_a_prefixed_name_at_construction_is_refused_with_the_bare_name_to_write(name, key,
+                                                                                text):
+    with pytest.raises(ValueError, match=text):
+        bm.strict_feedback_plant([lambda t, x, p: np.zeros(1)], [lambda t, x: np.eye(1)], m=1,
+                                 name=name, params={key: 1.0})
+
+
+def test_a_plant_built_again_from_another_takes_its_values():
+    plant = params_plant({"mass": 3.0}, name="arm")
+    # its params are its keys: refused, with the call that builds it again
+    with pytest.raises(ValueError, match=r"pass params=plant\.values\(\)"):
+        bm.strict_feedback_plant(plant.f, plant.g, 1, name="arm", params=plant.params)
+    again = bm.strict_feedback_plant(plant.f, plant.g, 1, name="arm", params=plant.values())
+    assert list(again.params) == ["arm.mass", "arm.spring"]
+    assert again.params["arm.mass"] == 3.0 and again.values()["mass"] == 3.0
+
+
+@pytest.mark.parametrize("name", [None, "", 3])
+def test_the_plant_needs_a_name_to_key_its_parameters(name):
+    with pytest.raises(TypeError, match=r"name must be the block's name, a non-empty string"):
+        bm.strict_feedback_plant([lambda t, x: np.zeros(1)], [lambda t, x: np.eye(1)], m=1,
+                                 name=name)
 
 
 def _build(mass):
-    return loop_of(params_plant()), X0, {"mass": mass}
+    return loop_of(params_plant()), X0, {"plant.mass": mass}
 
 
 def test_a_sweep_over_a_plant_parameter_builds_one_compiled_loop(monkeypatch):
@@ -119,15 +202,15 @@ def test_a_sweep_over_a_plant_parameter_builds_one_compiled_loop(monkeypatch):
 
 def test_compiled_loops_of_two_values_share_their_code():
     loop = loop_of(params_plant())
-    a = _loop.compile_loop(loop, {"mass": 1.0})
-    b = _loop.compile_loop(loop, {**loop.params, "mass": 4.0})
+    a = _loop.compile_loop(loop, {"plant.mass": 1.0})
+    b = _loop.compile_loop(loop, {**loop.params, "plant.mass": 4.0})
     assert a.core is b.core and not np.array_equal(a.P, b.P)
     assert 1.0 in a.P and 4.0 in b.P
 
 
 def test_input_output_response_takes_a_plant_parameter():
     loop = loop_of(params_plant())
-    resp = ct.input_output_response(loop, T, 0.0, [*X0, 0.0], params={"mass": 3.0},
+    resp = ct.input_output_response(loop, T, 0.0, [*X0, 0.0], params={"plant.mass": 3.0},
                                     solve_ivp_method="Radau",
                                     solve_ivp_kwargs={"rtol": 1e-9, "atol": 1e-11})
     assert close(resp.states, oracle(3.0, 1.0, 0.5), 1e-5)
@@ -140,7 +223,8 @@ def test_mixed_forms_and_functions_without_params():
         [lambda t, x: np.eye(1), lambda t, x: np.eye(1)], m=1, params={"mass": 2.0})
     assert plant.reads == (False, True, False, False)
     assert plant.dynamics(0.0, [1.0, 2.0], [1.0]).tolist() == [2.0, -3.0]
-    assert plant.dynamics(0.0, [1.0, 2.0], [1.0], params={"mass": 0.5}).tolist() == [2.0, 0.0]
+    assert plant.dynamics(0.0, [1.0, 2.0], [1.0],
+                          params={"plant.mass": 0.5}).tolist() == [2.0, 0.0]
     # a function may take params with none declared (it is given an empty dict)
     empty = bm.strict_feedback_plant([lambda t, x, p: np.array([float(len(p))])],
                                      [lambda t, x: np.eye(1)], m=1)
@@ -174,9 +258,14 @@ def test_bad_plant_parameters_are_refused(params, exc, text):
 
 @pytest.mark.parametrize("compiled", [None, False])
 @pytest.mark.parametrize(("override", "exc", "text"), [
-    ({"mass": float("inf")}, ValueError, "plant parameter 'mass' must be finite"),
-    ({"spring": [1.0, 2.0, 3.0]}, ValueError, r"declared with, \(2,\), got \(3,\)"),
-    ({"mas": 1.0}, KeyError, r"unknown parameter key\(s\) \['mas'\]"),
+    ({"plant.mass": float("inf")}, ValueError, "plant parameter 'plant.mass' must be finite"),
+    ({"plant.spring": [1.0, 2.0, 3.0]}, ValueError, r"declared with, \(2,\), got \(3,\)"),
+    # a key that names no parameter of the plant: the package's rule for every block's
+    # unknown keys (merge_params), a KeyError listing the loop's keys
+    ({"plant.mas": 1.0}, KeyError, r"unknown parameter key\(s\) \['plant.mas'\]; this "
+                                   r"loop's keys are \[.*'plant.mass'"),
+    # the bare name is the functions' name, not the loop's key
+    ({"mass": 3.0}, KeyError, r"unknown parameter key\(s\) \['mass'\].*'plant.mass'"),
 ])
 def test_bad_overrides_of_plant_parameters_are_refused_before_the_run(compiled, override, exc,
                                                                        text):
@@ -184,25 +273,40 @@ def test_bad_overrides_of_plant_parameters_are_refused_before_the_run(compiled, 
         bm.simulate(loop_of(params_plant()), T, X0, params=override, compiled=compiled)
 
 
-def test_a_plant_parameter_named_as_another_blocks_is_refused_where_the_loop_is_wired():
+def test_a_plant_parameter_keyed_as_another_blocks_is_refused_where_the_loop_is_wired():
+    # a plant named as the saturation block, with its parameter: the same key, 'sat.ubar'
     plant = bm.strict_feedback_plant([lambda t, x, p: np.zeros(1)], [lambda t, x: np.eye(1)],
-                                     m=1, params={"sat.ubar": 1.0})
+                                     m=1, name="sat", params={"ubar": 1.0})
+    assert plant.params == {"sat.ubar": 1.0}
     law = bm.ppc_law([1.0], [[0.5]], 2.0, [bm.ExponentialPerformance(2.0, 0.05, 1.0)])
-    with pytest.raises(ValueError, match=r"'sat.ubar' belongs to both 'plant' and 'sat'.*"
-                                         r"Rename it"):
+    with pytest.raises(ValueError, match=r"'sat.ubar' belongs to both 'sat' and 'sat'"):
         bm.closed_loop(plant, law, bm.saturation(2.0, m=1), bm.sigma_generator(
             1, 5.0, 2.0, 0.05, 10.0), reference=_yd)
 
 
-def test_the_paper_plant_coefficients_are_parameters():
+@pytest.mark.parametrize("compiled", [False, True])
+def test_the_paper_plant_coefficients_are_parameters(compiled):
     sc = bm.paper_example()
     t = np.linspace(0.0, 2.0, 101)
     drawn = {"plant.gain": 0.9, "plant.stiffness": 2.2}
     want = bm.simulate(bm.closed_loop(bm.paper_plant(gain=0.9, stiffness=2.2), sc.law,
                                       sc.saturation, sc.sigma, reference=sc.reference),
-                       t, sc.X0, compiled=False)
-    got = bm.simulate(sc.closed_loop, t, sc.X0, params=drawn, compiled=False)
-    np.testing.assert_array_equal(got.x, want.x)
+                       t, sc.X0, compiled=compiled)
+    got = bm.simulate(sc.closed_loop, t, sc.X0, params=drawn, compiled=compiled)
+    assert (got.solver_stats.path == "compiled") == compiled
+    np.testing.assert_allclose(got.x, want.x, rtol=1e-12, atol=1e-14)
+
+
+def test_the_paper_plant_declares_bare_names_keyed_with_its_name():
+    names = ["stiffness", "coupling", "cubic", "damping", "gain"]
+    plant = bm.paper_plant("p", gain=0.9)
+    assert list(plant.params) == [f"p.{c}" for c in names]
+    assert list(plant.values()) == names and plant.values()["gain"] == 0.9
+    # f_2 and g_2 read the bare names: an override under the key is the plant built so
+    x, u = [0.3, -0.2, 0.1, 0.4], [1.0, -1.0]
+    over = plant.dynamics(0.5, x, u, params={"p.gain": 0.7, "p.damping": 1.5})
+    built = bm.paper_plant("p", gain=0.7, damping=1.5).dynamics(0.5, x, u)
+    np.testing.assert_array_equal(over, built)
 
 
 def test_a_third_argument_with_a_default_is_a_constant_not_params():

@@ -83,7 +83,7 @@ def test_simulate_leaves_the_paper_loop_as_it_was(compiled):
 
 
 def _user_loop_case(mass):
-    return _USER_LOOP, USER_X0, {"mass": mass}
+    return _USER_LOOP, USER_X0, {"plant.mass": mass}
 
 
 _USER_LOOP = loop_of(params_plant())
@@ -92,8 +92,9 @@ _USER_LOOP = loop_of(params_plant())
 @pytest.mark.parametrize("compiled", [False, True])
 def test_simulate_and_sweep_leave_a_user_plants_loop_as_it_was(compiled):
     before = snapshot(_USER_LOOP)
-    resp = bm.simulate(_USER_LOOP, T, USER_X0, params={"mass": 3.0}, compiled=compiled)
-    assert resp.success and resp.params["mass"] == 3.0
+    resp = bm.simulate(_USER_LOOP, T, USER_X0, params={"plant.mass": 3.0},
+                       compiled=compiled)
+    assert resp.success and resp.params["plant.mass"] == 3.0
     assert_unchanged(before)
     res = bm.sweep(_user_loop_case, [1.5, 2.5], T, n_jobs=1, progress=False,
                    compiled=compiled)

@@ -39,7 +39,7 @@ import numpy as np
 from control import InterconnectedSystem, NonlinearIOSystem, StateSpace
 
 from .._display import cell, csv_text, html_table, text_table
-from .._errors import UserFunctionError
+from .._errors import NoCompiledForm, UserFunctionError
 from .._signals import vector
 from ..blocks.baselines import ReferenceModification
 from ..blocks.faults import actuator_lag, sensor_noise
@@ -351,9 +351,10 @@ def plant_factory_of(plant: NonlinearIOSystem) -> Callable[..., NonlinearIOSyste
                         "output=..., **coefficients) of it")
 
     def factory(*, input: str = "usat", output: str = "x") -> NonlinearIOSystem:
+        # the parameters by their declared bare names (plant.params holds the keys)
         return strict_feedback_plant(plant.f, plant.g, plant.m, name=plant.name, input=input,
                                      output=output, disturbance=plant.disturbance,
-                                     params=plant.params)
+                                     params=plant.values())
 
     return factory
 
@@ -433,9 +434,8 @@ class _Runner:
         if compiled:
             try:
                 return simulate(loop, self.t, self.x0(loop), compiled=True, **opts)
-            except ValueError as exc:       # no compiled form: the numpy path
-                if "no compiled form" not in str(exc):
-                    raise
+            except NoCompiledForm:          # the numpy path
+                pass
         return simulate(loop, self.t, self.x0(loop), compiled=False, **opts)
 
     def simulate_sampled(self, loop):

@@ -10,7 +10,7 @@ import numpy as np
 from control import NonlinearIOSystem
 
 from .._errors import checked_call
-from .._signals import state_names, vector
+from .._signals import param_key, state_names, vector
 from .._validation import check_int, not_a_system
 from ._bound import Bound, BoundBlock
 
@@ -36,8 +36,10 @@ class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
         Per function, f's then g's: whether it takes ``(t, xbar, params)``
         (else ``(t, xbar)``), as :func:`takes_params` found at construction.
     params : dict
-        The plant's parameters (checked, canonical: floats and float arrays),
-        its ``params`` as a python-control block.
+        The plant's parameters under the bare names the user declared
+        (checked, canonical: floats and float arrays). The block's ``params``
+        hold them keyed ``"<name>.<parameter>"`` (:attr:`keys`), as every
+        block's; :meth:`values` gives them back under the bare names.
     disturbance : bool
         Whether the plant has disturbance inputs ``d{i}[j]``.
     input, output : str
@@ -53,26 +55,36 @@ class StrictFeedbackPlant(BoundBlock, NonlinearIOSystem):
                  output: str, name: str, params: dict | None = None,
                  reads: tuple | None = None) -> None:
         inputs = vector(input, m) + (state_names(n, m, "d") if disturbance else [])
+        declared = dict(params or {})
+        #: Bare parameter name -> its key in ``params``, ``"<name>.<parameter>"``
+        #: (param_key), fixed here as every block's keys are.
+        self.keys = {k: param_key(name, k) for k in declared}
         super().__init__(self._rate, None, inputs=inputs, states=state_names(n, m),
-                         outputs=state_names(n, m, output), name=name, params=params or {})
+                         outputs=state_names(n, m, output), name=name,
+                         params={self.keys[k]: v for k, v in declared.items()})
         self.n, self.m, self.f, self.g, self.disturbance = n, m, f, g, bool(disturbance)
         self.reads = tuple(reads) if reads is not None else (False,) * (2 * n)
 
     def values(self, params: Mapping | None = None) -> dict:
-        """The plant's own parameters under `params` (the run's merged dict, or overrides):
-        the dict its f_i and g_i that take ``params`` are given, in canonical form."""
+        """The plant's own parameters under `params` (the run's merged dict, or overrides
+        keyed as the block's ``params``, ``"<name>.<parameter>"``), under the bare names
+        they were declared with: the dict its f_i and g_i that take ``params`` are given,
+        in canonical form. Other keys of `params` (other blocks') are ignored."""
         p = self.params if params is None else params
-        return {k: _value(p.get(k, v), k) for k, v in self.params.items()}
+        return {k: _value(p.get(key, self.params[key]), key) for k, key in self.keys.items()}
 
     def checked_params(self, params: dict | None = None) -> dict:
-        """This block's ``params`` under `params`, checked as :func:`strict_feedback_plant`
-        checks them (floats or float arrays of the declared shapes, finite)."""
+        """This block's ``params`` under `params` (keyed ``"<name>.<parameter>"``), checked
+        as :func:`strict_feedback_plant` checks them (floats or float arrays of the declared
+        shapes, finite). Other keys of `params` are ignored: an override key that names no
+        block's parameter is refused where the loop's dict is merged
+        (:func:`~bmppc_control.blocks.conditions.merge_params`)."""
         p = self.params if params is None else {**self.params, **params}
-        out = {k: _value(p[k], k) for k in self.params}
-        for k, v in out.items():
-            if np.shape(v) != np.shape(self.params[k]):
-                raise ValueError(f"plant {self.name!r} parameter {k!r} must have the shape "
-                                 f"it was declared with, {np.shape(self.params[k])}, got "
+        out = {key: _value(p[key], key) for key in self.params}
+        for key, v in out.items():
+            if np.shape(v) != np.shape(self.params[key]):
+                raise ValueError(f"plant {self.name!r} parameter {key!r} must have the shape "
+                                 f"it was declared with, {np.shape(self.params[key])}, got "
                                  f"{np.shape(v)}")
         return out
 
@@ -142,6 +154,37 @@ def _value(v, key: str):
         return float(arr)
     arr.setflags(write=False)
     return arr
+
+
+def _declared(params, name: str) -> dict:
+    """The parameters `params` declares, bare name to canonical value (checked).
+
+    A name is the bare one the f_i and g_i read; the block adds its own name to make
+    the key (param_key). A name with a ``"."`` is refused, with what to write instead:
+    a key the user prefixed already (``"plant.a"``, often a block's ``params`` passed on
+    to build a plant again) would otherwise be keyed ``"plant.plant.a"`` and read under a
+    name no function expects.
+    """
+    if params is not None and not isinstance(params, Mapping):
+        raise TypeError(f"params must be a dict of the plant's parameters, name to value, "
+                        f"got {type(params).__name__}")
+    values = {}
+    for key, v in (params or {}).items():
+        if not isinstance(key, str) or not key:
+            raise TypeError(f"plant parameter names must be non-empty strings, got {key!r}")
+        if "." in key:
+            prefix, _, bare = key.rpartition(".")
+            what = (f"carries the block's name {name!r}" if prefix == name else
+                    "is not a bare name")
+            raise ValueError(
+                f"plant parameter {key!r} {what}: declare it by its bare name, "
+                f"strict_feedback_plant(..., name={name!r}, params={{{bare!r}: ...}}); "
+                f"the block keys it {param_key(name, bare)!r} (the key of overrides, "
+                f"simulate(..., params={{{param_key(name, bare)!r}: ...}})) and f_i, g_i "
+                f"read params[{bare!r}]. To build a plant again from another, pass "
+                "params=plant.values()")
+        values[key] = _value(v, key)
+    return values
 
 
 def _binds(sig: inspect.Signature, n_args: int) -> bool:
@@ -230,16 +273,19 @@ def strict_feedback_plant(
         equations (x_i' = f_i + g_i x_{i+1} + d_i), fed e.g. by
         :func:`~bmppc_control.blocks.faults.disturbance`.
     params : dict, optional
-        The plant's parameters, name to value (a real number or an array of
-        them), read by the f_i and g_i that take ``params``. They are the
-        block's ``params``: the loop's, overridden per run like every block
-        parameter through ``simulate(..., params=...)``,
+        The plant's parameters, bare name to value (a real number or an array
+        of them; a name is a non-empty string without ``"."``), read by the
+        f_i and g_i that take ``params``. Like every block's, the block's
+        ``params`` key them with its name, ``"<name>.<parameter>"``
+        (``params={"mass": 2.0}`` on the block ``"plant"`` is
+        ``plant.params == {"plant.mass": 2.0}``), so a run overrides them under
+        those keys through ``simulate(..., params={"plant.mass": 3.0})``,
         :func:`~bmppc_control.sweep` and ``control.input_output_response``.
-        The compiled loop reads them at run time, so a new value never
-        compiles again; a function is given the plant's parameters only, not
-        the other blocks'. The names are used as given and must differ from the
-        other blocks' keys (``"sat.ubar"``, ``"ppc.k"``, ...), which the loop's
-        wiring checks.
+        A function is given the plant's own parameters only, under the bare
+        names (``params["mass"]``), whatever the block's name. The compiled
+        loop reads them at run time, so a new value never compiles again. A
+        key already carrying the block's name (``"plant.mass"``) is refused:
+        declare the bare name.
 
     Returns
     -------
@@ -260,13 +306,18 @@ def strict_feedback_plant(
     >>> plant.dynamics(0.0, [1.0, 2.0], [3.0]).tolist()   # [x2, -x2 + usat]
     [2.0, 1.0]
 
-    A coefficient as a parameter, overridden per run:
+    A coefficient as a parameter, declared by its bare name, keyed with the
+    block's name and overridden per run under that key:
 
     >>> plant = strict_feedback_plant(
     ...     f=[lambda t, x: np.zeros(1), lambda t, x, p: -p["damping"] * x[1:2]],
     ...     g=[lambda t, x: np.eye(1), lambda t, x: np.eye(1)], m=1,
     ...     params={"damping": 1.0})
-    >>> plant.dynamics(0.0, [1.0, 2.0], [3.0], params={"damping": 0.5}).tolist()
+    >>> plant.params
+    {'plant.damping': 1.0}
+    >>> plant.values({"plant.damping": 0.5})             # what f_2 is given
+    {'damping': 0.5}
+    >>> plant.dynamics(0.0, [1.0, 2.0], [3.0], params={"plant.damping": 0.5}).tolist()
     [2.0, 2.0]
     """
     m = check_int(m, "m")
@@ -277,14 +328,10 @@ def strict_feedback_plant(
             f"got len(f)={len(f)}, len(g)={len(g)}"
         )
     n = len(f)
-    if params is not None and not isinstance(params, Mapping):
-        raise TypeError(f"params must be a dict of the plant's parameters, name to value, "
-                        f"got {type(params).__name__}")
-    values = {}
-    for key, v in (params or {}).items():
-        if not isinstance(key, str) or not key:
-            raise TypeError(f"plant parameter names must be non-empty strings, got {key!r}")
-        values[key] = _value(v, key)
+    if not isinstance(name, str) or not name:
+        raise TypeError(f"name must be the block's name, a non-empty string such as 'plant' "
+                        f"(its parameter keys are '<name>.<parameter>'), got {name!r}")
+    values = _declared(params, name)
     reads = []
     for kind, funs in (("f", f), ("g", g)):
         for i, fun in enumerate(funs, start=1):

@@ -78,8 +78,8 @@ def _written_twice(blk, role: str, writers: dict[str, str]) -> None:
 def distinct_params(blocks: Sequence[NonlinearIOSystem]) -> None:
     """Refuse two blocks with a parameter of the same name: `control.interconnect` merges
     every block's ``params`` into one dict, so one block's value would replace the
-    other's (a plant's ``params`` are named freely; the other blocks' carry their name,
-    ``"sat.ubar"``)."""
+    other's (every block's keys carry its name, ``"sat.ubar"``, ``"plant.mass"``: two
+    blocks of one name collide)."""
     owner: dict[str, NonlinearIOSystem] = {}
     for blk in blocks:
         for key in getattr(blk, "params", None) or {}:
@@ -88,10 +88,8 @@ def distinct_params(blocks: Sequence[NonlinearIOSystem]) -> None:
                 raise ValueError(
                     f"the parameter {key!r} belongs to both {other.name!r} and {blk.name!r}, "
                     "and control.interconnect merges every block's params into one dict, so "
-                    "one value would replace the other. Rename it in one block: a plant's "
-                    f"in strict_feedback_plant(..., params={{'{blk.name}.{key}': ...}}) and "
-                    "in the f_i, g_i that read it; another block's by its name= (its keys "
-                    "are '<name>.<parameter>')")
+                    "one value would replace the other. Give one of the blocks another "
+                    "name= (every block keys its parameters '<name>.<parameter>')")
 
 
 def subsystems(sys: NonlinearIOSystem) -> list[NonlinearIOSystem]:

@@ -507,7 +507,9 @@ class PPCDesignResult:
         """The loop with seeded sensor noise of standard deviation `std` on every measured
         state, held for `dt` (default 1 ms): :func:`~bmppc_control.sensor_noise`."""
         p = self.plant
-        noisy = strict_feedback_plant(p.f, p.g, p.m, name=p.name, output="xp", params=p.params)
+        # its parameters by the bare names they were declared with (p.params holds its keys)
+        noisy = strict_feedback_plant(p.f, p.g, p.m, name=p.name, output="xp",
+                                      params=p.values())
         noise = sensor_noise(float(std), p.n, p.m, dt=self.noise_dt if dt is None else dt,
                              seed=self.noise_seed if seed is None else seed)
         return self.closed_loop(blocks=[noise], plant=noisy)

@@ -10,7 +10,6 @@ from control import InterconnectedSystem, NonlinearIOSystem
 from numpy.typing import ArrayLike
 
 from .._display import text_html
-from .._signals import param_key
 from ..analysis.specification import Specification
 from ..blocks.law import ppc_law
 from ..blocks.linear import loop_initial_state
@@ -131,11 +130,12 @@ def paper_plant(
     c = 1 (`cubic`), d = 1 (`damping`) and g = 1 (`gain`). Other values
     model plant uncertainty; the controller never reads them.
 
-    The coefficients are the plant's ``params``, under the keys
-    ``"<name>.stiffness"``, ``"<name>.coupling"``, ... (``"plant.gain"`` by
-    default), so a run may override them (``simulate(loop, T, X0,
-    params={"plant.gain": 0.9})``, or per case in :func:`~bmppc_control.sweep`)
-    and every value shares one compiled loop.
+    The coefficients are the plant's ``params``, declared by their bare names
+    (f_2 and g_2 read ``params["stiffness"]``, ..., ``params["gain"]``) and
+    keyed with the block's name, ``"<name>.stiffness"``, ``"<name>.coupling"``,
+    ... (``"plant.gain"`` by default), so a run may override them
+    (``simulate(loop, T, X0, params={"plant.gain": 0.9})``, or per case in
+    :func:`~bmppc_control.sweep`) and every value shares one compiled loop.
 
     Parameters
     ----------
@@ -149,13 +149,21 @@ def paper_plant(
     Returns
     -------
     StrictFeedbackPlant
+
+    Examples
+    --------
+    >>> from bmppc_control import paper_plant
+    >>> plant = paper_plant(gain=0.9)
+    >>> plant.params["plant.gain"], plant.values()["gain"]   # the key, what g_2 reads
+    (0.9, 0.9)
     """
     values = {"stiffness": stiffness, "coupling": coupling, "cubic": cubic,
               "damping": damping, "gain": gain}
-    ka, kb, kc, kd, kg = (param_key(name, c) for c in values)
 
+    # the plant's own parameters, by the bare names declared below, whatever its name
     def f2(t, x, params):
-        a, b, c, d = params[ka], params[kb], params[kc], params[kd]
+        a, b = params["stiffness"], params["coupling"]
+        c, d = params["cubic"], params["damping"]
         x11, x12, x21, x22 = x[0], x[1], x[2], x[3]
         return np.array([-d * x21 - (a * x11 - b * x12 + c * x11**3 + np.sin(t)),
                          -d * x22 - (a * x12 - b * x11 + c * x12**3 + np.cos(t))])
@@ -164,11 +172,10 @@ def paper_plant(
         return _EYE2
 
     def g2(t, x, params):
-        return params[kg] * _EYE2
+        return params["gain"] * _EYE2
 
-    return strict_feedback_plant(
-        f=[lambda t, x: np.zeros(2), f2], g=[g1, g2], m=2, name=name,
-        params={param_key(name, c): v for c, v in values.items()}, **plant_options)
+    return strict_feedback_plant(f=[lambda t, x: np.zeros(2), f2], g=[g1, g2], m=2, name=name,
+                                 params=values, **plant_options)
 
 
 #: Controllers :func:`paper_example` can put in the loop.

@@ -21,14 +21,21 @@ CONSTRUCTOR = "_plant_params"
 
 def layout(values: dict) -> tuple[str, np.ndarray]:
     """The layout string of a plant's parameters (``name:offset:shape`` per name, in the
-    dict's order, joined by ``;``) and the values packed in that order."""
+    dict's order, joined by ``;``) and the values packed in that order.
+
+    `values` is keyed as the block's ``params``, ``"<block>.<name>"`` (param_key); the
+    layout names each value by its bare name, the part after the last ``"."`` (a
+    declared name has none), which is what the plant's f_i and g_i read, as
+    ``StrictFeedbackPlant.values`` gives them on the numpy path.
+    """
     parts, chunks, o = [], [], 0
     for key, v in values.items():
-        if ";" in key or ":" in key:
+        name = key.rpartition(".")[2]
+        if ";" in name or ":" in name:
             raise ValueError(f"plant parameter {key!r}: names with ';' or ':' have no "
                              "compiled form")
         arr = np.asarray(v, dtype=float)
-        parts.append(f"{key}:{o}:{','.join(str(d) for d in arr.shape)}")
+        parts.append(f"{name}:{o}:{','.join(str(d) for d in arr.shape)}")
         chunks.append(arr.reshape(-1))
         o += arr.size
     return ";".join(parts), np.concatenate(chunks + [np.zeros(0)])
