@@ -1,11 +1,13 @@
 """Sphinx configuration: builds offline (no intersphinx), warnings are errors in CI."""
 
 import shutil
+import sys
 from pathlib import Path
 
-import jupyter_server_mathjax
-
 import bmppc_control
+
+sys.path.insert(0, str(Path(__file__).parent / "_ext"))
+import offline_mathjax  # noqa: E402  (docs/_ext, beside this file)
 
 project = "bmppc_control"
 author = "bmppc_control developers"
@@ -18,6 +20,7 @@ extensions = [
     "sphinx.ext.mathjax",
     "numpydoc",
     "myst_nb",
+    "offline_mathjax",
 ]
 myst_enable_extensions = ["dollarmath", "amsmath"]
 autosummary_generate = True
@@ -34,12 +37,14 @@ exclude_patterns = ["_build", "**.ipynb_checkpoints"]
 suppress_warnings = ["mystnb.unknown_mime_type"]
 
 # Math renders offline: MathJax 2.7 from the jupyter-server-mathjax package is
-# copied into _static instead of loading a CDN at view time.
-html_static_path = [str(Path(jupyter_server_mathjax.__file__).parent / "static")]
-mathjax_path = "MathJax.js?config=TeX-AMS-MML_HTMLorMML-full"
+# copied into _static instead of loading a CDN at view time. That package ships
+# the STIX-Web fonts only, so the config (docs/_ext/offline_mathjax.py) selects
+# them; the extension warns (an error under -W) if a file MathJax would request is
+# not there, and tests/test_docs_mathjax.py checks the same.
+html_static_path = [str(offline_mathjax.STATIC_DIR)]
+mathjax_path = offline_mathjax.MATHJAX_PATH
 myst_update_mathjax = False         # its MathJax-3 options do not apply to MathJax 2
-mathjax2_config = {"tex2jax": {"inlineMath": [["\\(", "\\)"]],
-                               "displayMath": [["\\[", "\\]"]], "processEscapes": True}}
+mathjax2_config = offline_mathjax.MATHJAX2_CONFIG
 
 # The notebooks live in ../notebooks (where pytest --nbmake runs them); copy them
 # into the source tree so that myst-nb executes and renders them.
