@@ -204,7 +204,12 @@ def test_a_user_function_fault_is_reported_as_on_the_numpy_path():
         with pytest.raises(bm.UserFunctionError) as info:
             bm.simulate_sampled(loop, np.linspace(0.0, 0.2, 21), sc.X0, compiled=compiled)
         errors.append(info.value)
-    assert str(errors[0]) == str(errors[1]) and "f[1]" in str(errors[1])
+    # the same call: block, function and time, and the state it was given, which the two
+    # paths compute in another order (equal to the last bits, not always in them)
+    a, b = errors
+    assert (a.block, a.function) == (b.block, b.function) and b.function == "f[1]"
+    assert a.time == pytest.approx(b.time, rel=1e-12)
+    np.testing.assert_allclose(a.state, b.state, rtol=1e-12, atol=1e-15)
     assert errors[1].response.solver_stats.path == "compiled"
 
 
