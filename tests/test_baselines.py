@@ -177,3 +177,33 @@ def test_baselines_drop_into_interconnect_by_name():
                                outlist=["x1[0]", "x1[1]"])
         resp = simulate(loop, np.linspace(0, 2, 21), sc.X0)
         assert resp.success and resp.x.shape[1] == 21
+
+
+@pytest.mark.parametrize("name", ["lqr", "lqi"])
+def test_lqr_and_lqi_blocks_declare_their_design(name):
+    """The LQR and LQI blocks are StateSpace subclasses whose gains are declared
+    attributes, not attributes patched onto a StateSpace: an instance holds what a
+    StateSpace holds and its class's declared names, the gains are the block's matrices
+    and read-only, and the compiled path takes the block as it takes any LTI block."""
+    import control as ct
+
+    from bmppc_control.blocks.linear import LQIController, LQRController
+    from bmppc_control.simulation.compiled import _kernels
+
+    cls = LQRController if name == "lqr" else LQIController
+    sc = paper_example(name)
+    law = sc.law
+    assert type(law) is cls and isinstance(law, ct.StateSpace)
+    extra = set(vars(law)) - set(vars(ct.StateSpace(law)))
+    assert extra == set(cls.__annotations__)
+    nx = 4
+    if name == "lqr":
+        np.testing.assert_array_equal(law.D, np.hstack([-law.K, law.N]))
+    else:
+        np.testing.assert_array_equal(law.C, -law.Ki)
+        np.testing.assert_array_equal(law.D[:, :nx + law.N.shape[1]], np.hstack([-law.K, law.N]))
+        assert isinstance(law.tt, float)
+    with pytest.raises(ValueError, match="read-only"):
+        law.K[0, 0] = 0.0
+    # the compiled path's LTI form (tests/test_compiled_block_kinds.py runs it)
+    assert _kernels.emit.dispatch(cls) is _kernels.emit.dispatch(ct.StateSpace)

@@ -181,3 +181,55 @@ def test_held_noise_drawn_in_two_threads_is_the_noise_of_one():
             np.testing.assert_array_equal(got, ref)
     finally:
         sys.setswitchinterval(interval)
+
+
+def test_two_threads_on_one_mpc_block_run_as_alone():
+    """One MPC loop object, so one MPCController, run by two threads at once from two
+    initial states for two lengths: each run is the one it is alone, bit for bit, and the
+    statistics each thread reads count its own solves only."""
+    import sys
+    import threading
+
+    from bmppc_control import paper_plant
+    from bmppc_control.blocks.mpc import mpc_loop
+    from bmppc_control.paper.example import PAPER_X0, paper_reference
+
+    loop = mpc_loop(paper_plant(), paper_reference, ubar=5.0, dt=0.1, horizon=5,
+                    Q=np.diag([1e3, 1e3, 1.0, 1.0]), R=1e-2 * np.eye(2))
+    mpc = loop.controller.mpc
+    cases = [(np.linspace(0.0, 0.6, 7), PAPER_X0), (np.linspace(0.0, 1.0, 11), [0.5, 0.5, 0, 0])]
+
+    def run(case):
+        t, x0 = case
+        mpc.reset_stats()
+        resp = simulate_sampled(loop, t, x0)
+        return resp, mpc.stats
+
+    alone = [run(c) for c in cases]
+    for (resp, stats), (t, _) in zip(alone, cases, strict=True):
+        assert resp.success and stats["solves"] == t.size - 1 and stats["failures"] == 0
+    mpc.reset_stats()
+    interval = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)         # switch threads often: inside a solve, if it can
+    try:
+        for _ in range(2):
+            start, got = threading.Barrier(2), [None, None]
+
+            def worker(i, start=start, got=got):
+                start.wait()
+                got[i] = run(cases[i])
+
+            threads = [threading.Thread(target=worker, args=(i,)) for i in range(2)]
+            for th in threads:
+                th.start()
+            for th in threads:
+                th.join()
+            for (lone, lone_stats), (both, stats) in zip(alone, got, strict=True):
+                assert np.array_equal(both.t, lone.t)
+                assert np.array_equal(both.y, lone.y), np.max(np.abs(both.y - lone.y))
+                assert (stats["solves"], stats["failures"]) == \
+                    (lone_stats["solves"], lone_stats["failures"])
+                assert stats["solve_time"] > 0
+    finally:
+        sys.setswitchinterval(interval)
+    assert mpc.stats == {"solves": 0, "failures": 0, "solve_time": 0.0}   # this thread's own

@@ -95,7 +95,6 @@ def test_active_constraint_meets_the_bound_and_beats_the_clipped_plan(ctrl):
     z0 = np.concatenate([PAPER_X0, paper_reference(0.0), [1.0, 0.0]])
     u_free, plan_free = riccati_first_move(z0, DT)
     assert np.abs(u_free).max() > UBAR                          # the constraint is active
-    ctrl._cache = None
     u = ctrl.output(0.0, ctrl.x0, z0)
     plan = ctrl.plan(0.0, ctrl.x0, z0)[:, :N]
     assert np.all(np.abs(plan) <= UBAR)
@@ -109,16 +108,49 @@ def test_active_constraint_meets_the_bound_and_beats_the_clipped_plan(ctrl):
 def test_same_first_move_as_python_controls_mpc_block(ctrl):
     stock = ctrl.ocp.create_mpc_iosystem()
     z0 = np.array([0.3, 0.8, 0.5, -0.2, 0.0, 1.0, 1.0, 0.0])
-    ctrl._cache = None
     ours = ctrl.output(0.0, ctrl.x0, z0)
     np.testing.assert_allclose(ours, stock.output(0.0, np.zeros(stock.nstates), z0), atol=1e-4)
+
+
+def test_one_solve_per_sample_and_the_same_plan_as_a_new_block(ctrl):
+    """The output and the next state of one sample come from one solve, and a plan the
+    block has already solved is the one a new block solves."""
+    z0 = np.array([0.1, 0.9, 0.7, -0.1, 0.0, 1.0, 1.0, 0.0])
+    ctrl.reset_stats()
+    u = ctrl.output(0.0, ctrl.x0, z0)
+    xnext = ctrl.dynamics(0.0, ctrl.x0, z0)
+    assert ctrl.stats["solves"] == 1 and ctrl.stats["failures"] == 0
+    assert ctrl.stats["solve_time"] > 0
+    np.testing.assert_array_equal(xnext.reshape(2, -1)[:, 0], u)
+    fresh = mpc_controller(paper_plant(), UBAR, dt=DT, horizon=N, Q=Q, R=R)
+    np.testing.assert_array_equal(fresh.output(0.0, fresh.x0, z0), u)
+    ctrl.output(DT, xnext, z0)                        # the next sample: a new solve
+    assert ctrl.stats["solves"] == 2
+    ctrl.reset_stats()
+    assert ctrl.stats == {"solves": 0, "failures": 0, "solve_time": 0.0}
+
+
+def test_a_deep_copy_counts_its_own_solves_and_a_shallow_one_the_blocks(ctrl):
+    """A deep copy (python-control's ``copy()`` makes one) is an independent block with
+    the same configuration; a shallow copy evaluates the block's own callbacks, and its
+    statistics are the block's."""
+    import copy
+
+    z0 = np.array([0.1, 0.9, 0.7, -0.1, 0.0, 1.0, 1.0, 0.0])
+    ctrl.reset_stats()
+    twin = ctrl.copy(name="twin")
+    assert twin.stats["solves"] == 0 and twin.horizon == ctrl.horizon
+    np.testing.assert_array_equal(twin.output(0.0, twin.x0, z0), ctrl.output(0.0, ctrl.x0, z0))
+    assert twin.stats["solves"] == 1 and ctrl.stats["solves"] == 1
+    shallow = copy.copy(ctrl)
+    shallow.output(DT, twin.x0, z0)
+    assert shallow.stats["solves"] == ctrl.stats["solves"] == 2
 
 
 def test_trajectory_constraint_form_agrees(ctrl):
     other = mpc_controller(paper_plant(), UBAR, dt=DT, horizon=N, Q=Q, R=R,
                            constraint="trajectory")
     z0 = np.concatenate([PAPER_X0, paper_reference(0.0), [1.0, 0.0]])
-    ctrl._cache = None
     np.testing.assert_allclose(other.output(0.0, other.x0, z0), ctrl.output(0.0, ctrl.x0, z0),
                                atol=1e-3)
 

@@ -12,9 +12,10 @@ here read its outputs ``yd_d{k}[j]``, the k-th filtered derivative of
 - :func:`reference_feedforward`: the state x_r and input u_r along the
   reference on a linearization, as linear maps of (y_d, y_d', ..., y_d^(n)).
 - :func:`lqr_controller`: u = u_r - K (x - x_r) (or the one-degree-of-freedom
-  u = -K x + N y_d), a python-control static gain.
+  u = -K x + N y_d), a python-control static gain (:class:`LQRController`).
 - :func:`lqi_controller`: LQR with integral action on e = x_1 - y_d and
-  back-calculation anti-windup, a python-control state-space block.
+  back-calculation anti-windup, a python-control state-space block
+  (:class:`LQIController`).
 - :func:`pid_controller`: decentralized PID, the derivative on the error or
   on the measurement, with back-calculation or conditional integration.
 """
@@ -51,9 +52,9 @@ def reference_derivatives(m: int, order: int = 1, tau: float = 0.01, *,
     Per channel, a chain of `order` first-order differentiators
     D(s) = s / (tau s + 1): ``yd_d1 = D yd``, ``yd_d{k+1} = D yd_d{k}``, so
     ``yd_d{k}`` is y_d^(k) filtered by 1 / (tau s + 1)^k (a lag of about
-    k tau). At rest for a constant y_d0 (:meth:`rest_state` below) it
-    outputs zeros; started at zero it differentiates the step from 0 to
-    y_d(0), a 1 / tau kick.
+    k tau). At rest for a constant y_d0 (the state
+    :func:`filter_rest_state` gives) it outputs zeros; started at zero it
+    differentiates the step from 0 to y_d(0), a 1 / tau kick.
 
     Parameters
     ----------
@@ -69,9 +70,8 @@ def reference_derivatives(m: int, order: int = 1, tau: float = 0.01, *,
     Returns
     -------
     control.StateSpace
-        Inputs ``yd[j]``; states ``w{k}[j]``; outputs ``yd_d{k}[j]``. The
-        function ``rest_state(yd0)`` (module level, :func:`filter_rest_state`)
-        gives the state at rest on a constant y_d0.
+        Inputs ``yd[j]``; states ``w{k}[j]``; outputs ``yd_d{k}[j]``.
+        :func:`filter_rest_state` gives its state at rest on a constant y_d0.
 
     Examples
     --------
@@ -271,10 +271,95 @@ def _feedforward_mode(feedforward: str) -> str:
 # LQR and LQI
 # ----------------------------------------------------------------------------
 
+def _design_gain(value: ArrayLike) -> np.ndarray:
+    """A gain of a design as a read-only float array: changing it would not change the
+    matrices of the system it was built into."""
+    out = np.array(value, dtype=float)
+    out.setflags(write=False)
+    return out
+
+
+class LQRController(StateSpace):
+    """LQR state feedback, a python-control static gain; created by :func:`lqr_controller`.
+
+    A `control.StateSpace` in every respect (``control.interconnect``, the
+    simulators and their compiled path take it as one), which also declares the
+    gains it was built from: u = -K x + N r, so ``D = [-K, N]``.
+
+    Parameters
+    ----------
+    *args
+        The matrices (A, B, C, D), as `control.StateSpace` takes them.
+    K : array_like, shape (m, nx)
+        The state gain.
+    N : array_like, shape (m, nr)
+        The gain on the reference inputs r (y_d and its derivatives, or y_d).
+    **kwargs
+        Keywords of `control.StateSpace` (``inputs``, ``outputs``, ``name``, ...).
+
+    Attributes
+    ----------
+    K : ndarray, shape (m, nx)
+        The state gain (read-only).
+    N : ndarray, shape (m, nr)
+        The reference gain (read-only).
+    """
+
+    K: np.ndarray
+    N: np.ndarray
+
+    def __init__(self, *args: ArrayLike, K: ArrayLike, N: ArrayLike, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.K, self.N = _design_gain(K), _design_gain(N)
+
+
+class LQIController(StateSpace):
+    """LQR with integral action and back-calculation anti-windup, a python-control
+    state-space block; created by :func:`lqi_controller`.
+
+    A `control.StateSpace` in every respect, which also declares its design:
+    u = u_r - K (x - x_r) - K_i z (or -K x + N y_d - K_i z), the integral states
+    z relaxing toward the applied input at rate 1 / tt.
+
+    Parameters
+    ----------
+    *args
+        The matrices (A, B, C, D), as `control.StateSpace` takes them.
+    K : array_like, shape (m, nx)
+        The state gain.
+    Ki : array_like, shape (m, m)
+        The gain on the integral states.
+    N : array_like, shape (m, nr)
+        The gain on the reference inputs.
+    tt : float
+        The tracking time constant of the anti-windup (s).
+    **kwargs
+        Keywords of `control.StateSpace`.
+
+    Attributes
+    ----------
+    K, Ki, N : ndarray
+        The gains (read-only).
+    tt : float
+        The tracking time constant (s).
+    """
+
+    K: np.ndarray
+    Ki: np.ndarray
+    N: np.ndarray
+    tt: float
+
+    def __init__(self, *args: ArrayLike, K: ArrayLike, Ki: ArrayLike, N: ArrayLike, tt: float,
+                 **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.K, self.Ki, self.N = _design_gain(K), _design_gain(Ki), _design_gain(N)
+        self.tt = float(tt)
+
+
 def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,
                    feedforward: str = "reference", xeq: ArrayLike | None = None,
                    ueq: ArrayLike | None = None, t: float = 0.0,
-                   name: str = "lqr") -> StateSpace:
+                   name: str = "lqr") -> LQRController:
     """LQR state feedback on the plant's linearization, with reference feedforward.
 
     With (A, B) from `control.linearize` at (xeq, ueq, t) and K from
@@ -311,11 +396,11 @@ def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,
 
     Returns
     -------
-    control.StateSpace
-        A static gain with inputs ``x{i}[j]``, ``yd[j]`` (and ``yd_d{k}[j]``,
-        k = 1..n, with reference feedforward) and outputs ``u[j]``;
-        attributes ``K`` (the state gain) and ``N`` (the gain on the
-        reference inputs).
+    LQRController
+        A static gain (a `control.StateSpace`) with inputs ``x{i}[j]``,
+        ``yd[j]`` (and ``yd_d{k}[j]``, k = 1..n, with reference feedforward)
+        and outputs ``u[j]``; attributes ``K`` (the state gain) and ``N``
+        (the gain on the reference inputs).
 
     Examples
     --------
@@ -325,6 +410,8 @@ def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,
     >>> ctrl = lqr_controller(paper_plant(), np.eye(4), np.eye(2))
     >>> ctrl.nstates, ctrl.input_labels[4:], ctrl.output_labels
     (0, ['yd[0]', 'yd[1]', 'yd_d1[0]', 'yd_d1[1]', 'yd_d2[0]', 'yd_d2[1]'], ['u[0]', 'u[1]'])
+    >>> ctrl.K.shape, bool(np.array_equal(ctrl.D, np.hstack([-ctrl.K, ctrl.N])))
+    ((2, 4), True)
     >>> lqr_controller(paper_plant(), np.eye(4), np.eye(2), feedforward="dc").input_labels[4:]
     ['yd[0]', 'yd[1]']
     """
@@ -341,16 +428,15 @@ def lqr_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, *,
         Mx, Mu = reference_feedforward(A, B, m)
         N = Mu + K @ Mx
         refs = vector("yd", m) + derivative_names(n, m)
-    sys = ct.ss([], [], [], np.hstack([-K, N]), inputs=list(plant.state_labels) + refs,
-                outputs=vector("u", m), name=name)
-    sys.K, sys.N = K, N
-    return sys
+    return LQRController([], [], [], np.hstack([-K, N]), K=K, N=N,
+                         inputs=list(plant.state_labels) + refs, outputs=vector("u", m),
+                         name=name)
 
 
 def lqi_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, Qi: ArrayLike, *,
                    tt: float | None = None, feedforward: str = "reference",
                    xeq: ArrayLike | None = None, ueq: ArrayLike | None = None, t: float = 0.0,
-                   name: str = "lqi") -> StateSpace:
+                   name: str = "lqi") -> LQIController:
     """LQR with integral action (LQI) and back-calculation anti-windup.
 
     On the linearization (A, B), augmented with z' = x_1 - y_d, `control.lqr`
@@ -382,9 +468,10 @@ def lqi_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, Qi: Arr
 
     Returns
     -------
-    control.StateSpace
-        Inputs ``x{i}[j]``, ``yd[j]`` (``yd_d{k}[j]``), ``usat[j]``; states
-        ``z[j]``; outputs ``u[j]``; attributes ``K``, ``Ki``, ``N``, ``tt``.
+    LQIController
+        A `control.StateSpace` with inputs ``x{i}[j]``, ``yd[j]``
+        (``yd_d{k}[j]``), ``usat[j]``; states ``z[j]``; outputs ``u[j]``;
+        attributes ``K``, ``Ki``, ``N``, ``tt``.
 
     Examples
     --------
@@ -394,6 +481,8 @@ def lqi_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, Qi: Arr
     >>> c = lqi_controller(paper_plant(), np.eye(4), np.eye(2), np.eye(2), tt=0.1)
     >>> c.state_labels, c.input_labels[-2:]
     (['z[0]', 'z[1]'], ['usat[0]', 'usat[1]'])
+    >>> c.Ki.shape, c.tt
+    ((2, 2), 0.1)
     """
     feedforward = _feedforward_mode(feedforward)
     A, B, m, n = _linearization(plant, xeq, ueq, t)
@@ -429,10 +518,9 @@ def lqi_controller(plant: NonlinearIOSystem, Q: ArrayLike, R: ArrayLike, Qi: Arr
     Bz = np.hstack([C1, Ey, np.zeros((m, m))]) + Kinv @ (Du - np.hstack(
         [np.zeros((m, nx + N.shape[1])), np.eye(m)])) / tt
     Az = -np.eye(m) / tt                               # Ki^{-1} (-Ki z) / tt
-    sys = ct.ss(Az, Bz, -Ki, Du, inputs=list(plant.state_labels) + refs + vector("usat", m),
-                states=vector("z", m), outputs=vector("u", m), name=name)
-    sys.K, sys.Ki, sys.N, sys.tt = K, Ki, N, tt
-    return sys
+    return LQIController(Az, Bz, -Ki, Du, K=K, Ki=Ki, N=N, tt=tt,
+                         inputs=list(plant.state_labels) + refs + vector("usat", m),
+                         states=vector("z", m), outputs=vector("u", m), name=name)
 
 
 # ----------------------------------------------------------------------------
@@ -623,6 +711,7 @@ def pid_controller(kp: ArrayLike, ki: ArrayLike, kd: ArrayLike, m: int, *,
 
 __all__ = [
     "ANTI_WINDUP", "DERIVATIVE", "derivative_names", "filter_rest_state", "loop_initial_state",
-    "lqi_controller", "lqr_controller", "pid_command", "pid_controller", "pid_inputs",
-    "pid_rate", "PIDController", "reference_derivatives", "reference_feedforward",
+    "LQIController", "lqi_controller", "LQRController", "lqr_controller", "pid_command",
+    "pid_controller", "pid_inputs", "pid_rate", "PIDController", "reference_derivatives",
+    "reference_feedforward",
 ]

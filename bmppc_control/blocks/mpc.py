@@ -27,6 +27,10 @@ and MPC into a :class:`~bmppc_control.blocks.sampled.SampledLoop` for
 
 from __future__ import annotations
 
+import contextlib
+import copy
+import functools
+import threading
 import time
 from collections.abc import Callable
 
@@ -118,62 +122,225 @@ def reference_derivative(m: int, dt: float, tau: float = 0.0, *, name: str = "yd
     return sys
 
 
+#: Held by each solve (:func:`_solve_alone`).
+_SOLVE_LOCK = threading.Lock()
 _BLAS = None
 
 
-def _one_blas_thread():
-    """A context in which BLAS runs on one thread. The shooting problem's linear algebra
-    is small: a multithreaded BLAS spinning between SLSQP's steps made each solve about
-    10x slower on a 2-core machine (45 s against 4.7 s for 5 s of Section V)."""
-    global _BLAS
-    from threadpoolctl import ThreadpoolController
+@contextlib.contextmanager
+def _solve_alone():
+    """The context of every solve: one solve at a time in the process, with BLAS on one
+    thread.
 
-    if _BLAS is None:
-        _BLAS = ThreadpoolController()
-    return _BLAS.limit(limits=1, user_api="blas")
+    The shooting problem's linear algebra is small: a multithreaded BLAS spinning
+    between SLSQP's steps made each solve about 10x slower on a 2-core machine (45 s
+    against 4.7 s for 5 s of Section V). OpenBLAS's thread count holds for the whole
+    process, and threadpoolctl lets one Python thread at a time set it: solves that
+    overlapped would run on a thread count set and restored by each other's limits, so
+    a run's plans would depend on what ran beside it. Taking turns costs little, as
+    python-control's shooting problem (a Python simulation of the model per cost
+    evaluation) holds the GIL for most of a solve.
+    """
+    global _BLAS
+    with _SOLVE_LOCK:
+        if _BLAS is None:
+            from threadpoolctl import ThreadpoolController
+
+            _BLAS = ThreadpoolController()
+        with _BLAS.limit(limits=1, user_api="blas"):
+            yield
+
+
+def _no_solves() -> dict[str, int | float]:
+    """The statistics before any solve."""
+    return {"solves": 0, "failures": 0, "solve_time": 0.0}
+
+
+class _Solving:
+    """What one thread's solves of an :class:`MPCController` change, kept apart from the
+    block so that threads running the same block share none of it: its own
+    :class:`~control.optimal.OptimalControlProblem` (a solve writes its initial state and
+    its last simulation into the problem), the last plan by the sample it was solved at,
+    and the statistics of its solves."""
+
+    __slots__ = ("ocp", "last", "stats")
+
+    def __init__(self) -> None:
+        self.ocp: opt.OptimalControlProblem | None = None    # built at the first solve
+        self.last: tuple | None = None
+        self.stats = _no_solves()
 
 
 class MPCController(NonlinearIOSystem):
-    """The receding-horizon controller of :func:`mpc_controller`.
+    """The receding-horizon controller of :func:`mpc_controller`, which builds it.
 
     One :meth:`control.optimal.OptimalControlProblem.compute_trajectory` per
     sample: the output (first move) and the next state (the optimal input
     plan, the state python-control's own MPC block keeps) come from the same
     solve, warm-started by the previous plan shifted by one step.
 
+    The block holds its configuration only. What a solve changes (the problem
+    being solved, the last plan, the statistics) is kept per thread, so one
+    block can run in several threads at once, each run as it runs alone; the
+    statistics a thread reads (:attr:`stats`) count that thread's solves.
+    The solves themselves, of every MPC block in the process, take turns: each
+    runs with BLAS on one thread, a setting OpenBLAS holds for the whole
+    process (the rest of each run goes on meanwhile).
+
+    Parameters
+    ----------
+    problem : callable
+        ``problem() -> control.optimal.OptimalControlProblem``: builds the
+        finite-horizon problem; each call returns an independent one (each
+        thread solves its own).
+    model : control.StateSpace
+        Discrete augmented model, states [x, r, v].
+    Ad, Bd : ndarray
+        The plant's discretized linearization.
+    P, Q, R : ndarray
+        Terminal, error and input weights.
+    ueq : ndarray, shape (m,)
+        The input the cost is centred on.
+    ubar : ndarray, shape (m,)
+        Input bounds.
+    horizon : int
+        N >= 1 moves.
+    constraint : {"bounds", "trajectory"}
+        How the problem imposes ``|u|`` <= ubar.
+    inputs : list of str
+        Input names: the plant's states, ``yd[j]``, ``yd_d1[j]``.
+    name : str
+        Block name.
+
     Attributes
     ----------
     ocp : control.optimal.OptimalControlProblem
-        The finite-horizon problem, on the augmented model ``model``.
+        The finite-horizon problem, on the augmented model ``model`` (one
+        built by `problem`; the solves run on their thread's own).
     model : control.StateSpace
         Discrete augmented model, states [x, r, v].
     Ad, Bd : ndarray
         The plant's discretized linearization.
     P : ndarray
         Terminal weight on the error e_N.
-    ubar : ndarray, shape (m,)
+    Q, R, ueq, ubar : ndarray
+        As given to :func:`mpc_controller` (checked, symmetrized).
     horizon : int
         N: the number of moves optimized (N + 1 time points, the last move
         only enters the terminal point and is not used).
+    constraint : str
+        ``"bounds"`` or ``"trajectory"``.
+    m, nx : int
+        Inputs and plant states.
+    x0 : ndarray
+        The zero input plan, the block's initial state.
     stats : dict
-        ``solves``, ``failures`` (solver not successful), ``solve_time``
-        (seconds, total), measured at each solve; :meth:`reset_stats`.
+        The calling thread's solve statistics (:attr:`stats`,
+        :meth:`reset_stats`).
     """
 
-    #: The last plan, by the sample it was solved at (set by :meth:`plan`).
-    _cache: tuple | None = None
+    def __init__(self, problem: Callable[[], opt.OptimalControlProblem], *,
+                 model: ct.StateSpace, Ad: np.ndarray, Bd: np.ndarray, P: np.ndarray,
+                 Q: np.ndarray, R: np.ndarray, ueq: np.ndarray, ubar: np.ndarray, horizon: int,
+                 constraint: str, inputs: list[str], name: str) -> None:
+        m = ubar.size
+        states = [f"{name}.plan{k}[{j}]" for j in range(m) for k in range(horizon + 1)]
+        super().__init__(self._next_plan, self._first_move, inputs=inputs,
+                         outputs=vector("u", m), states=states, params={}, name=name,
+                         dt=model.dt)
+        self._problem = problem
+        self.ocp, self.model, self.Ad, self.Bd, self.P = problem(), model, Ad, Bd, P
+        self.Q, self.R, self.ueq, self.ubar, self.horizon = Q, R, ueq, ubar, horizon
+        self.m, self.nx, self.constraint = m, Ad.shape[0], constraint
+        self.x0 = np.zeros(len(states))
+        self._threads = threading.local()
+
+    def __copy__(self) -> MPCController:
+        # a shallow copy evaluates this block's callbacks, so it shares its threads' state
+        out = type(self).__new__(type(self))
+        out.__dict__.update(self.__dict__)
+        return out
+
+    def __getstate__(self) -> dict:
+        # a deep copy (or an unpickled block) solves on its own: it starts with no
+        # threads' state, which is not configuration
+        state = self.__dict__.copy()
+        del state["_threads"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._threads = threading.local()
+
+    def _solving(self) -> _Solving:
+        """The calling thread's solving state (made at its first use)."""
+        solving = getattr(self._threads, "solving", None)
+        if solving is None:
+            solving = self._threads.solving = _Solving()
+        return solving
+
+    @property
+    def stats(self) -> dict[str, int | float]:
+        """The solve statistics of the calling thread, since its first solve or its last
+        :meth:`reset_stats`.
+
+        A new dict: ``solves`` (solves made), ``failures`` (solves the solver
+        did not report successful), ``solve_time`` (seconds in the solver,
+        total). Each thread counts its own solves; read them in the thread that
+        ran the simulation (a sample whose plan the thread already has, as when
+        the output and the update of one sample are evaluated, is no solve).
+
+        Examples
+        --------
+        >>> import numpy as np
+        >>> from bmppc_control import paper_plant
+        >>> from bmppc_control.blocks.mpc import mpc_controller
+        >>> ctrl = mpc_controller(paper_plant(), 5.0, dt=0.1, horizon=5,
+        ...                       Q=np.diag([100.0, 100.0, 1.0, 1.0]), R=0.01 * np.eye(2))
+        >>> z = [-1.0, 1.6, 0, 0, 0, 1, 1, 0]
+        >>> u, plan = ctrl.output(0.0, ctrl.x0, z), ctrl.dynamics(0.0, ctrl.x0, z)
+        >>> ctrl.stats["solves"], ctrl.stats["failures"]
+        (1, 0)
+        >>> ctrl.reset_stats()
+        >>> ctrl.stats["solves"]
+        0
+        """
+        return dict(self._solving().stats)
 
     def reset_stats(self) -> None:
-        """Set ``stats`` to zero."""
-        self.stats = {"solves": 0, "failures": 0, "solve_time": 0.0}
+        """Set the calling thread's :attr:`stats` to zero (other threads' are not changed)."""
+        self._solving().stats = _no_solves()
 
     def plan(self, t: float, xplan: ArrayLike, u: ArrayLike) -> np.ndarray:
-        """The optimal input plan (m, N + 1) at the sample (t, plan state, inputs)."""
+        """The optimal input plan (m, N + 1) at the sample (t, plan state, inputs).
+
+        Parameters
+        ----------
+        t : float
+            Sample instant.
+        xplan : array_like, shape (m (N + 1),)
+            The block's state: the previous plan, which warm-starts the solve
+            shifted by one step.
+        u : array_like
+            The block's inputs: plant state, ``yd[j]``, ``yd_d1[j]``.
+
+        Returns
+        -------
+        ndarray, shape (m, N + 1)
+            Clipped to ``|u|`` <= ubar. The calling thread's plan of the same
+            (t, xplan, u), when it is the last it solved, is not solved again.
+
+        Raises
+        ------
+        ValueError
+            For a non-finite input.
+        """
         xplan = np.asarray(xplan, dtype=float).reshape(-1)
         u = np.asarray(u, dtype=float).reshape(-1)
+        solving = self._solving()
         key = (float(t), xplan.tobytes(), u.tobytes())
-        if self._cache is not None and self._cache[0] == key:
-            return self._cache[1]
+        if solving.last is not None and solving.last[0] == key:
+            return solving.last[1]
         m, nx = self.m, self.nx
         z0 = np.concatenate([u[:nx], u[nx:nx + m], u[nx + m:nx + 2 * m]])
         if not np.all(np.isfinite(z0)):
@@ -181,35 +348,75 @@ class MPCController(NonlinearIOSystem):
         guess = xplan.reshape(m, -1)
         guess = np.clip(np.hstack([guess[:, 1:], guess[:, -1:]]), -self.ubar[:, None],
                         self.ubar[:, None])
+        if solving.ocp is None:
+            solving.ocp = self._problem()
+        stats = solving.stats
         start = time.perf_counter()
-        with _one_blas_thread():
-            res = self.ocp.compute_trajectory(z0, initial_guess=guess, print_summary=False)
-        self.stats["solve_time"] += time.perf_counter() - start
-        self.stats["solves"] += 1
+        with _solve_alone():
+            res = solving.ocp.compute_trajectory(z0, initial_guess=guess, print_summary=False)
+        stats["solve_time"] += time.perf_counter() - start
+        stats["solves"] += 1
         inputs = np.asarray(res.inputs, dtype=float).reshape(m, -1)
         if not res.success or not np.all(np.isfinite(inputs)):
-            self.stats["failures"] += 1
+            stats["failures"] += 1
             if not np.all(np.isfinite(inputs)):
                 inputs = guess
         # the solver meets the bounds to its tolerance; the command meets them exactly
         inputs = np.clip(inputs, -self.ubar[:, None], self.ubar[:, None])
-        self._cache = (key, inputs)
+        solving.last = (key, inputs)
         return inputs
+
+    def _next_plan(self, t, x, u, params):
+        """The block's update: the plan of this sample is the next state."""
+        return self.plan(t, x, u).reshape(-1)
+
+    def _first_move(self, t, x, u, params):
+        """The block's output: the first move of this sample's plan."""
+        return self.plan(t, x, u)[:, 0]
 
 
 def _cost_gradient(Phi: np.ndarray, Gam: np.ndarray, Qbar: np.ndarray, Rbar: np.ndarray,
-                   ocp_ref: list) -> Callable[[np.ndarray], np.ndarray]:
-    """The exact gradient of the shooting cost of `control.optimal` for the linear model:
-    with Z = Phi z0 + Gam U (U input-major as python-control orders its coefficients),
-    J = Z' Qbar Z + U' Rbar U and dJ/dU = 2 Gam' Qbar Z + 2 Rbar U; z0 is the
-    problem's current initial state (``ocp.x``, set by ``compute_trajectory``)."""
+                   offset: np.ndarray) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``(U, z0) -> dJ/dU``, the exact gradient of the shooting cost of `control.optimal`
+    for the linear model: with Z = Phi z0 + Gam U (U input-major as python-control orders
+    its coefficients), J = Z' Qbar Z + U' Rbar U - 2 offset' U (+ a constant) and
+    dJ/dU = 2 Gam' Qbar Z + 2 Rbar U - 2 offset."""
     GQ = Gam.T @ Qbar
+    offset2 = 2.0 * offset
 
-    def jac(U):
-        z0 = np.asarray(ocp_ref[0].x, dtype=float)
-        return 2.0 * (GQ @ (Phi @ z0 + Gam @ U) + Rbar @ U)
+    def grad(U, z0):
+        return 2.0 * (GQ @ (Phi @ z0 + Gam @ U) + Rbar @ U) - offset2
 
-    return jac
+    return grad
+
+
+def _shooting_problem(model: ct.StateSpace, timepts: np.ndarray, Qa: np.ndarray,
+                      Pa: np.ndarray, R: np.ndarray, ueq: np.ndarray, ubar: np.ndarray,
+                      constraint: str, grad: Callable | None, minimize_options: dict
+                      ) -> opt.OptimalControlProblem:
+    """A new :class:`~control.optimal.OptimalControlProblem` of :func:`mpc_controller`, on
+    its own copy of `model`: a solve writes its initial state and last simulation into the
+    problem, and python-control's simulation writes the current parameters into the model,
+    so the problems of two threads share neither. `grad` is :func:`_cost_gradient`'s
+    function (None: the solver's finite differences)."""
+    model = copy.copy(model)
+    m, N = ubar.size, timepts.size - 1
+    kwargs: dict = {"minimize_method": "SLSQP", "minimize_options": dict(minimize_options)}
+    mk: dict = {}
+    cons = None
+    if constraint == "bounds":
+        mk["bounds"] = [(-ubar[j], ubar[j]) for j in range(m) for _ in range(N + 1)]
+    else:
+        cons = [opt.input_range_constraint(model, -ubar, ubar)]
+    if grad is not None:
+        # z0 is the problem's current initial state (``ocp.x``, set by compute_trajectory)
+        mk["jac"] = lambda U: grad(U, np.asarray(ocp.x, dtype=float))
+    if mk:
+        kwargs["minimize_kwargs"] = mk
+    ocp = opt.OptimalControlProblem(
+        model, timepts, opt.quadratic_cost(model, Qa, R, u0=ueq), trajectory_constraints=cons,
+        terminal_cost=opt.quadratic_cost(model, Pa, R, u0=ueq), **kwargs)
+    return ocp
 
 
 def prediction_matrices(A: np.ndarray, B: np.ndarray, N: int
@@ -411,16 +618,7 @@ def mpc_controller(
     model = ct.ss(A, B, np.eye(nz), 0, dt=dt, states=zlabels, outputs=zlabels,
                   inputs=vector("u", m), name=f"{name}_model")
     timepts = dt * np.arange(N + 1)
-    kwargs: dict = {"minimize_method": "SLSQP",
-                    "minimize_options": {"ftol": 1e-9, "maxiter": 200}
-                    if minimize_options is None else dict(minimize_options)}
-    mk: dict = {}
-    cons = None
-    if constraint == "bounds":
-        mk["bounds"] = [(-ub[j], ub[j]) for j in range(m) for _ in range(N + 1)]
-    else:
-        cons = [opt.input_range_constraint(model, -ub, ub)]
-    ocp_ref: list = []
+    grad = None
     if gradient:
         Phi, Gam = prediction_matrices(A, B, N)
         Qbar = np.zeros(((N + 1) * nz,) * 2)
@@ -428,37 +626,15 @@ def mpc_controller(
             Qbar[k * nz:(k + 1) * nz, k * nz:(k + 1) * nz] = Qa
         Qbar[N * nz:, N * nz:] = Pa
         Rbar = np.kron(R, np.eye(N + 1))
-        # the gradient of (u - ueq)' R (u - ueq) summed over k < N
-        ueq_vec = np.repeat(ueq, N + 1)
-        base = _cost_gradient(Phi, Gam, Qbar, Rbar, ocp_ref)
-
-        def jac(U, _base=base, _off=Rbar @ ueq_vec):
-            return _base(U) - 2.0 * _off
-        mk["jac"] = jac
-    if mk:
-        kwargs["minimize_kwargs"] = mk
-    ocp = opt.OptimalControlProblem(
-        model, timepts, opt.quadratic_cost(model, Qa, R, u0=ueq), trajectory_constraints=cons,
-        terminal_cost=opt.quadratic_cost(model, Pa, R, u0=ueq), **kwargs)
-    ocp_ref.append(ocp)
-
+        # (u - ueq)' R (u - ueq) summed over the time points: its linear term in U
+        grad = _cost_gradient(Phi, Gam, Qbar, Rbar, Rbar @ np.repeat(ueq, N + 1))
+    options = {"ftol": 1e-9, "maxiter": 200} if minimize_options is None \
+        else dict(minimize_options)
+    problem = functools.partial(_shooting_problem, model, timepts, Qa, Pa, R, ueq, ub,
+                                constraint, grad, options)
     inputs = list(plant.state_labels) + vector("yd", m) + vector("yd_d1", m)
-    states = [f"{name}.plan{k}[{j}]" for j in range(m) for k in range(N + 1)]
-
-    def update(t, x, u, params):
-        return self_.plan(t, x, u).reshape(-1)
-
-    def output(t, x, u, params):
-        return self_.plan(t, x, u)[:, 0]
-
-    self_ = MPCController(update, output, inputs=inputs, outputs=vector("u", m), states=states,
-                          params={}, name=name, dt=dt)
-    self_.ocp, self_.model, self_.Ad, self_.Bd, self_.P = ocp, model, Ad, Bd, P
-    self_.Q, self_.R, self_.ueq, self_.ubar, self_.horizon = Q, R, ueq, ub, N
-    self_.m, self_.nx, self_.constraint = m, nx, constraint
-    self_.x0 = np.zeros(len(states))
-    self_.reset_stats()
-    return self_
+    return MPCController(problem, model=model, Ad=Ad, Bd=Bd, P=P, Q=Q, R=R, ueq=ueq, ubar=ub,
+                         horizon=N, constraint=constraint, inputs=inputs, name=name)
 
 
 def mpc_loop(
@@ -499,8 +675,9 @@ def mpc_loop(
     Returns
     -------
     SampledLoop
-        ``loop.controller.mpc`` is the :class:`MPCController` (its ``stats``
-        count the solves of the runs).
+        ``loop.controller.mpc`` is the :class:`MPCController`; its
+        :attr:`~MPCController.stats`, read in the thread that ran the
+        simulations, count their solves.
 
     Examples
     --------
