@@ -50,6 +50,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from ._cache import cache_dir, untrusted
+from ._numba_api import compiler_lock
 
 #: The environment variable that turns background builds off ("0", "false", "no", "off").
 ENV = "BMPPC_BACKGROUND_BUILD"
@@ -205,11 +206,11 @@ def start(key, name: str, build: Callable[[], str], load: Callable[[], str]) -> 
                               f"({', '.join(busy_threads[:3])}): a fork can hang a BLAS call "
                               "they make; a later run starts it once they have ended")
         # no other thread may hold a lock the child needs: take them, or try later
-        numba_lock = _numba_lock()
+        numba_lock = compiler_lock()
         if not LOCK.acquire(blocking=False):
             return _not_built("another thread is compiling; it starts with a later run")
         try:
-            if numba_lock is not None and not numba_lock._lock.acquire(blocking=False):
+            if numba_lock is not None and not numba_lock.acquire(blocking=False):
                 return _not_built("numba is compiling in another thread; it starts with "
                                   "a later run")
             try:
@@ -228,7 +229,7 @@ def start(key, name: str, build: Callable[[], str], load: Callable[[], str]) -> 
                 _HELD.append(held)
             finally:
                 if numba_lock is not None:
-                    numba_lock._lock.release()
+                    numba_lock.release()
         finally:
             LOCK.release()
         record = _Build(pid, time.monotonic())
@@ -273,10 +274,10 @@ def fork_locks():
 
     from ._kernels import LOCK
 
-    numba_lock = _numba_lock()
+    numba_lock = compiler_lock()
     with LOCK:
         if numba_lock is not None:
-            numba_lock._lock.acquire()
+            numba_lock.acquire()
         try:
             with warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message=r".*fork\(\)",
@@ -284,7 +285,7 @@ def fork_locks():
                 yield
         finally:
             if numba_lock is not None:
-                numba_lock._lock.release()
+                numba_lock.release()
 
 
 def _not_built(why: str) -> str:
@@ -292,13 +293,6 @@ def _not_built(why: str) -> str:
     from ._kernels import NOT_BUILT
 
     return f"{NOT_BUILT}. No background build: {why}"
-
-
-def _numba_lock():
-    """numba's compiler lock when numba is imported (it is not imported for it)."""
-    module = sys.modules.get("numba.core.compiler_lock")
-    lock = getattr(module, "global_compiler_lock", None)
-    return lock if lock is not None and hasattr(lock, "_lock") else None
 
 
 def _fork() -> int:
@@ -334,9 +328,9 @@ def _child(read: int, write: int, name: str, build: Callable[[], str], go: int) 
         from ._kernels import LOCK
 
         LOCK.release()          # held across the fork by this thread (start)
-        numba_lock = _numba_lock()
+        numba_lock = compiler_lock()
         if numba_lock is not None:
-            numba_lock._lock.release()
+            numba_lock.release()
         select.select([go], [], [], FIRST_RUN_WAIT)
         reason = build()
         os.write(write, reason.encode()[:4000])

@@ -9,7 +9,8 @@ its address instead, an int, and makes the first-class function from it
 (:func:`core_at`): one compile per machine (numba's disk cache), about 1 us a
 call, and an exception raised in ``core`` (a user function's bad value) still
 reaches the caller, since the call goes through numba's own calling convention
-(the ``jit_addr`` of numba's function model).
+(the ``jit_addr`` of numba's function model). What of numba is not public is read
+through :mod:`._numba_api`.
 
 Imported only when a loop is compiled: it imports numba.
 """
@@ -19,11 +20,9 @@ from __future__ import annotations
 import inspect
 
 from numba import types
-from numba.core import cgutils
-from numba.experimental.function_type import _get_jit_address
 from numba.extending import intrinsic
 
-from . import _radau
+from . import _numba_api, _radau
 
 #: A loop core as numba's first-class function type.
 CORE = types.FunctionType(_radau.core_signature(types))
@@ -34,12 +33,7 @@ def core_at(typingctx, address):
     """The loop core whose numba-convention entry point is at `address` (an int64), as a
     first-class function (numba's function model: no cfunc wrapper, no Python object)."""
     def codegen(context, builder, signature, args):
-        fn = cgutils.create_struct_proxy(CORE)(context, builder)
-        voidptr = context.get_value_type(types.voidptr)
-        fn.c_addr = voidptr(None)
-        fn.py_addr = voidptr(None)
-        fn.jit_addr = builder.inttoptr(args[0], voidptr)
-        return fn._getvalue()
+        return _numba_api.function_at(context, builder, CORE, args[0])
     return CORE(types.int64), codegen
 
 
@@ -70,7 +64,7 @@ def names() -> dict:
 def address_of(core) -> int:
     """The address :func:`advance_at` takes `core` (a dispatcher compiled for
     :func:`._radau.core_signature` only) by; valid while `core` lives."""
-    return _get_jit_address(core, _radau.core_signature(types))
+    return _numba_api.jit_address(core, _radau.core_signature(types))
 
 
 __all__ = ["address_of", "advance_at", "core_at", "CORE", "names", "signature", "source"]

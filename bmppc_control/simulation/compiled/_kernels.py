@@ -28,7 +28,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from . import _params, _radau
+from . import _numba_api, _params, _radau
 
 #: Prefix of the error the generated wiring raises for a bad value of a user function.
 USER_FAULT = "bmppc-user-function:"
@@ -142,7 +142,7 @@ LOCK = threading.RLock()
 
 def numba_module():
     """numba, with every registered form's functions registered (NotCompilable without
-    numba)."""
+    numba, or when it lacks a name :mod:`._numba_api` reads)."""
     with LOCK:
         return _numba_locked()
 
@@ -154,6 +154,9 @@ def _numba_locked():
     except ImportError:
         raise NotCompilable(
             'numba is not installed (pip install "bmppc_control[compiled]")') from None
+    lacking = _numba_api.unusable()
+    if lacking:
+        raise NotCompilable(lacking)
     global _base_registered
     if not _base_registered:
         # the integrator's steps, for radau_advance to call (integrator())

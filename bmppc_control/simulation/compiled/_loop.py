@@ -16,7 +16,7 @@ from control import InterconnectedSystem
 from ..._errors import UserFunctionError, checked_call
 from ..._warnings import CacheWarning
 from ..model import LoopModel
-from . import _background, _radau
+from . import _background, _numba_api, _radau
 from ._cache import cache_key, cached_module, forget_compiled, mark_built, on_disk, remove_entry
 from ._codegen import Builder, Site, const, source
 from ._forms import LoopInputs
@@ -270,7 +270,7 @@ def _load(key, *args) -> str:
     if isinstance(out, NotCompilable):
         raise out
     # numba's own record of the core's load: a miss is a compile in this thread, not a load
-    missed = getattr(getattr(out[0], "stats", None), "cache_misses", None)
+    missed = _numba_api.cache_missed(out[0])
     return "numba compiled it again here: its disk cache could not be loaded" if missed else ""
 
 

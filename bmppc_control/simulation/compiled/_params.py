@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from . import _numba_api
+
 #: The generated wiring's name of the constructor (``_plant_params(P[a:b], layout)``).
 CONSTRUCTOR = "_plant_params"
 
@@ -60,7 +62,7 @@ def register(numba) -> None:
         return
     import operator
 
-    from numba.core import cgutils, types
+    from numba.core import types
     from numba.extending import (
         intrinsic,
         make_attribute_wrapper,
@@ -88,11 +90,9 @@ def register(numba) -> None:
         typ = PlantParamsType(text.literal_value, values)
 
         def codegen(context, builder, signature, args):
-            out = cgutils.create_struct_proxy(typ)(context, builder)
-            out.values = args[0]
-            if context.enable_nrt:
-                context.nrt.incref(builder, values, args[0])
-            return out._getvalue()
+            out = _numba_api.struct_value(context, builder, typ, values=args[0])
+            _numba_api.incref(context, builder, values, args[0])    # the struct holds it
+            return out
 
         return typ(values, text), codegen
 
