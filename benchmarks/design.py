@@ -39,10 +39,10 @@ from bmppc_control.paper.plants import flexible_joint
 start = time.perf_counter()
 res = bm.ppc_design(flexible_joint(), [0.3, 0.0, 0.3, 0.0],
                     lambda t: np.array([0.5 * np.sin(t)]), bm.saturation(2.5, m=1),
-                    T=20.0, progress=False)
+                    T=20.0, families=("small-signal",), front=False, progress=False)
 print(json.dumps({{"design_s": time.perf_counter() - start, "anchor_s": anchor,
                   "holds": res.holds, "band": float(res.band[0]),
-                  "floor": float(res.floor[0])}}))
+                  "floor": float(res.small_signal_floor[0])}}))
 """
 
 

@@ -287,7 +287,7 @@ def designed_loop(n: int, m: int, T: float = 20.0):
     """The lag chain with a ppc_design design: the actuator at 1.5x the ideal peak of
     each channel (feasible), X0 on the ideal trajectory but for 0.05 on each x_1j.
     Returns (the design's result, X0)."""
-    from bmppc_control.design.ppc_design import ideal_input
+    from bmppc_control.design.ppc import ideal_input
 
     plant = lag_chain(n, m)
     ref = chain_reference(m)
@@ -295,7 +295,7 @@ def designed_loop(n: int, m: int, T: float = 20.0):
     x0 = xd[:, :, 0].ravel().copy()
     x0[:m] += 0.05
     res = bm.ppc_design(plant, x0, ref, bm.saturation(1.5 * np.max(np.abs(ud), axis=1), m=m),
-                        T=T, progress=False)
+                        T=T, families=("small-signal",), front=False, progress=False)
     return res, x0
 
 
@@ -333,7 +333,7 @@ def scaling(ns, ms, horizon: float, budget: float) -> list:
                          "compile_or_load_s": compile_s, "path": resp.solver_stats.path,
                          "success": bool(resp.success), "outcome": outcome,
                          "rhs_calls": resp.solver_stats.nfev, "design_s": design_s,
-                         "design_holds_3T": res.holds, "floor": res.floor.tolist(),
+                         "design_holds_3T": res.holds, "floor": res.small_signal_floor.tolist(),
                          "band": res.band.tolist(), "ideal_peak": res.ideal_peak.tolist(),
                          "date": time.strftime("%F")})
             print(rows[-1], flush=True)

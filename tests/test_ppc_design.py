@@ -1,6 +1,8 @@
-"""ppc_design (issue 27): the ideal input, the floor, the infeasible requests, the
-flexible joint's Done-when figures and the noise tolerance, each against a derivation
-of its own (analytic derivatives, the linearization's frequency response, reruns)."""
+"""ppc_design's small-signal family (issue 27): the ideal input, the small-signal floor,
+the refusals, the flexible joint's figures and the noise tolerance, each against a
+derivation of its own (analytic derivatives, the linearization's frequency response,
+reruns). The small-signal floor is the band of that family, not of the law: the design
+tool as a whole (both families, the front) is tested in test_ppc_front.py."""
 
 import warnings
 
@@ -8,14 +10,16 @@ import numpy as np
 import pytest
 
 import bmppc_control as bm
-from bmppc_control.design.ppc_design import (
+from bmppc_control.design.ppc import (
     XI_HOLD,
     DesignWarning,
     K_from_gains,
     gains_from_K,
     ideal_input,
     log_boost,
+    tolerance,
 )
+from bmppc_control.design.ppc.verify import held, run
 from bmppc_control.design.tune import Design
 from bmppc_control.paper.plants import (
     flexible_joint,
@@ -30,6 +34,12 @@ A_REF = 0.5
 
 def ref(t):
     return np.array([A_REF * np.sin(t)])
+
+
+def small_signal(*args, **kwargs):
+    """ppc_design in the small-signal regime alone, without the front."""
+    return bm.ppc_design(*args, families=("small-signal",), front=False, progress=False,
+                         **kwargs)
 
 
 FJ_X0 = np.array([0.3, 0.0, 0.3, 0.0])
@@ -82,11 +92,16 @@ def test_a_saturation_below_the_ideal_peak_is_refused_with_the_numbers():
     assert f"{peak:.4g}" in str(exc.value) and f"{0.8 * peak:.4g}" in str(exc.value)
 
 
-def test_a_request_below_the_floor_is_refused_with_the_numbers():
-    with pytest.raises(ValueError, match="below the tracking floor") as exc:
-        bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=10.0,
-                      rho1_inf=1e-5, on_infeasible="raise", progress=False)
-    assert "1e-05" in str(exc.value)
+def test_a_request_no_design_meets_is_refused_with_what_each_candidate_missed():
+    """1e-5 on the mass-spring-damper: the small-signal design holds at its own floor, and
+    the refusal says by how much its verified band misses the request (no claim that the
+    law cannot)."""
+    with pytest.raises(ValueError, match=r"no design meets every requirement: small-signal: "
+                                         r"nominal: band \[[0-9.e-]+\] above the requested "
+                                         r"\[1e-05\]") as exc:
+        small_signal(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=10.0,
+                     rho1_inf=1e-5, on_infeasible="raise")
+    assert "cannot" not in str(exc.value)
 
 
 @pytest.mark.parametrize("kwargs, error, match", [
@@ -95,6 +110,9 @@ def test_a_request_below_the_floor_is_refused_with_the_numbers():
     ({"horizon": 5.0}, ValueError, "horizon must be >= T"),
     ({"xi_outer": 1.0}, ValueError, "xi_outer"),
     ({"on_infeasible": "ignore"}, ValueError, "on_infeasible"),
+    ({"families": ("linear",)}, ValueError, "families must be some of"),
+    ({"spec": 0.01}, TypeError, "spec must be a Specification"),
+    ({"noise_std": -1.0}, ValueError, "noise_std"),
 ])
 def test_bad_arguments_name_what_to_change(kwargs, error, match):
     args = {"plant": msd(), "X0": [0.2, 0.0], "reference": ref,
@@ -107,22 +125,26 @@ def test_bad_arguments_name_what_to_change(kwargs, error, match):
 
 @pytest.fixture(scope="module")
 def fj_design():
-    return bm.ppc_design(flexible_joint(), FJ_X0, ref, bm.saturation(2.5, m=1), T=20.0,
-                         progress=False)
+    return small_signal(flexible_joint(), FJ_X0, ref, bm.saturation(2.5, m=1), T=20.0)
 
 
 @pytest.mark.slow
 def test_flexible_joint_holds_three_horizons_at_its_floor(fj_design):
     res = fj_design
-    assert res.feasible and res.holds and res.verification.time[-1] == pytest.approx(60.0)
-    # the issue's Done-when: late band over [15, 20] s at most 0.05, within 0.5-1.5 floor
+    assert res.feasible and res.holds and res.verification.response.time[-1] == pytest.approx(60.0)
+    # the issue's Done-when: late band over [15, 20] s at most 0.05; from 15 s to 3T
+    # (the reported band) within 0.5-1.5 of the small-signal floor
     assert res.band_window == (15.0, 20.0)
-    assert res.band[0] <= 0.05
-    assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
+    resp = res.verification.response
+    t = np.asarray(resp.time)
+    e = np.abs(resp.outputs[resp.output_labels.index("e[0]")])
+    assert np.max(e[(t >= 15.0) & (t <= 20.0)]) <= 0.05
+    floor = res.small_signal_floor
+    assert 0.5 * floor[0] <= res.band[0] <= 1.5 * floor[0]
     assert res.ideal_peak[0] == pytest.approx(np.max(np.abs(fj_ideal_input(
         np.arange(0, 20, 0.01)))), rel=1e-4)
     text = str(res)
-    assert "holds every funnel for 60 s" in text and "floor" in text
+    assert "holds every funnel for 60 s" in text and "small-signal floor" in text
     assert "<table>" in res._repr_html_()
 
 
@@ -137,27 +159,29 @@ def test_the_floor_is_the_linearized_loops_steady_amplitude(fj_design):
     B = np.array([[0], [0], [0], [1.0]])
     Kf = res.K[:, 0][None, :]
     H = np.linalg.solve(1j * np.eye(4) - (A - B @ Kf), B * Kf[0, 0])[0, 0] - 1.0
-    assert res.floor[0] == pytest.approx(A_REF * abs(H), rel=0.05)
+    assert res.small_signal_floor[0] == pytest.approx(A_REF * abs(H), rel=0.05)
 
 
-@pytest.mark.slow
-def test_an_actuator_below_the_ideal_peak_warns_and_says_infeasible():
+def test_an_actuator_below_the_ideal_peak_is_answered_before_any_design():
     t = np.arange(0.0, 10.0, 0.01)
     peak = float(np.max(np.abs(A_REF * (np.cos(t) - np.sin(t) + np.sin(t)))))  # x1''+x1'+x1
     with pytest.warns(DesignWarning, match="below the peak input"):
-        try:
-            res = bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(0.8 * peak, m=1),
-                                T=10.0, progress=False)
-        except ValueError as exc:           # no design holds: said with the numbers
-            assert "below the peak input" in str(exc)
-            return
-    assert not res.feasible and any("below the peak input" in s for s in res.notes)
+        res = bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(0.8 * peak, m=1),
+                            T=10.0, progress=False)
+    assert not res.feasible and res.design is None and not res.candidates
+    assert any("below the peak input" in s for s in res.notes)
+    assert res.wall_time < 5.0          # the ideal input only: no design was attempted
+    with pytest.raises(ValueError, match="no design: .*below the peak input"):
+        res.law()
 
 
 @pytest.fixture(scope="module")
 def msd_design():
-    return bm.ppc_design(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=4.0,
-                         progress=False)
+    return small_signal(msd(), [0.2, 0.0], ref, bm.saturation(1.5, m=1), T=4.0)
+
+
+def holds_with_noise(res, std, seed=0):
+    return held(run(res.task, res.design, noise_std=std, seed=seed))
 
 
 def test_a_run_that_rides_its_boundary_is_not_taken_for_a_hold(msd_design):
@@ -166,9 +190,10 @@ def test_a_run_that_rides_its_boundary_is_not_taken_for_a_hold(msd_design):
     noise of std 1e-9 it exited. A hold now needs room, every |xi| below XI_HOLD, on
     the response's own xi (constraint_report), and survives negligible noise."""
     res = msd_design
-    rep = bm.constraint_report(res.verification, res.law(), final_time=res.horizon)
-    assert rep.held and res.holds and np.max(rep.max_abs_xi) < XI_HOLD
-    assert res.holds_with_noise(1e-9)
+    rep = bm.constraint_report(res.verification.response, res.law(), final_time=res.horizon)
+    assert rep.held and res.holds and res.verification.room
+    assert np.max(rep.max_abs_xi) < XI_HOLD
+    assert holds_with_noise(res, 1e-9)
     # its rho_1 settles after the band window starts (T = 4 is short): said, not hidden
     t_star = float(np.max(res.design.rho()[0].t_star()))
     assert (t_star > res.band_window[0]) == any("settles" in s for s in res.notes)
@@ -176,10 +201,10 @@ def test_a_run_that_rides_its_boundary_is_not_taken_for_a_hold(msd_design):
 
 @pytest.mark.slow
 def test_noise_tolerance_brackets_hold_and_exit(msd_design):
-    lo, hi = msd_design.find_noise_tolerance(low=1e-4, high=1.0, ratio=1.5)
-    assert 1e-4 <= lo < hi <= 1.0 and hi / lo <= 1.5
-    assert msd_design.holds_with_noise(lo / 2.0, seed=1)
-    assert not msd_design.holds_with_noise(hi * 2.0, seed=1)
+    tol = tolerance(msd_design.task, msd_design.design, "noise", horizon=msd_design.horizon)
+    assert 0 < tol.survived < tol.breaks < np.inf and tol.breaks / tol.survived <= 1.34
+    assert holds_with_noise(msd_design, tol.survived / 2.0, seed=1)
+    assert not holds_with_noise(msd_design, tol.breaks * 2.0, seed=1)
 
 
 @pytest.mark.slow
@@ -187,10 +212,10 @@ def test_flexible_joint_noise_tolerance_holds_below_and_exits_above(fj_design):
     """The reported tolerance is a bracket found by bisection on seed 0; the design is
     run again just below and just above it on another seed, so the figure is the
     design's, not the seed's (a factor 2 each side covers the seed-to-seed spread)."""
-    lo, hi = fj_design.find_noise_tolerance(low=1e-4, high=3e-2, ratio=2.0)
-    assert 1e-4 <= lo < hi <= 3e-2 and hi / lo <= 2.0
-    assert fj_design.holds_with_noise(lo / 2.0, seed=1)
-    assert not fj_design.holds_with_noise(hi * 2.0, seed=1)
+    tol = tolerance(fj_design.task, fj_design.design, "noise", horizon=fj_design.horizon)
+    assert 1e-4 <= tol.survived < tol.breaks <= 3e-2 and tol.breaks / tol.survived <= 1.34
+    assert holds_with_noise(fj_design, tol.survived / 2.0, seed=1)
+    assert not holds_with_noise(fj_design, tol.breaks * 2.0, seed=1)
 
 
 @pytest.mark.slow
@@ -200,11 +225,11 @@ def test_motor_arm_holds_three_horizons_at_its_floor():
     plant = motor_arm()
     t = np.arange(0.0, 20.0, 0.01)
     _, ud = ideal_input(plant, ref, t)
-    res = bm.ppc_design(plant, [0.2, 0.0, 0.0], ref, bm.saturation(1.5 * np.max(np.abs(ud)), m=1),
-                        progress=False)
-    assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
-    assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
-    assert res.floor[0] < 0.05 * A_REF
+    res = small_signal(plant, [0.2, 0.0, 0.0], ref, bm.saturation(1.5 * np.max(np.abs(ud)), m=1))
+    floor = res.small_signal_floor
+    assert res.holds and res.verification.response.time[-1] == pytest.approx(60.0)
+    assert 0.5 * floor[0] <= res.band[0] <= 1.5 * floor[0]
+    assert floor[0] < 0.05 * A_REF
 
 
 @pytest.mark.slow
@@ -221,12 +246,12 @@ def test_two_link_arm_each_channels_band_is_at_its_floor():
     _, ud = ideal_input(plant, ref2, np.arange(0.0, 20.0, 0.01))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", bm.FunnelExitWarning)
-        res = bm.ppc_design(plant, [0.3, -0.2, 0.0, 0.0], ref2,
-                            bm.saturation(1.5 * np.max(np.abs(ud), axis=1), m=2),
-                            compiled=None, progress=False)
-    assert res.holds and res.verification.time[-1] == pytest.approx(60.0)
-    assert np.all(np.asarray(res.design.rho_inf[0]) >= res.floor / 0.6 * (1 - 1e-9))
-    assert np.all((0.5 * res.floor <= res.band) & (res.band <= 1.5 * res.floor))
+        res = small_signal(plant, [0.3, -0.2, 0.0, 0.0], ref2,
+                           bm.saturation(1.5 * np.max(np.abs(ud), axis=1), m=2))
+    floor = res.small_signal_floor
+    assert res.holds and res.verification.response.time[-1] == pytest.approx(60.0)
+    assert np.all(np.asarray(res.design.rho_inf[0]) >= floor / 0.6 * (1 - 1e-9))
+    assert np.all((0.5 * floor <= res.band) & (res.band <= 1.5 * floor))
 
 
 @pytest.mark.slow
@@ -241,11 +266,12 @@ def test_lag_chain_holds_three_horizons_at_a_small_floor(n):
     xd, ud = ideal_input(plant, ref, np.arange(0.0, 20.0, 0.01))
     x0 = xd[:, :, 0].ravel().copy()
     x0[0] += 0.05
-    res = bm.ppc_design(plant, x0, ref, bm.saturation(1.5 * np.max(np.abs(ud)), m=1),
-                        progress=False)
-    assert res.feasible and res.holds and res.verification.time[-1] == pytest.approx(60.0)
-    assert 0.5 * res.floor[0] <= res.band[0] <= 1.5 * res.floor[0]
-    assert res.floor[0] < 0.15 * A_REF
+    res = small_signal(plant, x0, ref, bm.saturation(1.5 * np.max(np.abs(ud)), m=1))
+    floor = res.small_signal_floor
+    assert res.feasible and res.holds
+    assert res.verification.response.time[-1] == pytest.approx(60.0)
+    assert 0.5 * floor[0] <= res.band[0] <= 1.5 * floor[0]
+    assert floor[0] < 0.15 * A_REF
 
 
 @pytest.mark.slow
@@ -261,8 +287,8 @@ def test_a_shared_k1_gives_no_channel_less_than_it_asked_and_says_when_more():
     def ref2(t):
         return np.array([A_REF * np.sin(t), A_REF * np.cos(t)])
 
-    res = bm.ppc_design(plant, [0.2, 0.3, 0.0, 0.0], ref2, bm.saturation([1.5, 1.5], m=2),
-                        T=10.0, rho1_inf=0.3, progress=False)
+    res = small_signal(plant, [0.2, 0.3, 0.0, 0.0], ref2, bm.saturation([1.5, 1.5], m=2),
+                       T=10.0, rho1_inf=0.3)
     rho1 = np.asarray(res.design.rho_inf[0])
     assert res.holds and np.all(rho1 >= 0.3 * (1 - 1e-9))
     wider = set(np.flatnonzero(rho1 > 1.01 * 0.3).tolist())
