@@ -11,6 +11,7 @@ form (:class:`CompiledProblem`, from :mod:`bmppc_control.simulation.compiled`).
 
 from __future__ import annotations
 
+import functools
 import inspect
 import time as _time
 import warnings
@@ -330,9 +331,15 @@ def simulate(
 
 def simulate_keywords() -> list[str]:
     """The keywords :func:`simulate` honours (its own, then python-control's aliases)."""
+    return list(_keywords())
+
+
+@functools.cache
+def _keywords() -> tuple[str, ...]:
+    # read from the signature once: a run asks at every call
     own = [p for p in inspect.signature(simulate).parameters if p not in ("sys", "T", "X0",
                                                                             "kwargs")]
-    return own + list(ALIASES)
+    return tuple(own + list(ALIASES))
 
 
 __all__ = [
