@@ -461,10 +461,8 @@ class _Runner:
         return True, ""
 
     def lag(self, tau: float):
-        # each time constant is a new compiled loop (the LTI matrices are compiled in:
-        # ~10-15 s each the first time), but the bisection's midpoints are the same in
-        # every table, so numba's disk cache serves them from the second table on; the
-        # numpy path takes 5-60 s per run here, and as long every time
+        # every time constant runs on one compiled loop (an LTI block's matrices are
+        # run-time values); the numpy path takes 5-60 s per run here
         plant = self.plant_factory(input="ua", **self.coefficients)
         lag = actuator_lag(tau, self.m, name="robustness_lag")
         return self.judge(self.simulate(self.loop(plant, [lag]), self.compiled))
@@ -664,8 +662,8 @@ def robustness(
     against a specification it already misses). Otherwise each axis of
     :data:`AXES` is bisected in log value with its fixed budget of steps
     (:func:`log_bisect`): sensor noise (every seed of `noise_seeds` at each
-    step), actuator lag (each time constant is a new compiled loop, compiled
-    once and then served from numba's disk cache), sample-and-hold
+    step), actuator lag (every time constant on the one compiled loop of its
+    structure), sample-and-hold
     (:func:`~bmppc_control.simulate_sampled`) and plant spread (every corner
     at each step). A run survives when it reaches `T` with no funnel exit or
     solver failure and ``spec(resp)`` holds. Margins (:func:`loop_margins`)
