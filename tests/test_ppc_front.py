@@ -77,3 +77,44 @@ def test_section_v_under_sensor_noise_meets_the_spec_on_other_seeds_too(sc):
     for seed in (*NOISE_SEEDS, 7):
         resp = user_run(res, sc, 20.0, std=1e-4, seed=seed)
         assert resp.success and PAPER_SPEC.meets(resp), seed
+
+
+@pytest.mark.slow
+def test_the_front_holds_a_design_with_a_safe_period_of_10_ms_that_holds_sampled(sc):
+    """The small-signal design's safe sample period on Section V is 10 ms or more, and
+    that design holds when its sampled-data loop runs at 0.9x that period, as a user
+    would run it (simulate_sampled over the tolerances' horizon)."""
+    res = bm.ppc_design(sc.plant, sc.X0, sc.reference, sc.saturation,
+                        families=("small-signal",), progress=False)
+    assert len(res.front) == 1
+    point = res.front[0]
+    assert point.safe_period >= 0.010 and point.safe_period < point.tolerances.period.breaks
+    loop = bm.sampled_loop(sc.plant, point.law(), sc.saturation, point.sigma_generator(),
+                           sc.reference, dt=0.9 * point.safe_period)
+    T = point.tolerances.horizon
+    resp = bm.simulate_sampled(loop, np.linspace(0.0, T, int(100 * T) + 1), sc.X0,
+                               on_exit="quiet")
+    assert resp.success and resp.funnel_exit is None
+
+
+def _point(band, noise, period, lag):
+    from bmppc_control.design.ppc import FrontPoint, Tolerance, Tolerances
+
+    tol = Tolerances(Tolerance(noise, 2 * noise), Tolerance(period, 2 * period),
+                     Tolerance(lag, 2 * lag), 20.0)
+    return FrontPoint(None, "barrier", np.array([band]), tol, None, None)
+
+
+def test_the_front_keeps_exactly_the_designs_no_other_beats_on_every_count():
+    from bmppc_control.design.ppc import pareto
+
+    tight = _point(1e-4, 1e-8, 1e-5, 1e-5)
+    robust = _point(1e-2, 1e-3, 1e-2, 1e-2)
+    beaten = _point(2e-2, 1e-4, 1e-3, 1e-3)         # looser and less robust than robust
+    between = _point(1e-3, 1e-6, 1e-2, 1e-4)        # tighter than robust, worse elsewhere
+    front = pareto([beaten, robust, between, tight])
+    assert front == (tight, between, robust)        # tightest first
+    # a design that survives nothing tried has an infinite reciprocal: kept only if tightest
+    fragile = _point(1e-5, 0.0, 0.0, 0.0)
+    assert pareto([fragile, robust]) == (fragile, robust)
+    assert pareto([_point(1e-2, 0.0, 0.0, 0.0), robust]) == (robust,)
