@@ -12,7 +12,6 @@ from control import NonlinearIOSystem
 
 from ...blocks.law import PPCLaw
 from ...blocks.modification import SigmaGenerator
-from ...blocks.wiring import closed_loop
 from ..tune import Design
 from .task import Task
 from .tolerances import Tolerances
@@ -72,10 +71,7 @@ class FrontPoint:
     def closed_loop(self, *, blocks: Sequence[NonlinearIOSystem] = (), plant=None,
                     sat=None) -> NonlinearIOSystem:
         """The loop with the task's plant, saturation and reference (or others given)."""
-        t = self.task
-        return closed_loop(t.plant if plant is None else plant, self.law(),
-                           t.sat if sat is None else sat, self.sigma_generator(),
-                           reference=t.reference, blocks=blocks)
+        return self.task.closed_loop(self.design, blocks=blocks, plant=plant, sat=sat)
 
     def scores(self) -> np.ndarray:
         """What the front compares, each to be made small: the worst channel's band, and

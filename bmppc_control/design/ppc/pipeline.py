@@ -20,7 +20,6 @@ from ...blocks.law import PPCLaw
 from ...blocks.modification import SigmaGenerator
 from ...blocks.plants import StrictFeedbackPlant
 from ...blocks.saturation import Saturation
-from ...blocks.wiring import closed_loop
 from ..tune import Design
 from .barrier import barrier_designs, targets, top_target
 from .front import FrontPoint, pareto
@@ -154,10 +153,7 @@ class PPCDesignResult:
     def closed_loop(self, *, blocks: Sequence[NonlinearIOSystem] = (), plant=None,
                     sat=None) -> NonlinearIOSystem:
         """The loop with the task's plant, saturation and reference (or others given)."""
-        t = self.task
-        return closed_loop(t.plant if plant is None else plant, self.law(),
-                           t.sat if sat is None else sat, self.sigma_generator(),
-                           reference=t.reference, blocks=blocks)
+        return self.task.closed_loop(self._design(), blocks=blocks, plant=plant, sat=sat)
 
     def noisy_loop(self, std: float, seed: int = 0) -> NonlinearIOSystem:
         """The loop with seeded sensor noise of std `std` on every measured state, held

@@ -75,6 +75,14 @@ class Task:
         return strict_feedback_plant(p.f, p.g, p.m, name=p.name, input=input, output=output,
                                      disturbance=p.disturbance, params=p.values())
 
+    def closed_loop(self, design: Design, *, blocks: Sequence[NonlinearIOSystem] = (),
+                    plant=None, sat=None) -> NonlinearIOSystem:
+        """The loop of `design` with this task's plant, saturation and reference (or the
+        `plant` and `sat` given), and further `blocks`."""
+        return closed_loop(self.plant if plant is None else plant, design.law(),
+                           self.sat if sat is None else sat, design.sigma_generator(),
+                           reference=self.reference, blocks=blocks)
+
     def loop(self, design: Design, *, noise_std: float = 0.0, seed: int = 0,
              lag: float = 0.0) -> NonlinearIOSystem:
         """The closed loop of `design` on this task: with seeded sensor noise of std
@@ -90,8 +98,7 @@ class Task:
                                        seed=int(seed)))
         if lag:
             blocks.append(actuator_lag(float(lag), self.m, name="design_lag"))
-        return closed_loop(plant, design.law(), self.sat, design.sigma_generator(),
-                           reference=self.reference, blocks=blocks)
+        return self.closed_loop(design, blocks=blocks, plant=plant)
 
     def sampled(self, design: Design, period: float) -> SampledLoop:
         """The sampled-data loop of `design` at the sample period `period` (s)."""
