@@ -3,11 +3,14 @@ front of designs between a tight band and robustness. Every figure is checked by
 running what the tool returns, as a user would (simulate on res.closed_loop()), not by
 the tool's own report."""
 
+import warnings
+
 import numpy as np
 import pytest
 
 import bmppc_control as bm
 from bmppc_control.analysis.specification import true_error
+from bmppc_control.design.ppc import DesignWarning
 from bmppc_control.design.ppc.task import NOISE_SEEDS
 from bmppc_control.paper.example import PAPER_SPEC
 
@@ -69,10 +72,19 @@ def test_feasible_means_the_verified_band_is_at_most_the_request(sc, request_):
 def test_section_v_under_sensor_noise_meets_the_spec_on_other_seeds_too(sc):
     """noise_std = 1e-4: the chosen design meets PAPER_SPEC under that noise on the
     verification's seeds and on one it never saw, run as a user would."""
-    res = bm.ppc_design(sc.plant, sc.X0, sc.reference, sc.saturation, spec=PAPER_SPEC,
-                        noise_std=1e-4, front=False, progress=False)
-    if not res.feasible:            # then every candidate says what it missed
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always")
+        res = bm.ppc_design(sc.plant, sc.X0, sc.reference, sc.saturation, spec=PAPER_SPEC,
+                            noise_std=1e-4, front=False, progress=False)
+    if not res.feasible:            # then it warns, and every candidate says what it missed
+        assert any(isinstance(w.message, DesignWarning) for w in seen)
         assert res.notes and "no design meets every requirement" in res.notes[-1]
+        for c in res.candidates:
+            assert not c.verification.met and c.verification.misses()
+        # measured 2026-12-25: the small-signal design holds under that noise but misses
+        # the spec's band; every barrier design leaves its funnel under it
+        fams = {c.family: c.verification for c in res.candidates}
+        assert fams["small-signal"].holds
         return
     for seed in (*NOISE_SEEDS, 7):
         resp = user_run(res, sc, 20.0, std=1e-4, seed=seed)
