@@ -45,8 +45,7 @@ def top_target(request: np.ndarray | None, spec_band: float | None, band: np.nda
     `band` (the small-signal design's, when it held)."""
     tops = [float(np.min(request))] if request is not None else []
     tops += [float(spec_band)] if spec_band is not None else []
-    if not tops or np.all(np.isfinite(band)):
-        tops += [float(np.max(band))] if np.all(np.isfinite(band)) else []
+    tops += [float(np.max(band))] if np.all(np.isfinite(band)) else []
     return min(tops) if tops else 0.0
 
 
